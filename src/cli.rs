@@ -1,0 +1,345 @@
+//! The `darl` command line (clap derive): argument types and the dispatch to library calls.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use serde_json::json;
+
+use crate::data::{self, TimeLimits};
+use crate::env::{gym::resolve_task, GymVecEnv, VecEnv};
+use crate::eval::{evaluate, EvalReport, Policy, RandomPolicy, ZeroPolicy};
+use crate::scores::summarize;
+
+pub const LONG_VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (libtorch ",
+    env!("DARL_BUILD_TORCH_VERSION"),
+    ", Python ",
+    env!("DARL_BUILD_PYVERSION"),
+    "; `darl info` checks CUDA)"
+);
+
+#[derive(Parser, Debug)]
+#[command(name = "darl", version = LONG_VERSION, about = "DARL and offline-RL baselines: data, training, evaluation, tables")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Print versions (darl, libtorch, Python) and whether CUDA is usable.
+    Info {
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Inspect and check offline datasets.
+    Dataset {
+        #[command(subcommand)]
+        command: DatasetCommand,
+    },
+    /// Roll out a baseline policy (random or zero actions) and report returns and D4RL scores.
+    Eval(EvalArgs),
+}
+
+#[derive(Subcommand, Debug)]
+pub enum DatasetCommand {
+    /// Transitions, episodes, dims, dtypes, terminal/timeout counts and return statistics.
+    Info {
+        /// An HDF5 path (D4RL or Minari layout), a D4RL task name or a Minari dataset id.
+        path: String,
+        /// Task whose D4RL references score the returns and whose env checks the dims.
+        #[arg(long)]
+        task: Option<String>,
+        /// Count transitions keeping time-limit rows (bootstrap through them) instead of D4RL's rule.
+        #[arg(long)]
+        keep_timeouts: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// D4RL's state-replay check: set (qpos, qvel), compare observations; step actions, compare
+    /// next observations. Fails when fewer than 99.9 % of observations are reproduced to 1e-5.
+    Check {
+        path: String,
+        /// Task whose environment replays the states (e.g. hopper-medium-v2).
+        #[arg(long)]
+        task: String,
+        /// Rows to check (0 = all).
+        #[arg(long, default_value_t = 20_000)]
+        limit: usize,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum BaselinePolicy {
+    Random,
+    Zero,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct EvalArgs {
+    /// Task name (hopper-medium-v2, pen-human-v1, …) or any gymnasium id with Box spaces.
+    #[arg(long)]
+    pub task: String,
+    /// Baseline policy to roll out.
+    #[arg(long, value_enum, default_value = "random")]
+    pub policy: BaselinePolicy,
+    /// Number of episodes.
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    /// Episode i is reset with seed + i; the random policy is seeded with it too.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Environments stepped together (one Python call per batch step); 0 = min(episodes, 10).
+    #[arg(long, default_value_t = 0)]
+    pub num_envs: usize,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Info { json } => info(json),
+        Command::Dataset { command } => match command {
+            DatasetCommand::Info {
+                path,
+                task,
+                keep_timeouts,
+                json,
+            } => dataset_info(&path, task.as_deref(), keep_timeouts, json),
+            DatasetCommand::Check {
+                path,
+                task,
+                limit,
+                json,
+            } => dataset_check(&path, &task, limit, json),
+        },
+        Command::Eval(a) => eval_baseline(a),
+    }
+}
+
+fn info(as_json: bool) -> Result<()> {
+    let cuda = tch::Cuda::is_available();
+    let devices = if cuda { tch::Cuda::device_count() } else { 0 };
+    let paths = crate::python::PyPaths::resolve();
+    let v = json!({
+        "darl": env!("CARGO_PKG_VERSION"),
+        "libtorch": env!("DARL_BUILD_TORCH_VERSION"),
+        "libtorch_cuda_linked": env!("DARL_BUILD_TORCH_CUDA") == "1",
+        "cuda_available": cuda,
+        "cuda_devices": devices,
+        "python": env!("DARL_BUILD_PYVERSION"),
+        "interpreter": paths.interpreter,
+        "venv": paths.venv,
+        "py_dir": paths.py_dir,
+        "python_ok": crate::python::ensure().map(|_| true).unwrap_or(false),
+    });
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        for (k, val) in v.as_object().into_iter().flatten() {
+            println!("{k:>22}: {val}");
+        }
+        crate::python::ensure()?;
+    }
+    Ok(())
+}
+
+fn dataset_info(spec: &str, task: Option<&str>, keep_timeouts: bool, as_json: bool) -> Result<()> {
+    let path = data::resolve_path(spec)?;
+    let ds = data::load(&path)?;
+    let task = task.map(resolve_task).transpose()?;
+    let mut max_steps = 1000;
+    if let Some(t) = &task {
+        let env = GymVecEnv::new(t, 1)?;
+        ds.check_dims(env.spec().obs_dim, env.spec().act_dim)?;
+        max_steps = env.spec().max_episode_steps;
+    }
+    let mode = if keep_timeouts {
+        TimeLimits::Bootstrap
+    } else {
+        TimeLimits::Drop
+    };
+    let tr = ds.transitions(mode, max_steps)?;
+    let eps = ds.episodes();
+    let rets: Vec<f64> = eps.iter().map(|e| e.ret).collect();
+    let lens: Vec<f64> = eps.iter().map(|e| e.len as f64).collect();
+    let s = summarize(&rets, task.as_ref().and_then(|t| t.family));
+    let fmin = |v: &[f64]| v.iter().cloned().fold(f64::INFINITY, f64::min);
+    let fmax = |v: &[f64]| v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let v = json!({
+        "path": path,
+        "format": ds.format,
+        "task": task.as_ref().map(|t| t.name.clone()),
+        "transitions": tr.len(),
+        "time_limits": mode,
+        "rows": ds.rows(),
+        "episodes": eps.len(),
+        "obs_dim": ds.obs_dim(),
+        "act_dim": ds.act_dim(),
+        "dtype": ds.dtype,
+        "terminals": ds.terminals.iter().filter(|&&t| t).count(),
+        "timeouts": ds.timeouts.iter().filter(|&&t| t).count(),
+        "has_timeouts": ds.has_timeouts,
+        "has_next_observations": ds.next_observations.is_some(),
+        "has_qpos_qvel": ds.qpos.is_some() && ds.qvel.is_some(),
+        "episode_len_mean": crate::scores::mean_std(&lens).0,
+        "return_mean": s.return_mean,
+        "return_std": s.return_std,
+        "return_min": fmin(&rets),
+        "return_max": fmax(&rets),
+        "score_mean": s.score_mean,
+        "score_std": s.score_std,
+        "metadata": ds.metadata,
+    });
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        for (k, val) in v.as_object().into_iter().flatten() {
+            if k != "metadata" {
+                println!("{k:>22}: {val}");
+            }
+        }
+    }
+    Ok(())
+}
+
+fn dataset_check(spec: &str, task: &str, limit: usize, as_json: bool) -> Result<()> {
+    use numpy::{PyArray1, PyArrayMethods};
+    use pyo3::prelude::*;
+    let path = data::resolve_path(spec)?;
+    let ds = data::load(&path)?;
+    let task = resolve_task(task)?;
+    let env = GymVecEnv::new(&task, 1)?;
+    ds.check_dims(env.spec().obs_dim, env.spec().act_dim)?;
+    let (Some(qpos), Some(qvel)) = (&ds.qpos, &ds.qvel) else {
+        bail!(
+            "{}: infos/qpos, infos/qvel: missing keys; the state-replay check needs them",
+            path.display()
+        );
+    };
+    let limit = if limit == 0 {
+        ds.rows()
+    } else {
+        limit.min(ds.rows())
+    };
+    let boundary: Vec<bool> = (0..ds.rows())
+        .map(|i| ds.terminals[i] || ds.timeouts[i])
+        .collect();
+    let report: serde_json::Value = Python::attach(|py| -> Result<serde_json::Value> {
+        let m = crate::python::glue(py, "darl_env")?;
+        let mat = |x: &data::Matrix| -> PyResult<Bound<'_, PyAny>> {
+            Ok(
+                PyArray1::from_slice(py, &x.data[..limit.min(x.rows) * x.dim])
+                    .reshape([limit.min(x.rows), x.dim])?
+                    .into_any(),
+            )
+        };
+        let take = (limit + 1).min(ds.rows());
+        let obs = PyArray1::from_slice(py, &ds.observations.data[..take * ds.obs_dim()])
+            .reshape([take, ds.obs_dim()])
+            .map_err(|e| anyhow::anyhow!(crate::python::format_err(py, &e)))?;
+        let r = (|| -> PyResult<Bound<'_, PyAny>> {
+            m.call_method1(
+                "check_states",
+                (
+                    task.env_id.as_str(),
+                    obs,
+                    mat(&ds.actions)?,
+                    mat(qpos)?,
+                    mat(qvel)?,
+                    PyArray1::from_slice(py, &boundary[..limit]),
+                    limit,
+                    task.adroit,
+                ),
+            )
+        })()
+        .map_err(|e| {
+            anyhow::anyhow!(
+                "state replay on {} failed: {}",
+                task.env_id,
+                crate::python::format_err(py, &e)
+            )
+        })?;
+        let js = py
+            .import("json")
+            .and_then(|j| j.call_method1("dumps", (r,)))
+            .and_then(|s| s.extract::<String>());
+        let js = js.map_err(|e| anyhow::anyhow!(crate::python::format_err(py, &e)))?;
+        Ok(serde_json::from_str(&js)?)
+    })?;
+    let obs_frac = report["obs_frac_1e5"].as_f64().unwrap_or(0.0);
+    let mut v = report.clone();
+    v["path"] = json!(path);
+    v["task"] = json!(task.name);
+    v["pass"] = json!(obs_frac >= 0.999);
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        for (k, val) in v.as_object().into_iter().flatten() {
+            println!("{k:>22}: {val}");
+        }
+    }
+    if obs_frac < 0.999 {
+        bail!(
+            "{}: state replay reproduced only {:.2} % of observations to 1e-5 (max error {})",
+            path.display(),
+            100.0 * obs_frac,
+            v["obs_max_err"]
+        );
+    }
+    Ok(())
+}
+
+fn eval_baseline(a: EvalArgs) -> Result<()> {
+    if a.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let task = resolve_task(&a.task)?;
+    let n = if a.num_envs == 0 {
+        a.episodes.min(10)
+    } else {
+        a.num_envs.min(a.episodes)
+    };
+    let mut env =
+        GymVecEnv::new(&task, n).with_context(|| format!("building {} × {}", n, task.env_id))?;
+    let spec = env.spec().clone();
+    let mut policy: Box<dyn Policy> = match a.policy {
+        BaselinePolicy::Random => Box::new(RandomPolicy::new(&spec, a.seed)),
+        BaselinePolicy::Zero => Box::new(ZeroPolicy {
+            act_dim: spec.act_dim,
+        }),
+    };
+    let r = evaluate(&mut env, policy.as_mut(), a.episodes, a.seed)?;
+    let report = EvalReport::new(&task, &policy.name(), a.seed, n, &r);
+    print_eval(&report, a.json)
+}
+
+pub fn print_eval(r: &EvalReport, as_json: bool) -> Result<()> {
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(r)?);
+    } else {
+        println!(
+            "{} ({}), policy {}, {} episodes, seed {}: return {:.1} ± {:.1}, score {} ({} env steps/s over {} envs)",
+            r.task,
+            r.env_id,
+            r.policy,
+            r.episodes,
+            r.seed,
+            r.return_mean,
+            r.return_std,
+            match (r.score_mean, r.score_std) {
+                (Some(m), Some(s)) => format!("{m:.2} ± {s:.2}"),
+                _ => "n/a (no D4RL reference)".into(),
+            },
+            r.env_steps_per_s.round(),
+            r.num_envs
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,337 @@
+//! HDF5 I/O through h5py: loads D4RL/Minari files into a `Dataset` (validating shapes, dtypes
+//! and finiteness) and writes the D4RL layout atomically.
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyDictMethods};
+
+use super::{DataError, Dataset, Format, Matrix};
+use crate::python::{self, format_err};
+
+/// Finds a dataset: an existing path, else a D4RL name (`hopper-medium-v2`) under
+/// `$D4RL_DATASET_DIR` or `~/.d4rl/datasets`, else a Minari id under `$MINARI_DATASETS_PATH`
+/// or `~/.minari/datasets/<id>/data/main_data.hdf5`.
+pub fn resolve_path(spec: &str) -> Result<PathBuf, DataError> {
+    let p = PathBuf::from(spec);
+    if p.exists() {
+        return Ok(p);
+    }
+    let mut tried = vec![p.display().to_string()];
+    let home = std::env::var_os("HOME").map(PathBuf::from);
+    let mut d4rl_dirs = Vec::new();
+    if let Some(d) = std::env::var_os("D4RL_DATASET_DIR") {
+        d4rl_dirs.push(PathBuf::from(d));
+    }
+    if let Some(h) = &home {
+        d4rl_dirs.push(h.join(".d4rl/datasets"));
+    }
+    // D4RL's own file names: hopper-medium-replay-v2 -> hopper_medium_replay-v2.hdf5
+    let d4rl_name = spec.split_once('-').and_then(|(env, rest)| {
+        rest.rsplit_once('-')
+            .map(|(ds, v)| format!("{env}_{}-{v}.hdf5", ds.replace('-', "_")))
+    });
+    for d in &d4rl_dirs {
+        for name in d4rl_name.iter().cloned().chain([format!("{spec}.hdf5")]) {
+            let c = d.join(name);
+            if c.exists() {
+                return Ok(c);
+            }
+            tried.push(c.display().to_string());
+        }
+    }
+    let mut minari_dirs = Vec::new();
+    if let Some(d) = std::env::var_os("MINARI_DATASETS_PATH") {
+        minari_dirs.push(PathBuf::from(d));
+    }
+    if let Some(h) = &home {
+        minari_dirs.push(h.join(".minari/datasets"));
+    }
+    for d in &minari_dirs {
+        let c = d.join(spec).join("data/main_data.hdf5");
+        if c.exists() {
+            return Ok(c);
+        }
+        tried.push(c.display().to_string());
+    }
+    Err(DataError::NotFound {
+        spec: spec.to_string(),
+        tried: tried.join(", "),
+    })
+}
+
+/// Maps a Python exception from py/darl_io.py to an error naming the file and the key.
+fn io_err(py: Python<'_>, path: &Path, e: PyErr) -> DataError {
+    let v = e.value(py);
+    let key = v.getattr("key").and_then(|k| k.extract::<String>());
+    let msg = v.getattr("message").and_then(|k| k.extract::<String>());
+    match (key, msg) {
+        (Ok(key), Ok(message)) => DataError::key(path, &key, message),
+        _ => DataError::key(path, "<file>", format_err(py, &e)),
+    }
+}
+
+/// Reads one array of the returned dict; `None` when absent or Python `None`.
+fn get_array<'py>(
+    d: &Bound<'py, PyDict>,
+    key: &str,
+) -> PyResult<Option<(Vec<usize>, Bound<'py, PyAny>)>> {
+    match d.get_item(key)? {
+        Some(v) if !v.is_none() => {
+            let shape = v.getattr("shape")?.extract::<Vec<usize>>()?;
+            Ok(Some((shape, v)))
+        }
+        _ => Ok(None),
+    }
+}
+
+fn matrix(
+    path: &Path,
+    key: &str,
+    shape: &[usize],
+    v: &Bound<'_, PyAny>,
+) -> Result<Matrix, DataError> {
+    let (rows, dim) = match shape {
+        [r, d] => (*r, *d),
+        [r] => (*r, 1),
+        _ => {
+            return Err(DataError::key(
+                path,
+                key,
+                format!("has shape {shape:?}, expected (N, dim)"),
+            ))
+        }
+    };
+    let arr: PyReadonlyArrayDyn<f32> = v
+        .extract()
+        .map_err(|e| DataError::key(path, key, format!("not a float32 array: {e}")))?;
+    let data: Vec<f32> = arr.as_array().iter().copied().collect();
+    if let Some(i) = data.iter().position(|x| !x.is_finite()) {
+        return Err(DataError::key(
+            path,
+            key,
+            format!(
+                "has a non-finite value ({}) at row {}",
+                data[i],
+                i / dim.max(1)
+            ),
+        ));
+    }
+    Ok(Matrix { rows, dim, data })
+}
+
+fn vector(
+    path: &Path,
+    key: &str,
+    shape: &[usize],
+    v: &Bound<'_, PyAny>,
+) -> Result<Vec<f32>, DataError> {
+    match shape {
+        [_] | [_, 1] => Ok(matrix(path, key, shape, v)?.data),
+        _ => Err(DataError::key(
+            path,
+            key,
+            format!("has shape {shape:?}, expected (N,) or (N, 1)"),
+        )),
+    }
+}
+
+fn flags(
+    path: &Path,
+    key: &str,
+    shape: &[usize],
+    v: &Bound<'_, PyAny>,
+) -> Result<Vec<bool>, DataError> {
+    match shape {
+        [_] | [_, 1] => {
+            let arr: PyReadonlyArrayDyn<bool> = v
+                .extract()
+                .map_err(|e| DataError::key(path, key, format!("not a flag array: {e}")))?;
+            Ok(arr.as_array().iter().copied().collect())
+        }
+        _ => Err(DataError::key(
+            path,
+            key,
+            format!("has shape {shape:?}, expected (N,) or (N, 1)"),
+        )),
+    }
+}
+
+/// Loads a D4RL or Minari HDF5 file. Every problem is an error naming the file and the key.
+pub fn load(path: &Path) -> Result<Dataset, DataError> {
+    python::ensure()?;
+    if !path.exists() {
+        return Err(DataError::key(path, "<file>", "does not exist"));
+    }
+    Python::attach(|py| {
+        let m = python::glue(py, "darl_io")?;
+        let raw = m
+            .call_method1("read", (path.display().to_string(),))
+            .map_err(|e| io_err(py, path, e))?;
+        let d = raw
+            .cast::<PyDict>()
+            .map_err(|e| DataError::key(path, "<file>", e.to_string()))?;
+        let pyerr = |e: PyErr| DataError::key(path, "<file>", format_err(py, &e));
+        let need = |key: &str| -> Result<(Vec<usize>, Bound<'_, PyAny>), DataError> {
+            get_array(d, key)
+                .map_err(pyerr)?
+                .ok_or_else(|| DataError::key(path, key, "missing key"))
+        };
+        let (s, v) = need("observations")?;
+        let observations = matrix(path, "observations", &s, &v)?;
+        let n = observations.rows;
+        let (s, v) = need("actions")?;
+        let actions = matrix(path, "actions", &s, &v)?;
+        let (s, v) = need("rewards")?;
+        let rewards = vector(path, "rewards", &s, &v)?;
+        let (s, v) = need("terminals")?;
+        let terminals = flags(path, "terminals", &s, &v)?;
+        let timeouts = match get_array(d, "timeouts").map_err(pyerr)? {
+            Some((s, v)) => Some(flags(path, "timeouts", &s, &v)?),
+            None => None,
+        };
+        let opt_matrix = |key: &str, name: &str| -> Result<Option<Matrix>, DataError> {
+            match get_array(d, key).map_err(pyerr)? {
+                Some((s, v)) => Ok(Some(matrix(path, name, &s, &v)?)),
+                None => Ok(None),
+            }
+        };
+        let next_observations = opt_matrix("next_observations", "next_observations")?;
+        let qpos = opt_matrix("qpos", "infos/qpos")?;
+        let qvel = opt_matrix("qvel", "infos/qvel")?;
+        // Lengths must agree with observations.
+        let lens: [(&str, Option<usize>); 7] = [
+            ("actions", Some(actions.rows)),
+            ("rewards", Some(rewards.len())),
+            ("terminals", Some(terminals.len())),
+            ("timeouts", timeouts.as_ref().map(|t| t.len())),
+            (
+                "next_observations",
+                next_observations.as_ref().map(|m| m.rows),
+            ),
+            ("infos/qpos", qpos.as_ref().map(|m| m.rows)),
+            ("infos/qvel", qvel.as_ref().map(|m| m.rows)),
+        ];
+        for (key, len) in lens {
+            if let Some(len) = len {
+                if len != n {
+                    return Err(DataError::key(
+                        path,
+                        key,
+                        format!("has {len} rows, but observations has {n}"),
+                    ));
+                }
+            }
+        }
+        if let Some(nx) = &next_observations {
+            if nx.dim != observations.dim {
+                return Err(DataError::key(
+                    path,
+                    "next_observations",
+                    format!("has dim {}, observations {}", nx.dim, observations.dim),
+                ));
+            }
+        }
+        if n == 0 {
+            return Err(DataError::key(path, "observations", "is empty"));
+        }
+        let format = match d
+            .get_item("format")
+            .ok()
+            .flatten()
+            .and_then(|f| f.extract::<String>().ok())
+            .as_deref()
+        {
+            Some("minari") => Format::Minari,
+            _ => Format::D4rl,
+        };
+        let dtype = d
+            .get_item("dtype")
+            .ok()
+            .flatten()
+            .and_then(|f| f.extract::<String>().ok())
+            .unwrap_or_default();
+        let metadata: BTreeMap<String, String> = d
+            .get_item("metadata")
+            .ok()
+            .flatten()
+            .and_then(|m| m.extract().ok())
+            .unwrap_or_default();
+        let has_timeouts = timeouts.is_some();
+        Ok(Dataset {
+            path: path.to_path_buf(),
+            format,
+            dtype,
+            timeouts: timeouts.unwrap_or_else(|| vec![false; n]),
+            has_timeouts,
+            observations,
+            actions,
+            rewards,
+            terminals,
+            next_observations,
+            qpos,
+            qvel,
+            metadata,
+        })
+    })
+}
+
+/// A column to write: f32 matrices/vectors or flags.
+pub enum Column<'a> {
+    F32(&'a Matrix),
+    F32Vec(&'a [f32]),
+    Flags(&'a [bool]),
+}
+
+/// A metadata value stored under `metadata/<name>`.
+pub enum Meta<'a> {
+    Str(String),
+    F64(f64),
+    I64(i64),
+    F32(&'a [f32]),
+}
+
+/// Writes a D4RL-layout file atomically (temp file beside it, fsync, rename).
+pub fn write_d4rl(
+    path: &Path,
+    columns: &[(&str, Column<'_>)],
+    metadata: &[(&str, Meta<'_>)],
+) -> Result<(), DataError> {
+    python::ensure()?;
+    Python::attach(|py| {
+        let err = |e: PyErr| DataError::key(path, "<write>", format_err(py, &e));
+        let m = python::glue(py, "darl_io")?;
+        let arrays = PyDict::new(py);
+        for (name, col) in columns {
+            match col {
+                Column::F32(mat) => {
+                    let a = PyArray1::from_slice(py, &mat.data)
+                        .reshape([mat.rows, mat.dim])
+                        .map_err(err)?;
+                    arrays.set_item(*name, a).map_err(err)?;
+                }
+                Column::F32Vec(v) => arrays
+                    .set_item(*name, PyArray1::from_slice(py, v))
+                    .map_err(err)?,
+                Column::Flags(v) => arrays
+                    .set_item(*name, PyArray1::from_slice(py, v))
+                    .map_err(err)?,
+            }
+        }
+        let meta = PyDict::new(py);
+        for (name, v) in metadata {
+            match v {
+                Meta::Str(s) => meta.set_item(*name, s).map_err(err)?,
+                Meta::F64(x) => meta.set_item(*name, x).map_err(err)?,
+                Meta::I64(x) => meta.set_item(*name, x).map_err(err)?,
+                Meta::F32(x) => meta
+                    .set_item(*name, PyArray1::from_slice(py, x))
+                    .map_err(err)?,
+            }
+        }
+        m.call_method1("write_d4rl", (path.display().to_string(), arrays, meta))
+            .map_err(err)?;
+        Ok(())
+    })
+}

@@ -1,0 +1,356 @@
+//! Offline datasets: one owned f32 `Dataset` (from D4RL or Minari HDF5), D4RL's
+//! `qlearning_dataset` transition rule, episode splitting and validation.
+pub mod hdf5;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::python::PyEnvError;
+
+pub use hdf5::{load, resolve_path, write_d4rl};
+
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    #[error(transparent)]
+    Python(#[from] PyEnvError),
+    #[error("{path}: {key}: {message}")]
+    Key {
+        path: PathBuf,
+        key: String,
+        message: String,
+    },
+    #[error("dataset '{spec}' not found (looked at: {tried})")]
+    NotFound { spec: String, tried: String },
+}
+
+impl DataError {
+    pub fn key(path: &Path, key: &str, message: impl Into<String>) -> Self {
+        DataError::Key {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+            message: message.into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    D4rl,
+    Minari,
+}
+
+/// A `[rows, dim]` row-major f32 matrix.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Matrix {
+    pub rows: usize,
+    pub dim: usize,
+    pub data: Vec<f32>,
+}
+
+impl Matrix {
+    pub fn row(&self, i: usize) -> &[f32] {
+        &self.data[i * self.dim..(i + 1) * self.dim]
+    }
+}
+
+/// Raw rows of an offline dataset, as stored (after the f32 cast).
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    pub path: PathBuf,
+    pub format: Format,
+    /// Storage dtype of `observations` (`float32` or `float64`).
+    pub dtype: String,
+    pub observations: Matrix,
+    pub actions: Matrix,
+    pub rewards: Vec<f32>,
+    pub terminals: Vec<bool>,
+    /// All false when the file has no `timeouts` key (`has_timeouts` says which).
+    pub timeouts: Vec<bool>,
+    pub has_timeouts: bool,
+    pub next_observations: Option<Matrix>,
+    pub qpos: Option<Matrix>,
+    pub qvel: Option<Matrix>,
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// How time-limit rows are treated when building transitions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeLimits {
+    /// D4RL's `qlearning_dataset`: next_obs = obs[i+1], time-limit rows and the last row dropped.
+    #[default]
+    Drop,
+    /// Keep time-limit rows and bootstrap through them (needs `next_observations`).
+    Bootstrap,
+}
+
+/// (s, a, r, s', terminal) rows; the bootstrap mask is `1 - terminal`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transitions {
+    pub obs: Matrix,
+    pub actions: Matrix,
+    pub rewards: Vec<f32>,
+    pub next_obs: Matrix,
+    /// 1.0 where the MDP ended; a time limit never sets it.
+    pub terminals: Vec<f32>,
+}
+
+impl Transitions {
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+}
+
+/// Per-episode facts used by `dataset info` and the generators.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episode {
+    pub start: usize,
+    pub len: usize,
+    pub ret: f64,
+    /// Ended by a terminal (not a time limit or the end of the file).
+    pub terminal: bool,
+}
+
+impl Dataset {
+    pub fn rows(&self) -> usize {
+        self.rewards.len()
+    }
+    pub fn obs_dim(&self) -> usize {
+        self.observations.dim
+    }
+    pub fn act_dim(&self) -> usize {
+        self.actions.dim
+    }
+
+    /// Episode boundaries: a row ends an episode when it is terminal or a time-out; a trailing
+    /// unfinished segment counts as an episode too.
+    pub fn episodes(&self) -> Vec<Episode> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        let mut ret = 0.0;
+        for i in 0..self.rows() {
+            ret += self.rewards[i] as f64;
+            if self.terminals[i] || self.timeouts[i] || i + 1 == self.rows() {
+                out.push(Episode {
+                    start,
+                    len: i + 1 - start,
+                    ret,
+                    terminal: self.terminals[i],
+                });
+                start = i + 1;
+                ret = 0.0;
+            }
+        }
+        out
+    }
+
+    /// Builds transitions. `max_episode_steps` is used only when the file has no `timeouts`
+    /// key (D4RL then infers the time limit from the episode step counter).
+    pub fn transitions(
+        &self,
+        mode: TimeLimits,
+        max_episode_steps: usize,
+    ) -> Result<Transitions, DataError> {
+        let (od, ad) = (self.obs_dim(), self.act_dim());
+        let n = self.rows();
+        let mut obs = Vec::with_capacity(n * od);
+        let mut next = Vec::with_capacity(n * od);
+        let mut act = Vec::with_capacity(n * ad);
+        let mut rew = Vec::with_capacity(n);
+        let mut term = Vec::with_capacity(n);
+        let mut push = |i: usize, nx: &[f32]| {
+            obs.extend_from_slice(self.observations.row(i));
+            next.extend_from_slice(nx);
+            act.extend_from_slice(self.actions.row(i));
+            rew.push(self.rewards[i]);
+            term.push(if self.terminals[i] { 1.0 } else { 0.0 });
+        };
+        match mode {
+            TimeLimits::Drop => {
+                let mut episode_step = 0usize;
+                for i in 0..n.saturating_sub(1) {
+                    let final_step = if self.has_timeouts {
+                        self.timeouts[i]
+                    } else {
+                        episode_step + 1 == max_episode_steps
+                    };
+                    if final_step {
+                        episode_step = 0;
+                        continue;
+                    }
+                    // As D4RL: a terminal resets the counter, then it is incremented anyway.
+                    if self.terminals[i] {
+                        episode_step = 0;
+                    }
+                    episode_step += 1;
+                    // D4RL takes obs[i+1] even when next_observations exists.
+                    push(i, self.observations.row(i + 1));
+                }
+            }
+            TimeLimits::Bootstrap => {
+                let nx = self.next_observations.as_ref().ok_or_else(|| {
+                    DataError::key(
+                        &self.path,
+                        "next_observations",
+                        "missing key: time_limits = bootstrap needs the true next observation of time-limit rows",
+                    )
+                })?;
+                for i in 0..n {
+                    push(i, nx.row(i));
+                }
+            }
+        }
+        let m = rew.len();
+        Ok(Transitions {
+            obs: Matrix {
+                rows: m,
+                dim: od,
+                data: obs,
+            },
+            actions: Matrix {
+                rows: m,
+                dim: ad,
+                data: act,
+            },
+            rewards: rew,
+            next_obs: Matrix {
+                rows: m,
+                dim: od,
+                data: next,
+            },
+            terminals: term,
+        })
+    }
+
+    /// Checks dims against an environment's (the task's) observation and action sizes.
+    pub fn check_dims(&self, obs_dim: usize, act_dim: usize) -> Result<(), DataError> {
+        if self.obs_dim() != obs_dim {
+            return Err(DataError::key(
+                &self.path,
+                "observations",
+                format!(
+                    "has dim {}, but the task's environment has obs_dim {obs_dim}",
+                    self.obs_dim()
+                ),
+            ));
+        }
+        if self.act_dim() != act_dim {
+            return Err(DataError::key(
+                &self.path,
+                "actions",
+                format!(
+                    "has dim {}, but the task's environment has act_dim {act_dim}",
+                    self.act_dim()
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 7 rows: episode A = rows 0..3 ending in a terminal at row 2; episode B = rows 3..6 with a
+    /// time-out at row 5; row 6 starts episode C (the last row).
+    pub(crate) fn small() -> Dataset {
+        let n = 7;
+        let obs: Vec<f32> = (0..n).map(|i| i as f32).collect();
+        let next: Vec<f32> = (0..n).map(|i| 100.0 + i as f32).collect();
+        Dataset {
+            path: PathBuf::from("mem.hdf5"),
+            format: Format::D4rl,
+            dtype: "float32".into(),
+            observations: Matrix {
+                rows: n,
+                dim: 1,
+                data: obs,
+            },
+            actions: Matrix {
+                rows: n,
+                dim: 1,
+                data: (0..n).map(|i| -(i as f32)).collect(),
+            },
+            rewards: (0..n).map(|i| i as f32 * 10.0).collect(),
+            terminals: vec![false, false, true, false, false, false, false],
+            timeouts: vec![false, false, false, false, false, true, false],
+            has_timeouts: true,
+            next_observations: Some(Matrix {
+                rows: n,
+                dim: 1,
+                data: next,
+            }),
+            qpos: None,
+            qvel: None,
+            metadata: BTreeMap::new(),
+        }
+    }
+
+    #[test]
+    fn qlearning_rule_drops_timeouts_and_last_row() {
+        let t = small().transitions(TimeLimits::Drop, 1000).unwrap();
+        // Rows 0,1,2,3,4 kept (5 is a time-out, 6 is last).
+        assert_eq!(t.obs.data, vec![0.0, 1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(t.next_obs.data, vec![1.0, 2.0, 3.0, 4.0, 5.0]);
+        assert_eq!(t.terminals, vec![0.0, 0.0, 1.0, 0.0, 0.0]);
+        assert_eq!(t.rewards, vec![0.0, 10.0, 20.0, 30.0, 40.0]);
+        assert_eq!(t.actions.data, vec![0.0, -1.0, -2.0, -3.0, -4.0]);
+    }
+
+    #[test]
+    fn bootstrap_mode_keeps_time_limit_rows_unmasked() {
+        let t = small().transitions(TimeLimits::Bootstrap, 1000).unwrap();
+        assert_eq!(t.len(), 7);
+        assert_eq!(t.next_obs.data[5], 105.0);
+        assert_eq!(t.terminals[5], 0.0, "a time limit never zeroes the mask");
+        assert_eq!(t.terminals[2], 1.0);
+    }
+
+    #[test]
+    fn bootstrap_without_next_obs_is_an_error() {
+        let mut d = small();
+        d.next_observations = None;
+        let e = d
+            .transitions(TimeLimits::Bootstrap, 1000)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("next_observations") && e.contains("mem.hdf5"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn without_timeouts_key_the_step_counter_decides() {
+        let mut d = small();
+        d.timeouts = vec![false; 7];
+        d.has_timeouts = false;
+        // max_episode_steps = 2, traced by hand through D4RL's loop (counter reset at a
+        // terminal, then incremented): rows 1, 3 and 5 are taken as final steps and dropped.
+        let t = d.transitions(TimeLimits::Drop, 2).unwrap();
+        assert_eq!(t.obs.data, vec![0.0, 2.0, 4.0]);
+    }
+
+    #[test]
+    fn episodes_split_at_terminals_and_timeouts() {
+        let eps = small().episodes();
+        let lens: Vec<usize> = eps.iter().map(|e| e.len).collect();
+        assert_eq!(lens, vec![3, 3, 1]);
+        assert_eq!(eps[0].ret, 30.0);
+        assert!(eps[0].terminal && !eps[1].terminal);
+    }
+
+    #[test]
+    fn dim_mismatch_names_the_key() {
+        let e = small().check_dims(11, 1).unwrap_err().to_string();
+        assert!(
+            e.contains("observations") && e.contains("obs_dim 11"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,235 @@
+//! Policy evaluation: episodes rolled out over a `VecEnv`, the policy called once per batch
+//! step for all active envs; episode i is reset with seed `seed + i` whatever the batch size.
+use std::collections::HashMap;
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::env::{EnvSpec, Task, VecEnv};
+use crate::scores::summarize;
+
+/// A batched policy: `obs` is `[episodes.len(), obs_dim]` (the active envs), `episodes` their
+/// episode indices; returns `[episodes.len(), act_dim]` actions.
+pub trait Policy {
+    fn name(&self) -> String;
+    fn act(&mut self, obs: &[f32], episodes: &[usize]) -> anyhow::Result<Vec<f32>>;
+}
+
+/// Uniform actions in the action box; one RNG per episode, so results do not depend on how
+/// episodes are spread over envs.
+pub struct RandomPolicy {
+    low: Vec<f32>,
+    high: Vec<f32>,
+    seed: u64,
+    rngs: HashMap<usize, ChaCha8Rng>,
+}
+
+impl RandomPolicy {
+    pub fn new(spec: &EnvSpec, seed: u64) -> Self {
+        RandomPolicy {
+            low: spec.act_low.clone(),
+            high: spec.act_high.clone(),
+            seed,
+            rngs: HashMap::new(),
+        }
+    }
+}
+
+impl Policy for RandomPolicy {
+    fn name(&self) -> String {
+        "random".into()
+    }
+    fn act(&mut self, _obs: &[f32], episodes: &[usize]) -> anyhow::Result<Vec<f32>> {
+        let mut out = Vec::with_capacity(episodes.len() * self.low.len());
+        for &ep in episodes {
+            let seed = self
+                .seed
+                .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                .wrapping_add(ep as u64);
+            let rng = self
+                .rngs
+                .entry(ep)
+                .or_insert_with(|| ChaCha8Rng::seed_from_u64(seed));
+            for (lo, hi) in self.low.iter().zip(&self.high) {
+                out.push(rng.random_range(*lo..=*hi));
+            }
+        }
+        Ok(out)
+    }
+}
+
+pub struct ZeroPolicy {
+    pub act_dim: usize,
+}
+
+impl Policy for ZeroPolicy {
+    fn name(&self) -> String {
+        "zero".into()
+    }
+    fn act(&mut self, _obs: &[f32], episodes: &[usize]) -> anyhow::Result<Vec<f32>> {
+        Ok(vec![0.0; episodes.len() * self.act_dim])
+    }
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct EvalResult {
+    pub returns: Vec<f64>,
+    pub lengths: Vec<usize>,
+    pub env_steps: usize,
+    pub wall_s: f64,
+    /// Time inside `VecEnv::step` (simulator + the Python crossing).
+    pub env_s: f64,
+    /// Time inside the policy.
+    pub policy_s: f64,
+}
+
+/// Runs `episodes` episodes. Episodes end at `terminated || truncated`.
+pub fn evaluate(
+    env: &mut dyn VecEnv,
+    policy: &mut dyn Policy,
+    episodes: usize,
+    seed: u64,
+) -> anyhow::Result<EvalResult> {
+    let t0 = Instant::now();
+    let spec = env.spec().clone();
+    let (n, od, ad) = (env.num_envs(), spec.obs_dim, spec.act_dim);
+    let mut res = EvalResult {
+        returns: vec![0.0; episodes],
+        lengths: vec![0; episodes],
+        ..Default::default()
+    };
+    let mut slot: Vec<Option<usize>> = vec![None; n];
+    let mut obs = vec![0.0f32; n * od];
+    let mut next_ep = 0;
+    for i in 0..n.min(episodes) {
+        let o = env.reset_one(i, seed + next_ep as u64)?;
+        obs[i * od..(i + 1) * od].copy_from_slice(&o);
+        slot[i] = Some(next_ep);
+        next_ep += 1;
+    }
+    let mut actions = vec![0.0f32; n * ad];
+    while slot.iter().any(|s| s.is_some()) {
+        let active: Vec<usize> = (0..n).filter(|&i| slot[i].is_some()).collect();
+        let eps: Vec<usize> = active.iter().map(|&i| slot[i].unwrap_or(0)).collect();
+        let mut batch_obs = Vec::with_capacity(active.len() * od);
+        for &i in &active {
+            batch_obs.extend_from_slice(&obs[i * od..(i + 1) * od]);
+        }
+        let tp = Instant::now();
+        let a = policy.act(&batch_obs, &eps)?;
+        res.policy_s += tp.elapsed().as_secs_f64();
+        anyhow::ensure!(
+            a.len() == active.len() * ad,
+            "policy returned {} values, expected {}",
+            a.len(),
+            active.len() * ad
+        );
+        actions.iter_mut().for_each(|v| *v = 0.0);
+        for (k, &i) in active.iter().enumerate() {
+            actions[i * ad..(i + 1) * ad].copy_from_slice(&a[k * ad..(k + 1) * ad]);
+        }
+        spec.clip_actions(&mut actions);
+        let mask: Vec<bool> = slot.iter().map(|s| s.is_some()).collect();
+        let te = Instant::now();
+        let st = env.step(&actions, &mask)?;
+        res.env_s += te.elapsed().as_secs_f64();
+        res.env_steps += active.len();
+        for &i in &active {
+            let Some(ep) = slot[i] else { continue };
+            res.returns[ep] += st.rewards[i];
+            res.lengths[ep] += 1;
+            obs[i * od..(i + 1) * od].copy_from_slice(&st.obs[i * od..(i + 1) * od]);
+            if st.terminated[i] || st.truncated[i] {
+                if next_ep < episodes {
+                    let o = env.reset_one(i, seed + next_ep as u64)?;
+                    obs[i * od..(i + 1) * od].copy_from_slice(&o);
+                    slot[i] = Some(next_ep);
+                    next_ep += 1;
+                } else {
+                    slot[i] = None;
+                }
+            }
+        }
+    }
+    res.wall_s = t0.elapsed().as_secs_f64();
+    Ok(res)
+}
+
+/// The JSON that `darl eval` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub task: String,
+    pub env_id: String,
+    pub policy: String,
+    pub episodes: usize,
+    pub seed: u64,
+    pub returns: Vec<f64>,
+    pub lengths: Vec<usize>,
+    pub return_mean: f64,
+    pub return_std: f64,
+    pub score_mean: Option<f64>,
+    pub score_std: Option<f64>,
+    pub num_envs: usize,
+    pub env_steps: usize,
+    pub wall_s: f64,
+    pub env_steps_per_s: f64,
+}
+
+impl EvalReport {
+    pub fn new(task: &Task, policy: &str, seed: u64, num_envs: usize, r: &EvalResult) -> Self {
+        let s = summarize(&r.returns, task.family);
+        EvalReport {
+            task: task.name.clone(),
+            env_id: task.env_id.clone(),
+            policy: policy.to_string(),
+            episodes: r.returns.len(),
+            seed,
+            returns: r.returns.clone(),
+            lengths: r.lengths.clone(),
+            return_mean: s.return_mean,
+            return_std: s.return_std,
+            score_mean: s.score_mean,
+            score_std: s.score_std,
+            num_envs,
+            env_steps: r.env_steps,
+            wall_s: r.wall_s,
+            env_steps_per_s: r.env_steps as f64 / r.wall_s.max(1e-9),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::{Env, EnvList, FakeEnv};
+
+    fn fake(n: usize) -> EnvList<FakeEnv> {
+        EnvList::new((0..n).map(|_| FakeEnv::new(3, 2, 25)).collect())
+    }
+
+    #[test]
+    fn results_do_not_depend_on_batch_size() {
+        let spec = fake(1).envs[0].spec().clone();
+        let r1 = evaluate(&mut fake(1), &mut RandomPolicy::new(&spec, 3), 7, 11).unwrap();
+        let r4 = evaluate(&mut fake(4), &mut RandomPolicy::new(&spec, 3), 7, 11).unwrap();
+        assert_eq!(r1.returns, r4.returns);
+        assert_eq!(r1.lengths, r4.lengths);
+        assert_eq!(r1.env_steps, r1.lengths.iter().sum::<usize>());
+    }
+
+    #[test]
+    fn seeds_change_returns() {
+        let spec = fake(1).envs[0].spec().clone();
+        let a = evaluate(&mut fake(2), &mut RandomPolicy::new(&spec, 1), 4, 0).unwrap();
+        let b = evaluate(&mut fake(2), &mut RandomPolicy::new(&spec, 2), 4, 100).unwrap();
+        assert_ne!(a.returns, b.returns);
+    }
+
+    #[test]
+    fn zero_policy_runs_to_the_time_limit() {
+        let r = evaluate(&mut fake(3), &mut ZeroPolicy { act_dim: 2 }, 5, 0).unwrap();
+        assert_eq!(r.lengths, vec![25; 5]);
+    }
+}

@@ -1,0 +1,11 @@
+//! darl: DARL ("Distance-Aware Uncertainty Estimation for Offline RL") and its baselines, end
+//! to end — datasets, environments, training, evaluation and the paper's tables.
+//!
+//! Modules in dependency order: `python` (embedded interpreter), `scores`, `data`, `env`,
+//! `eval`, `cli`.
+pub mod cli;
+pub mod data;
+pub mod env;
+pub mod eval;
+pub mod python;
+pub mod scores;

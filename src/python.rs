@@ -1,0 +1,193 @@
+//! The embedded CPython: finds `.venv`, puts its site-packages and `py/` on `sys.path`, checks
+//! the required modules once, and turns Python exceptions into one-line Rust errors.
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use pyo3::prelude::*;
+use pyo3::types::PyModule;
+
+/// Modules every Python-using command needs; checked once at start-up.
+pub const REQUIRED_MODULES: &[&str] = &["numpy", "h5py", "gymnasium", "mujoco"];
+
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum PyEnvError {
+    #[error("Python environment {venv} not found (interpreter {interpreter}); run `make setup` in {root}")]
+    NoVenv {
+        venv: String,
+        interpreter: String,
+        root: String,
+    },
+    #[error("Python module '{module}' cannot be imported by {interpreter} ({detail}); run `make setup` in {root}")]
+    MissingModule {
+        module: String,
+        interpreter: String,
+        detail: String,
+        root: String,
+    },
+    #[error("embedded Python is {runtime} but {interpreter} is Python {built}; run `make setup` in {root}")]
+    VersionMismatch {
+        runtime: String,
+        built: String,
+        interpreter: String,
+        root: String,
+    },
+    #[error("{0}")]
+    Python(String),
+}
+
+/// Where the interpreter pieces live. Baked in at build time; `DARL_VENV` overrides the venv.
+#[derive(Debug, Clone)]
+pub struct PyPaths {
+    pub root: PathBuf,
+    pub venv: PathBuf,
+    pub interpreter: PathBuf,
+    pub site_packages: PathBuf,
+    pub py_dir: PathBuf,
+}
+
+impl PyPaths {
+    pub fn resolve() -> Self {
+        let root = PathBuf::from(env!("DARL_BUILD_ROOT"));
+        let built_venv = PathBuf::from(env!("DARL_BUILD_VENV"));
+        let built_site = PathBuf::from(env!("DARL_BUILD_SITE"));
+        match std::env::var_os("DARL_VENV") {
+            Some(v) => {
+                let venv = PathBuf::from(v);
+                // Keep the site-packages path relative to the venv layout.
+                let site = built_site
+                    .strip_prefix(&built_venv)
+                    .map(|rel| venv.join(rel))
+                    .unwrap_or_else(|_| venv.join("lib/python3/site-packages"));
+                PyPaths {
+                    interpreter: venv.join("bin/python"),
+                    site_packages: site,
+                    venv,
+                    py_dir: root.join("py"),
+                    root,
+                }
+            }
+            None => PyPaths {
+                interpreter: PathBuf::from(env!("DARL_BUILD_PYTHON")),
+                site_packages: built_site,
+                venv: built_venv,
+                py_dir: root.join("py"),
+                root,
+            },
+        }
+    }
+}
+
+static READY: OnceLock<Result<(), PyEnvError>> = OnceLock::new();
+
+/// Initialises the interpreter once and checks the modules; every later call returns the
+/// cached result, so a missing package is reported the same way by every command.
+pub fn ensure() -> Result<(), PyEnvError> {
+    READY.get_or_init(init).clone()
+}
+
+fn init() -> Result<(), PyEnvError> {
+    let p = PyPaths::resolve();
+    let root = p.root.display().to_string();
+    let interpreter = p.interpreter.display().to_string();
+    if !p.site_packages.is_dir() {
+        return Err(PyEnvError::NoVenv {
+            venv: p.venv.display().to_string(),
+            interpreter,
+            root,
+        });
+    }
+    Python::attach(|py| -> Result<(), PyEnvError> {
+        let sys = py
+            .import("sys")
+            .map_err(|e| PyEnvError::Python(format_err(py, &e)))?;
+        let vi = sys
+            .getattr("version_info")
+            .and_then(|v| v.extract::<(u32, u32, u32, String, u32)>());
+        if let Ok((maj, min, ..)) = vi {
+            let runtime = format!("{maj}.{min}");
+            let built = env!("DARL_BUILD_PYVERSION");
+            if !built.is_empty() && runtime != built {
+                return Err(PyEnvError::VersionMismatch {
+                    runtime,
+                    built: built.to_string(),
+                    interpreter: interpreter.clone(),
+                    root: root.clone(),
+                });
+            }
+        }
+        // The venv's site-packages (with its .pth files) and py/ go first; the base
+        // interpreter's own site-packages are removed so nothing installed by hand is used.
+        let code = c"
+import sys, site
+def _darl_paths(site_dir, py_dir, prefix):
+    sys.path[:] = [p for p in sys.path if 'site-packages' not in p and 'dist-packages' not in p]
+    site.addsitedir(site_dir)
+    if py_dir not in sys.path:
+        sys.path.insert(0, py_dir)
+    sys.prefix = sys.exec_prefix = prefix
+";
+        let m = PyModule::from_code(py, code, c"darl_boot.py", c"darl_boot")
+            .map_err(|e| PyEnvError::Python(format_err(py, &e)))?;
+        m.getattr("_darl_paths")
+            .and_then(|f| {
+                f.call1((
+                    p.site_packages.display().to_string(),
+                    p.py_dir.display().to_string(),
+                    p.venv.display().to_string(),
+                ))
+            })
+            .map_err(|e| PyEnvError::Python(format_err(py, &e)))?;
+        for module in REQUIRED_MODULES {
+            if let Err(e) = py.import(*module) {
+                return Err(PyEnvError::MissingModule {
+                    module: module.to_string(),
+                    interpreter: interpreter.clone(),
+                    detail: format_err(py, &e),
+                    root: root.clone(),
+                });
+            }
+        }
+        Ok(())
+    })
+}
+
+/// Imports one of darl's own glue modules from `py/` (after [`ensure`]).
+pub fn glue<'py>(py: Python<'py>, name: &str) -> Result<Bound<'py, PyModule>, PyEnvError> {
+    py.import(name).map_err(|e| PyEnvError::MissingModule {
+        module: name.to_string(),
+        interpreter: PyPaths::resolve().interpreter.display().to_string(),
+        detail: format_err(py, &e),
+        root: PyPaths::resolve().root.display().to_string(),
+    })
+}
+
+/// "ExceptionType: message" on one line, plus the innermost Python frame when there is one.
+pub fn format_err(py: Python<'_>, e: &PyErr) -> String {
+    let ty = e
+        .get_type(py)
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_else(|_| "Exception".to_string());
+    let msg = e.value(py).to_string();
+    let mut out = format!("{ty}: {msg}");
+    if let Some(tb) = e.traceback(py) {
+        let mut cur = Some(tb);
+        let mut last = None;
+        while let Some(t) = cur {
+            last = Some(t.clone());
+            cur = t.getattr("tb_next").ok().and_then(|n| n.cast_into().ok());
+        }
+        if let Some(t) = last {
+            let file = t
+                .getattr("tb_frame")
+                .and_then(|f| f.getattr("f_code"))
+                .and_then(|c| c.getattr("co_filename"))
+                .and_then(|s| s.extract::<String>());
+            let line = t.getattr("tb_lineno").and_then(|l| l.extract::<u32>());
+            if let (Ok(file), Ok(line)) = (file, line) {
+                out.push_str(&format!(" (at {file}:{line})"));
+            }
+        }
+    }
+    out.replace('\n', " ")
+}
