@@ -61,6 +61,7 @@ fn main() {
     println!("cargo:rustc-env=DARL_BUILD_PYTHON={}", python_abs.display());
     println!("cargo:rustc-env=DARL_BUILD_VENV={}", prefix);
     println!("cargo:rustc-env=DARL_BUILD_SITE={}", get("PURELIB"));
+    println!("cargo:rustc-env=DARL_BUILD_PYHOME={}", get("BASE_PREFIX"));
     println!("cargo:rustc-env=DARL_BUILD_PYVERSION={}", get("VERSION"));
     println!(
         "cargo:rustc-env=DARL_BUILD_PYDIR={}",

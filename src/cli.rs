@@ -103,6 +103,11 @@ pub struct EvalArgs {
 }
 
 pub fn run(cli: Cli) -> Result<()> {
+    // Every command but `info` needs Python: check it first so that a missing venv or
+    // package is reported as one line, before any other context is attached.
+    if !matches!(cli.command, Command::Info { .. }) {
+        crate::python::ensure()?;
+    }
     match cli.command {
         Command::Info { json } => info(json),
         Command::Dataset { command } => match command {

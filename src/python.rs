@@ -96,6 +96,15 @@ fn init() -> Result<(), PyEnvError> {
             root,
         });
     }
+    // Without a home, an embedded interpreter looks for `python3` on PATH to find its standard
+    // library and may pick the system one (/usr/lib/python3.x) next to our libpython: its C
+    // modules then fail to load. Point it at the standard library it was built with, and keep
+    // user site-packages out. Set once, before the interpreter starts.
+    let home = env!("DARL_BUILD_PYHOME");
+    if !home.is_empty() {
+        std::env::set_var("PYTHONHOME", home);
+    }
+    std::env::set_var("PYTHONNOUSERSITE", "1");
     Python::attach(|py| -> Result<(), PyEnvError> {
         let sys = py
             .import("sys")
@@ -189,5 +198,16 @@ pub fn format_err(py: Python<'_>, e: &PyErr) -> String {
             }
         }
     }
-    out.replace('\n', " ")
+    // The exception's own cause (`raise ... from e`) often holds the real reason.
+    if let Ok(cause) = e.value(py).getattr("__cause__") {
+        if !cause.is_none() {
+            let cty = cause
+                .get_type()
+                .name()
+                .map(|n| n.to_string())
+                .unwrap_or_default();
+            out.push_str(&format!("; caused by {cty}: {cause}"));
+        }
+    }
+    out.split_whitespace().collect::<Vec<_>>().join(" ")
 }

@@ -1,1 +1,10 @@
-
+//! darl's one integration-test binary: runs `target/release/darl` as a user would (from other
+//! directories, with nothing exported) over small files the tests write themselves.
+#[path = "integration/common.rs"]
+mod common;
+#[path = "integration/datasets.rs"]
+mod datasets;
+#[path = "integration/envs.rs"]
+mod envs;
+#[path = "integration/setup.rs"]
+mod setup;

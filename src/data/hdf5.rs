@@ -335,3 +335,82 @@ pub fn write_d4rl(
         Ok(())
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn write_then_load_round_trips_and_leaves_no_temp_file() {
+        let dir = std::env::temp_dir().join(format!("darl-hdf5-rt-{}", std::process::id()));
+        let path = dir.join("rt.hdf5");
+        let obs = Matrix {
+            rows: 4,
+            dim: 3,
+            data: (0..12).map(|i| i as f32 * 0.5).collect(),
+        };
+        let next = Matrix {
+            rows: 4,
+            dim: 3,
+            data: (0..12).map(|i| i as f32 + 0.25).collect(),
+        };
+        let act = Matrix {
+            rows: 4,
+            dim: 2,
+            data: vec![0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7, -0.8],
+        };
+        let rew = [1.0f32, 2.0, 3.0, 4.0];
+        let term = [false, true, false, false];
+        let tout = [false, false, false, true];
+        write_d4rl(
+            &path,
+            &[
+                ("observations", Column::F32(&obs)),
+                ("next_observations", Column::F32(&next)),
+                ("actions", Column::F32(&act)),
+                ("rewards", Column::F32Vec(&rew)),
+                ("terminals", Column::Flags(&term)),
+                ("timeouts", Column::Flags(&tout)),
+            ],
+            &[
+                ("algorithm", Meta::Str("test".into())),
+                ("seed", Meta::I64(7)),
+                ("score", Meta::F64(1.5)),
+            ],
+        )
+        .unwrap();
+        let d = load(&path).unwrap();
+        assert_eq!(d.observations, obs);
+        assert_eq!(d.next_observations.as_ref(), Some(&next));
+        assert_eq!(d.actions, act);
+        assert_eq!(d.rewards, rew);
+        assert_eq!(d.terminals, term);
+        assert_eq!(d.timeouts, tout);
+        assert_eq!(
+            d.metadata.get("algorithm").map(String::as_str),
+            Some("test")
+        );
+        assert_eq!(d.metadata.get("seed").map(String::as_str), Some("7"));
+        let leftovers: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+            .collect();
+        assert!(leftovers.is_empty());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn d4rl_names_resolve_under_the_dataset_dir() {
+        let dir = std::env::temp_dir().join(format!("darl-resolve-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("hopper_medium_replay-v2.hdf5"), b"x").unwrap();
+        // SAFETY of set_var: this test is the only one reading D4RL_DATASET_DIR.
+        unsafe { std::env::set_var("D4RL_DATASET_DIR", &dir) };
+        let p = resolve_path("hopper-medium-replay-v2").unwrap();
+        assert_eq!(p, dir.join("hopper_medium_replay-v2.hdf5"));
+        let e = resolve_path("walker2d-expert-v2").unwrap_err().to_string();
+        assert!(e.contains("walker2d_expert-v2.hdf5"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

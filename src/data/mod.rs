@@ -170,6 +170,19 @@ impl Dataset {
             term.push(if self.terminals[i] { 1.0 } else { 0.0 });
         };
         match mode {
+            TimeLimits::Drop if self.format == Format::Minari => {
+                // Minari stores the true next observation: only time-limit rows are dropped.
+                let nx = self.next_observations.as_ref().ok_or_else(|| {
+                    DataError::key(
+                        &self.path,
+                        "observations",
+                        "Minari episodes need T+1 observations",
+                    )
+                })?;
+                for i in (0..n).filter(|&i| !self.timeouts[i]) {
+                    push(i, nx.row(i));
+                }
+            }
             TimeLimits::Drop => {
                 let mut episode_step = 0usize;
                 for i in 0..n.saturating_sub(1) {
