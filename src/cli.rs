@@ -1,5 +1,7 @@
 //! The `darl` command line (clap derive): argument types and the dispatch to library calls.
 
+use std::path::{Path, PathBuf};
+
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
@@ -38,8 +40,55 @@ pub enum Command {
         #[command(subcommand)]
         command: DatasetCommand,
     },
-    /// Roll out a baseline policy (random or zero actions) and report returns and D4RL scores.
+    /// Roll out a policy — a baseline (random/zero) or a trained checkpoint — and report
+    /// returns and D4RL scores.
     Eval(EvalArgs),
+    /// Train an offline agent (darl, n-darl, tqc, td3bc, bc) from a YAML config.
+    Train(TrainArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct TrainArgs {
+    /// YAML config (see configs/).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Dataset path or name, overriding the config's.
+    #[arg(long)]
+    pub dataset: Option<String>,
+    /// Seed (network init, minibatches, noise; evaluation uses seed + 100).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Gradient steps, overriding train.steps.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Evaluate every N steps (train.eval_every).
+    #[arg(long)]
+    pub eval_every: Option<u64>,
+    /// Episodes per evaluation (train.eval_episodes).
+    #[arg(long)]
+    pub eval_episodes: Option<usize>,
+    /// Write a metrics row every N steps (train.log_every).
+    #[arg(long)]
+    pub log_every: Option<u64>,
+    /// Checkpoint every N steps (train.checkpoint_every).
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Run directory (default results/runs/<algo>-<task>-s<seed>/).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// cpu, cuda or auto (overrides the config's device).
+    #[arg(long, value_enum)]
+    pub device: Option<DeviceArg>,
+    /// Print the final summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum DeviceArg {
+    Cpu,
+    Cuda,
+    Auto,
 }
 
 #[derive(Subcommand, Debug)]
@@ -82,9 +131,13 @@ pub enum BaselinePolicy {
 
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
-    /// Task name (hopper-medium-v2, pen-human-v1, …) or any gymnasium id with Box spaces.
+    /// Task name (hopper-medium-v2, pen-human-v1, …) or any gymnasium id with Box spaces;
+    /// with --checkpoint it defaults to the run's task.
+    #[arg(long, required_unless_present = "checkpoint")]
+    pub task: Option<String>,
+    /// A run directory or its checkpoint/ directory: evaluate the trained actor.
     #[arg(long)]
-    pub task: String,
+    pub checkpoint: Option<PathBuf>,
     /// Baseline policy to roll out.
     #[arg(long, value_enum, default_value = "random")]
     pub policy: BaselinePolicy,
@@ -124,7 +177,9 @@ pub fn run(cli: Cli) -> Result<()> {
                 json,
             } => dataset_check(&path, &task, limit, json),
         },
+        Command::Eval(a) if a.checkpoint.is_some() => eval_checkpoint(a),
         Command::Eval(a) => eval_baseline(a),
+        Command::Train(a) => train_cmd(a),
     }
 }
 
@@ -305,7 +360,7 @@ fn eval_baseline(a: EvalArgs) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let task = resolve_task(&a.task)?;
+    let task = resolve_task(a.task.as_deref().unwrap_or_default())?;
     let n = if a.num_envs == 0 {
         a.episodes.min(10)
     } else {
@@ -347,4 +402,139 @@ pub fn print_eval(r: &EvalReport, as_json: bool) -> Result<()> {
         );
     }
     Ok(())
+}
+
+fn train_cmd(a: TrainArgs) -> Result<()> {
+    use crate::config::{Config, DeviceChoice};
+    let mut cfg = Config::from_file(&a.config)?;
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    if let Some(d) = &a.dataset {
+        cfg.dataset = Some(d.clone());
+    }
+    if let Some(v) = a.steps {
+        cfg.train.steps = v;
+    }
+    if let Some(v) = a.eval_every {
+        cfg.train.eval_every = v;
+    }
+    if let Some(v) = a.eval_episodes {
+        cfg.train.eval_episodes = v;
+    }
+    if let Some(v) = a.log_every {
+        cfg.train.log_every = v;
+    }
+    if let Some(v) = a.checkpoint_every {
+        cfg.train.checkpoint_every = v;
+    }
+    if let Some(d) = a.device {
+        cfg.device = match d {
+            DeviceArg::Cpu => DeviceChoice::Cpu,
+            DeviceArg::Cuda => DeviceChoice::Cuda,
+            DeviceArg::Auto => DeviceChoice::Auto,
+        };
+    }
+    cfg.validate(&a.config)?;
+    let device = crate::train::pick_device(cfg.device)?;
+    let task = resolve_task(&cfg.task)?;
+    let ds_spec = cfg.dataset.clone().unwrap_or_else(|| cfg.task.clone());
+    let path = data::resolve_path(&ds_spec)?;
+    let dataset = data::load(&path)?;
+    let n_env = cfg.train.eval_envs.min(cfg.train.eval_episodes).max(1);
+    let mut env = crate::env::make_vec(&task, n_env)?;
+    let run_dir = a
+        .out
+        .clone()
+        .unwrap_or_else(|| crate::train::default_run_dir(&cfg));
+    let summary = crate::train::train(
+        &cfg,
+        crate::train::TrainInputs {
+            dataset: &dataset,
+            env: env.as_mut(),
+            family: task.family,
+            run_dir: run_dir.clone(),
+            device,
+            progress: true,
+        },
+    )?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        let sc = |v: Option<f64>| v.map(|x| format!("{x:.1}")).unwrap_or_else(|| "n/a".into());
+        println!(
+            "{} on {} (seed {}): {} steps in {:.0} s ({:.0} steps/s); score final {} last10 {} best {}; return final {:.1}; run dir {}",
+            summary.algo,
+            summary.task,
+            summary.seed,
+            summary.steps,
+            summary.wall_s,
+            summary.steps_per_s,
+            sc(summary.final_score),
+            sc(summary.last10_score),
+            sc(summary.best_score),
+            summary.final_return,
+            run_dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// Finds `checkpoint/` given a run directory or the checkpoint directory itself.
+pub fn checkpoint_dir(p: &Path) -> PathBuf {
+    if p.join("model.pt").exists() {
+        p.to_path_buf()
+    } else {
+        p.join("checkpoint")
+    }
+}
+
+fn eval_checkpoint(a: EvalArgs) -> Result<()> {
+    use crate::agents::Actor;
+    use crate::eval::ActorPolicy;
+    let Some(ck) = &a.checkpoint else {
+        bail!("--checkpoint is required")
+    };
+    let dir = checkpoint_dir(ck);
+    let st = crate::train::load_checkpoint_state(&dir)?;
+    let cfg = crate::config::Config::from_yaml(&st.config_yaml, &dir.join("state.json"))?;
+    let tensors = crate::train::load_checkpoint_tensors(&dir)?;
+    let device = crate::train::pick_device(cfg.device).unwrap_or(tch::Device::Cpu);
+    let actor = Actor::new(
+        st.obs_dim as i64,
+        st.act_dim as i64,
+        &cfg.actor.hidden,
+        st.max_action,
+        device,
+    );
+    crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(anyhow::Error::msg)?;
+    let task = resolve_task(a.task.as_deref().unwrap_or(&cfg.task))?;
+    let n = if a.num_envs == 0 {
+        a.episodes.min(10)
+    } else {
+        a.num_envs.min(a.episodes)
+    };
+    let mut env = crate::env::make_vec(&task, n)?;
+    if env.spec().obs_dim != st.obs_dim || env.spec().act_dim != st.act_dim {
+        bail!(
+            "{}: checkpoint is for obs_dim {} / act_dim {}, but {} has {} / {}",
+            dir.display(),
+            st.obs_dim,
+            st.act_dim,
+            task.env_id,
+            env.spec().obs_dim,
+            env.spec().act_dim
+        );
+    }
+    let (mean, std) = st.norm.tensors(device);
+    let mut policy = ActorPolicy {
+        actor: &actor,
+        mean,
+        std,
+        obs_dim: st.obs_dim,
+        label: format!("{}@{}", cfg.algo.name(), st.step),
+    };
+    let r = evaluate(env.as_mut(), &mut policy, a.episodes, a.seed)?;
+    let report = EvalReport::new(&task, &policy.name(), a.seed, n, &r);
+    print_eval(&report, a.json)
 }

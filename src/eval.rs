@@ -233,3 +233,27 @@ mod tests {
         assert_eq!(r.lengths, vec![25; 5]);
     }
 }
+
+/// A trained deterministic actor as an evaluation policy: states are normalised with the
+/// dataset statistics, one batched forward for all active envs.
+pub struct ActorPolicy<'a> {
+    pub actor: &'a crate::agents::Actor,
+    /// `[1, obs_dim]` mean and std (std already includes the epsilon).
+    pub mean: tch::Tensor,
+    pub std: tch::Tensor,
+    pub obs_dim: usize,
+    pub label: String,
+}
+
+impl Policy for ActorPolicy<'_> {
+    fn name(&self) -> String {
+        self.label.clone()
+    }
+    fn act(&mut self, obs: &[f32], episodes: &[usize]) -> anyhow::Result<Vec<f32>> {
+        let device = self.mean.device();
+        let x = crate::nets::tensor2(obs, episodes.len(), self.obs_dim, device);
+        let a = tch::no_grad(|| self.actor.forward(&((x - &self.mean) / &self.std)));
+        let a = a.to_device(tch::Device::Cpu).contiguous().flatten(0, -1);
+        Ok(Vec::<f32>::try_from(&a)?)
+    }
+}

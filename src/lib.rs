@@ -3,9 +3,14 @@
 //!
 //! Modules in dependency order: `python` (embedded interpreter), `scores`, `data`, `env`,
 //! `eval`, `cli`.
+pub mod agents;
 pub mod cli;
+pub mod config;
 pub mod data;
 pub mod env;
 pub mod eval;
+pub mod nets;
 pub mod python;
 pub mod scores;
+pub mod train;
+pub mod uncertainty;

@@ -14,6 +14,10 @@ pub struct FakeEnv {
 
 impl FakeEnv {
     pub const ENV_ID: &'static str = "darl/PointMass-v0";
+    /// Sizes of the registered `darl/PointMass-v0` task.
+    pub const OBS_DIM: usize = 3;
+    pub const ACT_DIM: usize = 2;
+    pub const DEFAULT_STEPS: usize = 50;
 
     pub fn new(obs_dim: usize, act_dim: usize, max_episode_steps: usize) -> Self {
         let spec = EnvSpec {

@@ -10,6 +10,19 @@ pub use tasks::Task;
 
 use crate::python::PyEnvError;
 
+/// Builds `n` environments for a task: the pure-Rust point mass for `darl/PointMass-v0`
+/// (tests and smoke runs without MuJoCo), gymnasium otherwise.
+pub fn make_vec(task: &Task, n: usize) -> Result<Box<dyn VecEnv>, EnvError> {
+    if task.env_id == FakeEnv::ENV_ID {
+        let steps = task.max_episode_steps.unwrap_or(FakeEnv::DEFAULT_STEPS);
+        let envs = (0..n)
+            .map(|_| FakeEnv::new(FakeEnv::OBS_DIM, FakeEnv::ACT_DIM, steps))
+            .collect();
+        return Ok(Box::new(EnvList::new(envs)));
+    }
+    Ok(Box::new(GymVecEnv::new(task, n)?))
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {
     #[error(transparent)]

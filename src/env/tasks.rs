@@ -66,6 +66,15 @@ pub fn known_tasks() -> String {
 /// Resolves a darl task name without consulting gymnasium. Returns `Ok(None)` when the name
 /// is not a darl task (the caller may then try it as a raw gymnasium id).
 pub fn resolve_known(name: &str) -> Option<Task> {
+    if name == super::FakeEnv::ENV_ID {
+        return Some(Task {
+            name: name.to_string(),
+            env_id: name.to_string(),
+            family: None,
+            max_episode_steps: Some(super::FakeEnv::DEFAULT_STEPS),
+            adroit: None,
+        });
+    }
     let lower = name.to_ascii_lowercase();
     let (fam_str, rest) = match lower.split_once('-') {
         Some((f, r)) => (f, Some(r)),

@@ -1,0 +1,146 @@
+//! Offline agents: DARL (and its n-darl / tqc variants), TD3+BC and BC, behind one `Agent`
+//! trait; the shared deterministic actor; checkpoint state as named tensors.
+pub mod bc;
+pub mod darl;
+pub mod losses;
+pub mod td3bc;
+
+use std::collections::BTreeMap;
+
+use tch::nn::{self, Module};
+use tch::{Device, Tensor};
+
+use crate::config::{Algo, Config};
+use crate::nets::{self, Mlp};
+use crate::uncertainty::DistanceUncertainty;
+
+/// One minibatch; states are already normalised. Shapes: obs/next_obs `[batch, obs_dim]`,
+/// actions/noise `[batch, act_dim]`, reward/terminal `[batch]`.
+pub struct Batch {
+    pub obs: Tensor,
+    pub actions: Tensor,
+    pub reward: Tensor,
+    pub next_obs: Tensor,
+    pub terminal: Tensor,
+    /// Standard-normal draws for target policy smoothing (scaled and clipped by the agent).
+    pub noise: Tensor,
+}
+
+/// What an update reports on logged steps.
+#[derive(Debug, Clone, Default)]
+pub struct UpdateStats {
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub q_mean: f64,
+    pub lambda: f64,
+    /// Calibrated uncertainty U_c of the target pairs (mean, median, 95th percentile).
+    pub u_mean: f64,
+    pub u_p50: f64,
+    pub u_p95: f64,
+    /// Eq. 3's raw U = l_H log R_k, mean over the batch.
+    pub u_raw_mean: f64,
+    pub drop_mean: f64,
+}
+
+pub trait Agent {
+    /// One gradient step (`step` counts from 1). Returns stats when `log` is set.
+    fn update(&mut self, batch: &Batch, step: u64, log: bool) -> Option<UpdateStats>;
+    fn actor(&self) -> &Actor;
+    /// Every tensor a checkpoint needs (networks, targets, optimiser state).
+    fn state(&self) -> Vec<(String, Tensor)>;
+    fn load_state(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), String>;
+}
+
+/// Deterministic actor: a = max_action · tanh(MLP(s)).
+pub struct Actor {
+    pub vs: nn::VarStore,
+    net: Mlp,
+    pub max_action: f64,
+}
+
+impl Actor {
+    pub fn new(
+        obs_dim: i64,
+        act_dim: i64,
+        hidden: &[i64],
+        max_action: f64,
+        device: Device,
+    ) -> Self {
+        let vs = nn::VarStore::new(device);
+        let net = Mlp::new(vs.root() / "actor", obs_dim, hidden, act_dim);
+        Actor {
+            vs,
+            net,
+            max_action,
+        }
+    }
+
+    /// A copy with the same weights (target network).
+    pub fn duplicate(&self, obs_dim: i64, act_dim: i64, hidden: &[i64]) -> Self {
+        let mut a = Actor::new(obs_dim, act_dim, hidden, self.max_action, self.vs.device());
+        a.vs.copy(&self.vs).expect("same architecture");
+        a
+    }
+
+    pub fn forward(&self, obs: &Tensor) -> Tensor {
+        self.net.forward(obs).tanh() * self.max_action
+    }
+}
+
+/// Builds the agent a config asks for. `states`/`actions` (normalised dataset pairs) are used
+/// by DARL to fit its uncertainty estimator.
+pub fn build(
+    cfg: &Config,
+    obs_dim: i64,
+    act_dim: i64,
+    max_action: f64,
+    states: &Tensor,
+    actions: &Tensor,
+    device: Device,
+) -> Result<Box<dyn Agent>, String> {
+    Ok(match cfg.algo {
+        Algo::Darl | Algo::NDarl | Algo::Tqc => {
+            let unc = if cfg.algo == Algo::Darl {
+                Some(DistanceUncertainty::fit(
+                    states,
+                    actions,
+                    &cfg.uncertainty,
+                    cfg.seed,
+                )?)
+            } else {
+                None
+            };
+            Box::new(darl::Darl::new(
+                cfg, obs_dim, act_dim, max_action, unc, device,
+            ))
+        }
+        Algo::Td3bc => Box::new(td3bc::Td3Bc::new(cfg, obs_dim, act_dim, max_action, device)),
+        Algo::Bc => Box::new(bc::Bc::new(cfg, obs_dim, act_dim, max_action, device)),
+    })
+}
+
+/// Percentile of a 1-D tensor (nearest rank), as f64.
+pub(crate) fn percentile(t: &Tensor, q: f64) -> f64 {
+    let n = t.size()[0];
+    if n == 0 {
+        return f64::NAN;
+    }
+    let (s, _) = t.sort(0, false);
+    let i = ((n - 1) as f64 * q).round() as i64;
+    s.double_value(&[i])
+}
+
+/// Collects the state of stores and optimisers under stable names.
+pub(crate) fn collect_state(
+    stores: &[(&str, &nn::VarStore)],
+    opts: &[(&str, &nets::Adam)],
+) -> Vec<(String, Tensor)> {
+    let mut out = Vec::new();
+    for (p, vs) in stores {
+        out.extend(nets::named(vs, p));
+    }
+    for (p, o) in opts {
+        out.extend(o.state(p));
+    }
+    out
+}

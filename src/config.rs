@@ -1,0 +1,478 @@
+//! Typed run configuration: YAML with `deny_unknown_fields`, nested sections, defaults, and
+//! validation after parsing. Every hyperparameter of training lives here.
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::data::TimeLimits;
+use crate::uncertainty::FEATURE_DIM;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: {key}: {message}")]
+    Invalid {
+        path: PathBuf,
+        key: String,
+        message: String,
+    },
+    #[error("{path}: cannot read: {message}")]
+    Io { path: PathBuf, message: String },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// Distance-aware uncertainty + adaptive truncated quantile critics + TD3+BC actor.
+    Darl,
+    /// The same ensemble with no truncation (the paper's ablation "N-DARL").
+    NDarl,
+    /// Fixed truncation (TQC): drop = c_min = c_max atoms for every sample.
+    Tqc,
+    /// TD3+BC: twin MSE critics.
+    Td3bc,
+    /// Behaviour cloning.
+    Bc,
+}
+
+impl Algo {
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Darl => "darl",
+            Algo::NDarl => "n-darl",
+            Algo::Tqc => "tqc",
+            Algo::Td3bc => "td3bc",
+            Algo::Bc => "bc",
+        }
+    }
+    pub fn distributional(self) -> bool {
+        matches!(self, Algo::Darl | Algo::NDarl | Algo::Tqc)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum DeviceChoice {
+    #[default]
+    Cpu,
+    Cuda,
+    Auto,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Gradient steps.
+    pub steps: u64,
+    pub batch_size: i64,
+    pub eval_every: u64,
+    pub eval_episodes: usize,
+    /// Parallel evaluation envs (one Python call per batch step).
+    pub eval_envs: usize,
+    pub log_every: u64,
+    pub checkpoint_every: u64,
+    pub time_limits: TimeLimits,
+    /// Normalise states by the dataset mean/std (TD3+BC), also at evaluation.
+    pub normalize_states: bool,
+    pub state_norm_eps: f64,
+    /// libtorch intra-op threads (0 = all cores).
+    pub threads: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            steps: 1_000_000,
+            batch_size: 256,
+            eval_every: 5_000,
+            eval_episodes: 10,
+            eval_envs: 10,
+            log_every: 1_000,
+            checkpoint_every: 50_000,
+            time_limits: TimeLimits::Drop,
+            normalize_states: true,
+            state_norm_eps: 1e-3,
+            threads: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActorConfig {
+    pub hidden: Vec<i64>,
+    pub lr: f64,
+    /// TD3+BC's α in λ = α / mean|Q|.
+    pub alpha: f64,
+    pub policy_delay: u64,
+    /// Target policy smoothing noise std and clip.
+    pub policy_noise: f64,
+    pub noise_clip: f64,
+}
+
+impl Default for ActorConfig {
+    fn default() -> Self {
+        ActorConfig {
+            hidden: vec![256, 256],
+            lr: 3e-4,
+            alpha: 2.5,
+            policy_delay: 2,
+            policy_noise: 0.2,
+            noise_clip: 0.5,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CriticConfig {
+    pub n_critics: i64,
+    /// Quantiles per critic (1 for td3bc's scalar critics).
+    pub n_quantiles: i64,
+    pub hidden: Vec<i64>,
+    pub lr: f64,
+    pub gamma: f64,
+    pub tau: f64,
+    /// Huber threshold κ of the quantile loss.
+    pub kappa: f64,
+}
+
+impl Default for CriticConfig {
+    fn default() -> Self {
+        CriticConfig {
+            n_critics: 5,
+            n_quantiles: 25,
+            hidden: vec![256, 256, 256],
+            lr: 3e-4,
+            gamma: 0.99,
+            tau: 0.005,
+            kappa: 1.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TruncationConfig {
+    /// f(U) = clip(round(η·U_c), c_min, c_max) atoms dropped of the pooled N_C·N_A.
+    pub eta: f64,
+    pub c_min: i64,
+    pub c_max: i64,
+}
+
+impl Default for TruncationConfig {
+    fn default() -> Self {
+        TruncationConfig {
+            eta: 10.0,
+            c_min: 10,
+            c_max: 60,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UncertaintyConfig {
+    /// l_H; must equal the KD-tree's compiled dimension.
+    pub feature_dim: usize,
+    /// Residual blocks D of the feature network.
+    pub layers: usize,
+    /// u: bound on each ‖W_d‖₂.
+    pub spectral_bound: f64,
+    pub power_iters: usize,
+    /// k of the k-th nearest neighbour.
+    pub k: usize,
+    /// R_ref = this quantile of leave-one-out R_k over dataset points (calibration of U).
+    pub reference_quantile: f64,
+    pub reference_samples: usize,
+}
+
+impl Default for UncertaintyConfig {
+    fn default() -> Self {
+        UncertaintyConfig {
+            feature_dim: FEATURE_DIM,
+            layers: 2,
+            spectral_bound: 0.9,
+            power_iters: 50,
+            k: 5,
+            reference_quantile: 0.5,
+            reference_samples: 10_000,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub algo: Algo,
+    /// Task name: picks the evaluation env and the D4RL score references.
+    pub task: String,
+    /// Dataset path or name (default: the task name, resolved like `darl dataset info`).
+    #[serde(default)]
+    pub dataset: Option<String>,
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default)]
+    pub device: DeviceChoice,
+    #[serde(default)]
+    pub train: TrainConfig,
+    #[serde(default)]
+    pub actor: ActorConfig,
+    #[serde(default)]
+    pub critic: CriticConfig,
+    #[serde(default)]
+    pub truncation: TruncationConfig,
+    #[serde(default)]
+    pub uncertainty: UncertaintyConfig,
+}
+
+impl Config {
+    pub fn from_yaml(text: &str, path: &Path) -> Result<Config, ConfigError> {
+        let cfg: Config = serde_yaml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Self::from_yaml(&text, path)
+    }
+
+    pub fn to_yaml(&self) -> String {
+        serde_yaml::to_string(self).unwrap_or_default()
+    }
+
+    /// The atoms actually dropped at least / at most, per algorithm.
+    pub fn drop_range(&self) -> (i64, i64) {
+        match self.algo {
+            Algo::Darl => (self.truncation.c_min, self.truncation.c_max),
+            Algo::Tqc => (self.truncation.c_min, self.truncation.c_min),
+            _ => (0, 0),
+        }
+    }
+
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| {
+            Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                key: key.into(),
+                message,
+            })
+        };
+        let t = &self.train;
+        if t.steps == 0 {
+            return bad("train.steps", "must be ≥ 1".into());
+        }
+        if t.batch_size < 1 {
+            return bad(
+                "train.batch_size",
+                format!("must be ≥ 1, got {}", t.batch_size),
+            );
+        }
+        for (k, v) in [
+            ("train.eval_every", t.eval_every),
+            ("train.log_every", t.log_every),
+            ("train.checkpoint_every", t.checkpoint_every),
+        ] {
+            if v == 0 {
+                return bad(k, "must be ≥ 1".into());
+            }
+        }
+        if t.eval_episodes == 0 || t.eval_envs == 0 {
+            return bad(
+                "train.eval_episodes",
+                "eval_episodes and eval_envs must be ≥ 1".into(),
+            );
+        }
+        if !(t.state_norm_eps > 0.0) {
+            return bad(
+                "train.state_norm_eps",
+                format!("must be > 0, got {}", t.state_norm_eps),
+            );
+        }
+        let a = &self.actor;
+        if a.hidden.is_empty() || a.hidden.iter().any(|&h| h < 1) {
+            return bad(
+                "actor.hidden",
+                format!("needs ≥ 1 positive layer width, got {:?}", a.hidden),
+            );
+        }
+        if !(a.lr > 0.0)
+            || !(a.alpha >= 0.0)
+            || a.policy_delay == 0
+            || !(a.policy_noise >= 0.0)
+            || !(a.noise_clip >= 0.0)
+        {
+            return bad("actor", "lr > 0, alpha ≥ 0, policy_delay ≥ 1, policy_noise ≥ 0 and noise_clip ≥ 0 are required".into());
+        }
+        let c = &self.critic;
+        if c.hidden.is_empty() || c.hidden.iter().any(|&h| h < 1) {
+            return bad(
+                "critic.hidden",
+                format!("needs ≥ 1 positive layer width, got {:?}", c.hidden),
+            );
+        }
+        if c.n_critics < 1 || c.n_quantiles < 1 {
+            return bad(
+                "critic.n_critics",
+                "n_critics and n_quantiles must be ≥ 1".into(),
+            );
+        }
+        if !(c.lr > 0.0) {
+            return bad("critic.lr", format!("must be > 0, got {}", c.lr));
+        }
+        if !(c.gamma > 0.0 && c.gamma <= 1.0) {
+            return bad(
+                "critic.gamma",
+                format!("must be in (0, 1], got {}", c.gamma),
+            );
+        }
+        if !(c.tau > 0.0 && c.tau <= 1.0) {
+            return bad("critic.tau", format!("must be in (0, 1], got {}", c.tau));
+        }
+        if !(c.kappa > 0.0) {
+            return bad("critic.kappa", format!("must be > 0, got {}", c.kappa));
+        }
+        if self.algo == Algo::Td3bc && (c.n_quantiles != 1 || c.n_critics < 2) {
+            return bad(
+                "critic",
+                format!(
+                    "td3bc needs n_quantiles = 1 and n_critics ≥ 2, got {} × {}",
+                    c.n_critics, c.n_quantiles
+                ),
+            );
+        }
+        let tr = &self.truncation;
+        let atoms = c.n_critics * c.n_quantiles;
+        if self.algo.distributional() {
+            if !(tr.eta >= 0.0) {
+                return bad("truncation.eta", format!("must be ≥ 0, got {}", tr.eta));
+            }
+            if tr.c_min < 0 || tr.c_min > tr.c_max {
+                return bad(
+                    "truncation.c_min",
+                    format!("needs 0 ≤ c_min ≤ c_max, got {} and {}", tr.c_min, tr.c_max),
+                );
+            }
+            if tr.c_max >= atoms {
+                return bad(
+                    "truncation.c_max",
+                    format!(
+                        "must be < n_critics·n_quantiles = {atoms}, got {}",
+                        tr.c_max
+                    ),
+                );
+            }
+            if self.algo == Algo::Tqc && tr.c_min != tr.c_max {
+                return bad(
+                    "truncation",
+                    format!(
+                        "tqc drops a fixed number of atoms: set c_min = c_max (got {} and {})",
+                        tr.c_min, tr.c_max
+                    ),
+                );
+            }
+        }
+        let u = &self.uncertainty;
+        if u.feature_dim != FEATURE_DIM {
+            return bad(
+                "uncertainty.feature_dim",
+                format!(
+                    "must equal the KD-tree's compiled dimension {FEATURE_DIM}, got {}",
+                    u.feature_dim
+                ),
+            );
+        }
+        if u.k == 0 {
+            return bad("uncertainty.k", "must be ≥ 1".into());
+        }
+        if !(u.spectral_bound > 0.0) || u.power_iters == 0 || u.layers == 0 {
+            return bad(
+                "uncertainty",
+                "spectral_bound > 0, power_iters ≥ 1 and layers ≥ 1 are required".into(),
+            );
+        }
+        if !(u.reference_quantile > 0.0 && u.reference_quantile < 1.0) || u.reference_samples < 2 {
+            return bad(
+                "uncertainty.reference_quantile",
+                "must be in (0, 1), with reference_samples ≥ 2".into(),
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(y: &str) -> Result<Config, ConfigError> {
+        Config::from_yaml(y, Path::new("t.yaml"))
+    }
+
+    #[test]
+    fn defaults_fill_sections_and_round_trip() {
+        let c = parse("algo: darl\ntask: hopper-medium-v2\n").unwrap();
+        assert_eq!(c.critic.n_critics, 5);
+        assert_eq!(c.critic.n_quantiles, 25);
+        assert_eq!(c.truncation.c_max, 60);
+        let again = parse(&c.to_yaml()).unwrap();
+        assert_eq!(c, again);
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_with_the_valid_ones() {
+        let e = parse("algo: darl\ntask: t\ntruncation: {etaa: 3}\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("t.yaml") && e.contains("unknown field `etaa`") && e.contains("`eta`"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn out_of_range_values_name_the_key() {
+        for (y, key) in [
+            (
+                "algo: darl\ntask: t\nuncertainty: {k: 0}\n",
+                "uncertainty.k",
+            ),
+            (
+                "algo: darl\ntask: t\ntruncation: {c_max: 125}\n",
+                "truncation.c_max",
+            ),
+            (
+                "algo: darl\ntask: t\ntruncation: {eta: -1}\n",
+                "truncation.eta",
+            ),
+            (
+                "algo: darl\ntask: t\nuncertainty: {feature_dim: 6}\n",
+                "uncertainty.feature_dim",
+            ),
+            ("algo: td3bc\ntask: t\n", "critic"),
+            ("algo: tqc\ntask: t\n", "truncation"),
+        ] {
+            let e = parse(y).unwrap_err().to_string();
+            assert!(e.contains(key), "{y}: {e}");
+        }
+    }
+
+    #[test]
+    fn wrong_types_are_parse_errors() {
+        let e = parse("algo: darl\ntask: t\ntrain: {steps: many}\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("train.steps") || e.contains("invalid type"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,292 @@
+//! Networks and their optimisation: MLP actor/critic bodies, the vectorised critic ensemble
+//! (one batched matmul per layer), Adam with checkpointable state, Polyak averaging.
+use std::collections::BTreeMap;
+
+use tch::nn::{self, Init, Module};
+use tch::{Device, Kind, Tensor};
+
+/// PyTorch's default `nn.Linear` init: U(−1/√fan_in, 1/√fan_in) for weights and biases.
+fn torch_default(fan_in: i64) -> Init {
+    let b = 1.0 / (fan_in as f64).sqrt();
+    Init::Uniform { lo: -b, up: b }
+}
+
+/// A ReLU MLP; the output layer is linear (callers add tanh etc.).
+#[derive(Debug)]
+pub struct Mlp {
+    layers: Vec<nn::Linear>,
+}
+
+impl Mlp {
+    pub fn new(p: nn::Path, input: i64, hidden: &[i64], output: i64) -> Self {
+        let mut dims = vec![input];
+        dims.extend_from_slice(hidden);
+        dims.push(output);
+        let layers = dims
+            .windows(2)
+            .enumerate()
+            .map(|(i, w)| {
+                let cfg = nn::LinearConfig {
+                    ws_init: torch_default(w[0]),
+                    bs_init: Some(torch_default(w[0])),
+                    bias: true,
+                };
+                nn::linear(&p / format!("l{i}"), w[0], w[1], cfg)
+            })
+            .collect();
+        Mlp { layers }
+    }
+}
+
+impl Module for Mlp {
+    fn forward(&self, x: &Tensor) -> Tensor {
+        let last = self.layers.len() - 1;
+        let mut h = x.shallow_clone();
+        for (i, l) in self.layers.iter().enumerate() {
+            h = l.forward(&h);
+            if i < last {
+                h = h.relu();
+            }
+        }
+        h
+    }
+}
+
+/// N independent MLPs evaluated together. Weights `[n, in, out]`, biases `[n, 1, out]`.
+/// Input `[batch, in]` (shared by all members) → output `[batch, n, out]`.
+#[derive(Debug)]
+pub struct Ensemble {
+    pub n: i64,
+    pub output: i64,
+    ws: Vec<Tensor>,
+    bs: Vec<Tensor>,
+}
+
+impl Ensemble {
+    pub fn new(p: nn::Path, n: i64, input: i64, hidden: &[i64], output: i64) -> Self {
+        let mut dims = vec![input];
+        dims.extend_from_slice(hidden);
+        dims.push(output);
+        let (mut ws, mut bs) = (Vec::new(), Vec::new());
+        for (i, w) in dims.windows(2).enumerate() {
+            ws.push(p.var(&format!("w{i}"), &[n, w[0], w[1]], torch_default(w[0])));
+            bs.push(p.var(&format!("b{i}"), &[n, 1, w[1]], torch_default(w[0])));
+        }
+        Ensemble { n, output, ws, bs }
+    }
+
+    /// `x`: `[batch, in]` → `[batch, n, out]`.
+    pub fn forward(&self, x: &Tensor) -> Tensor {
+        let (b, input) = x.size2().expect("ensemble input is [batch, in]");
+        let mut h = x.unsqueeze(0).expand([self.n, b, input], false);
+        let last = self.ws.len() - 1;
+        for (i, (w, bias)) in self.ws.iter().zip(&self.bs).enumerate() {
+            h = bias.baddbmm(&h, w, 1.0, 1.0); // [n, batch, out_i]
+            if i < last {
+                h = h.relu();
+            }
+        }
+        let out = h.permute([1, 0, 2]); // [batch, n, out]
+        debug_assert_eq!(out.size(), vec![b, self.n, self.output]);
+        out
+    }
+}
+
+/// Adam (Kingma & Ba; PyTorch's update rule, no weight decay) with state that can be saved.
+#[derive(Debug)]
+pub struct Adam {
+    pub lr: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    pub step: i64,
+    params: Vec<Tensor>,
+    m: Vec<Tensor>,
+    v: Vec<Tensor>,
+}
+
+impl Adam {
+    pub fn new(vs: &nn::VarStore, lr: f64) -> Self {
+        let params = vs.trainable_variables();
+        let m = params.iter().map(|p| p.zeros_like()).collect();
+        let v = params.iter().map(|p| p.zeros_like()).collect();
+        Adam {
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            step: 0,
+            params,
+            m,
+            v,
+        }
+    }
+
+    pub fn zero_grad(&mut self) {
+        for p in self.params.iter_mut() {
+            p.zero_grad();
+        }
+    }
+
+    /// `loss.backward()` then one Adam step.
+    pub fn backward_step(&mut self, loss: &Tensor) {
+        self.zero_grad();
+        loss.backward();
+        self.step += 1;
+        let bc1 = 1.0 - self.beta1.powi(self.step as i32);
+        let bc2 = 1.0 - self.beta2.powi(self.step as i32);
+        tch::no_grad(|| {
+            for ((p, m), v) in self
+                .params
+                .iter_mut()
+                .zip(self.m.iter_mut())
+                .zip(self.v.iter_mut())
+            {
+                let g = p.grad();
+                if !g.defined() {
+                    continue;
+                }
+                let _ = m.lerp_(&g, 1.0 - self.beta1);
+                let _ = v.g_mul_scalar_(self.beta2);
+                let _ = v.addcmul_(&g, &(&g * (1.0 - self.beta2)));
+                let denom = (v.sqrt() / bc2.sqrt()) + self.eps;
+                let _ = p.addcdiv_(&(&*m * (-self.lr / bc1)), &denom);
+            }
+        });
+    }
+
+    /// Optimiser state as named tensors (for checkpoints).
+    pub fn state(&self, prefix: &str) -> Vec<(String, Tensor)> {
+        let mut out = vec![(format!("{prefix}.step"), Tensor::from(self.step))];
+        for (i, (m, v)) in self.m.iter().zip(&self.v).enumerate() {
+            out.push((format!("{prefix}.m{i}"), m.shallow_clone()));
+            out.push((format!("{prefix}.v{i}"), v.shallow_clone()));
+        }
+        out
+    }
+
+    pub fn load_state(&mut self, prefix: &str, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+        let get = |k: String| t.get(&k).ok_or_else(|| format!("checkpoint lacks {k}"));
+        self.step = get(format!("{prefix}.step"))?.int64_value(&[]);
+        tch::no_grad(|| -> Result<(), String> {
+            for i in 0..self.m.len() {
+                self.m[i].copy_(get(format!("{prefix}.m{i}"))?);
+                self.v[i].copy_(get(format!("{prefix}.v{i}"))?);
+            }
+            Ok(())
+        })
+    }
+}
+
+/// target ← τ·source + (1 − τ)·target, for every variable of the two stores.
+pub fn polyak(target: &nn::VarStore, source: &nn::VarStore, tau: f64) {
+    let src = source.variables();
+    tch::no_grad(|| {
+        for (name, mut t) in target.variables() {
+            if let Some(s) = src.get(&name) {
+                let _ = t.lerp_(s, tau);
+            }
+        }
+    });
+}
+
+/// Named variables of a store, sorted by name (a stable order for checkpoints).
+pub fn named(vs: &nn::VarStore, prefix: &str) -> Vec<(String, Tensor)> {
+    let mut v: Vec<(String, Tensor)> = vs
+        .variables()
+        .into_iter()
+        .map(|(k, t)| (format!("{prefix}.{k}"), t))
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+/// Copies `prefix.*` tensors of a checkpoint into a store.
+pub fn load_named(
+    vs: &nn::VarStore,
+    prefix: &str,
+    t: &BTreeMap<String, Tensor>,
+) -> Result<(), String> {
+    tch::no_grad(|| {
+        for (k, mut v) in vs.variables() {
+            let key = format!("{prefix}.{k}");
+            let src = t
+                .get(&key)
+                .ok_or_else(|| format!("checkpoint lacks {key}"))?;
+            if src.size() != v.size() {
+                return Err(format!(
+                    "{key}: shape {:?} in checkpoint, {:?} in the model",
+                    src.size(),
+                    v.size()
+                ));
+            }
+            v.copy_(src);
+        }
+        Ok(())
+    })
+}
+
+/// A float tensor from a slice, shaped `[rows, cols]`, on `device`.
+pub fn tensor2(data: &[f32], rows: usize, cols: usize, device: Device) -> Tensor {
+    Tensor::from_slice(data)
+        .reshape([rows as i64, cols as i64])
+        .to_kind(Kind::Float)
+        .to_device(device)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ensemble_members_are_independent_mlps() {
+        tch::manual_seed(0);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let e = Ensemble::new(vs.root() / "e", 3, 4, &[8, 8], 2);
+        let x = Tensor::randn([5, 4], (Kind::Float, Device::Cpu));
+        let y = e.forward(&x);
+        assert_eq!(y.size(), vec![5, 3, 2]);
+        // Member 1 by hand: relu(relu(x W0 + b0) W1 + b1) W2 + b2.
+        let mut h = x.shallow_clone();
+        for i in 0..3 {
+            h = h.matmul(&e.ws[i].get(1)) + e.bs[i].get(1);
+            if i < 2 {
+                h = h.relu();
+            }
+        }
+        let diff = (y.select(1, 1) - h).abs().max().double_value(&[]);
+        assert!(diff < 1e-6, "{diff}");
+    }
+
+    #[test]
+    fn adam_matches_pytorch_on_a_quadratic() {
+        // python: p = torch.tensor([1.0, -2.0], requires_grad=True); opt = torch.optim.Adam([p], lr=0.1)
+        //         for _ in range(3): opt.zero_grad(); (p**2).sum().backward(); opt.step()
+        //         print(p.tolist())  ->  [0.7015863060951233, -1.7006233930587769]
+        let vs = nn::VarStore::new(Device::Cpu);
+        let p = vs
+            .root()
+            .var_copy("p", &Tensor::from_slice(&[1.0f32, -2.0]));
+        let mut opt = Adam::new(&vs, 0.1);
+        for _ in 0..3 {
+            let loss = (&p * &p).sum(Kind::Float);
+            opt.backward_step(&loss);
+        }
+        let got: Vec<f32> = Vec::<f32>::try_from(&p).unwrap();
+        assert!(
+            (got[0] - 0.701_586_3).abs() < 1e-6 && (got[1] + 1.700_623_4).abs() < 1e-6,
+            "{got:?}"
+        );
+    }
+
+    #[test]
+    fn polyak_moves_target_by_tau() {
+        let a = nn::VarStore::new(Device::Cpu);
+        let b = nn::VarStore::new(Device::Cpu);
+        let _ = a.root().var_copy("w", &Tensor::from_slice(&[0.0f32, 0.0]));
+        let _ = b.root().var_copy("w", &Tensor::from_slice(&[1.0f32, 2.0]));
+        polyak(&a, &b, 0.25);
+        let w = Vec::<f32>::try_from(&a.variables()["w"]).unwrap();
+        assert_eq!(w, vec![0.25, 0.5]);
+    }
+}

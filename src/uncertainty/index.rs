@@ -1,0 +1,108 @@
+//! The k-NN index over dataset features: a kiddo `ImmutableKdTree<f32, FEATURE_DIM>` built
+//! once (Algorithm 1, lines 2–3) and queried in batches for the k-th neighbour's distance.
+use std::num::NonZeroUsize;
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+
+/// l_H: the feature dimension the KD-tree is compiled for.
+pub const FEATURE_DIM: usize = 8;
+
+pub type Point = [f32; FEATURE_DIM];
+
+pub struct KnnIndex {
+    tree: ImmutableKdTree<f32, FEATURE_DIM>,
+    pub m: usize,
+    pub k: usize,
+}
+
+impl KnnIndex {
+    pub fn build(points: &[Point], k: usize) -> Result<Self, String> {
+        if points.len() <= k {
+            return Err(format!(
+                "k-NN index needs more than k = {k} points, got {}",
+                points.len()
+            ));
+        }
+        let tree = ImmutableKdTree::new_from_slice(points)
+            .map_err(|e| format!("KD-tree construction failed: {e:?}"))?;
+        Ok(KnnIndex {
+            tree,
+            m: points.len(),
+            k,
+        })
+    }
+
+    /// Euclidean distance from each query to its `nth`-nearest dataset point (1-based).
+    fn nth_distance(&self, queries: &[Point], nth: usize) -> Vec<f32> {
+        let Some(n) = NonZeroUsize::new(nth) else {
+            return vec![0.0; queries.len()];
+        };
+        let res = self
+            .tree
+            .query_batch(queries)
+            .nearest_n::<SquaredEuclidean<f32>>(n)
+            .execute();
+        // SquaredEuclidean returns squared distances.
+        (0..queries.len())
+            .map(|i| res[i][nth - 1].distance.max(0.0).sqrt())
+            .collect()
+    }
+
+    /// R_k: distance to the k-th nearest neighbour, for points not in the dataset.
+    pub fn kth_distance(&self, queries: &[Point]) -> Vec<f32> {
+        self.nth_distance(queries, self.k)
+    }
+
+    /// Leave-one-out R_k for dataset points (their nearest neighbour is themselves).
+    pub fn kth_distance_loo(&self, queries: &[Point]) -> Vec<f32> {
+        self.nth_distance(queries, self.k + 1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn brute_kth(points: &[Point], q: &Point, k: usize) -> f32 {
+        let mut d: Vec<f32> = points
+            .iter()
+            .map(|p| p.iter().zip(q).map(|(a, b)| (a - b) * (a - b)).sum::<f32>())
+            .collect();
+        d.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        d[k - 1].sqrt()
+    }
+
+    #[test]
+    fn kth_neighbour_matches_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let pts: Vec<Point> = (0..3000)
+            .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
+            .collect();
+        let qs: Vec<Point> = (0..200)
+            .map(|_| std::array::from_fn(|_| rng.random_range(-1.5..1.5)))
+            .collect();
+        for k in [1usize, 3, 10] {
+            let idx = KnnIndex::build(&pts, k).unwrap();
+            let got = idx.kth_distance(&qs);
+            for (q, g) in qs.iter().zip(&got) {
+                let want = brute_kth(&pts, q, k);
+                assert!(
+                    (g - want).abs() <= 1e-5 * want.max(1.0),
+                    "k={k}: {g} vs {want}"
+                );
+            }
+            // Leave-one-out on dataset points = the (k+1)-th neighbour, i.e. skip itself.
+            let loo = idx.kth_distance_loo(&pts[..50]);
+            for (p, g) in pts[..50].iter().zip(&loo) {
+                assert!((g - brute_kth(&pts, p, k + 1)).abs() <= 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn too_few_points_is_an_error() {
+        assert!(KnnIndex::build(&[[0.0; FEATURE_DIM]; 2], 2).is_err());
+    }
+}
