@@ -139,6 +139,12 @@ class Batch:
             trunc[i] = bool(tr)
         return obs, rew, term, trunc
 
+    def states(self):
+        """Simulator state of every env: (qpos [n, nq], qvel [n, nv]) as float64."""
+        qp = np.stack([np.asarray(e.unwrapped.data.qpos, dtype=np.float64).ravel() for e in self.envs])
+        qv = np.stack([np.asarray(e.unwrapped.data.qvel, dtype=np.float64).ravel() for e in self.envs])
+        return qp, qv
+
     def close(self):
         for env in self.envs:
             env.close()

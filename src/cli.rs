@@ -45,6 +45,45 @@ pub enum Command {
     Eval(EvalArgs),
     /// Train an offline agent (darl, n-darl, tqc, td3bc, bc) from a YAML config.
     Train(TrainArgs),
+    /// Generate a D4RL-style dataset with D4RL's recipe (online SAC + rollouts).
+    Collect(CollectArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct CollectArgs {
+    /// hopper, halfcheetah, walker2d (or their D4RL names), or any gymnasium Box-space id.
+    #[arg(long)]
+    pub task: String,
+    /// random, medium, expert, medium-replay or medium-expert.
+    #[arg(long, value_enum)]
+    pub level: crate::collect::Level,
+    /// Transitions to write (medium-replay: the SAC buffer up to the medium policy instead).
+    #[arg(long, default_value_t = 1_000_000)]
+    pub size: usize,
+    /// Seed of the SAC run and of the rollouts.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// SAC env-step budget (expert trains this long; medium stops earlier at its target).
+    #[arg(long, default_value_t = 1_000_000)]
+    pub steps: u64,
+    /// SAC evaluation period in env steps (each evaluation also saves a policy snapshot).
+    #[arg(long, default_value_t = 5_000)]
+    pub eval_every: u64,
+    /// Episodes per SAC evaluation (sampled actions, as the data are collected).
+    #[arg(long, default_value_t = 5)]
+    pub eval_episodes: usize,
+    /// SAC checkpoint period in env steps (a killed run resumes from the last one).
+    #[arg(long, default_value_t = 25_000)]
+    pub checkpoint_every: u64,
+    /// Uniform-random warm-up env steps before SAC updates start.
+    #[arg(long, default_value_t = 10_000)]
+    pub warmup: usize,
+    /// Output file (default data/<env>-<level>-gen-v2.hdf5).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Regenerate even if the output exists.
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -180,6 +219,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) if a.checkpoint.is_some() => eval_checkpoint(a),
         Command::Eval(a) => eval_baseline(a),
         Command::Train(a) => train_cmd(a),
+        Command::Collect(a) => collect_cmd(a),
     }
 }
 
@@ -537,4 +577,43 @@ fn eval_checkpoint(a: EvalArgs) -> Result<()> {
     let r = evaluate(env.as_mut(), &mut policy, a.episodes, a.seed)?;
     let report = EvalReport::new(&task, &policy.name(), a.seed, n, &r);
     print_eval(&report, a.json)
+}
+
+fn collect_cmd(a: CollectArgs) -> Result<()> {
+    let task = resolve_task(&a.task)?;
+    if a.size == 0 || a.eval_every == 0 || a.checkpoint_every == 0 || a.eval_episodes == 0 {
+        bail!("--size, --eval-every, --checkpoint-every and --eval-episodes must be ≥ 1");
+    }
+    let sac = crate::agents::sac::SacConfig { warmup_steps: a.warmup, buffer_size: a.steps as usize, ..Default::default() };
+    let o = crate::collect::CollectOptions {
+        task,
+        level: a.level,
+        size: a.size,
+        seed: a.seed,
+        steps: a.steps,
+        eval_every: a.eval_every,
+        eval_episodes: a.eval_episodes,
+        checkpoint_every: a.checkpoint_every,
+        out: a.out,
+        force: a.force,
+        sac,
+        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        data_dir: PathBuf::from(env!("DARL_BUILD_ROOT")).join("data"),
+    };
+    let t0 = std::time::Instant::now();
+    let path = crate::collect::collect(&o)?;
+    let ds = data::load(&path)?;
+    let rets: Vec<f64> = ds.episodes().iter().map(|e| e.ret).collect();
+    let s = summarize(&rets, o.task.family);
+    println!(
+        "{}: {} rows, {} episodes, return {:.1} ± {:.1}, score {} ({:.0} s)",
+        path.display(),
+        ds.rows(),
+        rets.len(),
+        s.return_mean,
+        s.return_std,
+        s.score_mean.map(|m| format!("{m:.1}")).unwrap_or_else(|| "n/a".into()),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
 }

@@ -14,3 +14,4 @@ pub mod python;
 pub mod scores;
 pub mod train;
 pub mod uncertainty;
+pub mod collect;

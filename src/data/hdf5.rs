@@ -285,18 +285,19 @@ pub enum Column<'a> {
 }
 
 /// A metadata value stored under `metadata/<name>`.
-pub enum Meta<'a> {
+#[derive(Debug, Clone)]
+pub enum Meta {
     Str(String),
     F64(f64),
     I64(i64),
-    F32(&'a [f32]),
+    F32(Vec<f32>),
 }
 
 /// Writes a D4RL-layout file atomically (temp file beside it, fsync, rename).
 pub fn write_d4rl(
     path: &Path,
     columns: &[(&str, Column<'_>)],
-    metadata: &[(&str, Meta<'_>)],
+    metadata: &[(&str, Meta)],
 ) -> Result<(), DataError> {
     python::ensure()?;
     Python::attach(|py| {

@@ -3,7 +3,7 @@
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-use super::{tasks, Env, EnvError, EnvSpec, Step, Task, VecEnv, VecStep};
+use super::{tasks, Env, EnvError, EnvSpec, SimState, Step, Task, VecEnv, VecStep};
 use crate::python::{self, format_err};
 
 /// Resolves a task name, asking the installed gymnasium about ids darl does not know itself.
@@ -165,6 +165,26 @@ impl VecEnv for GymVecEnv {
                 rewards: rew.as_array().to_vec(),
                 terminated: term.as_array().to_vec(),
                 truncated: trunc.as_array().to_vec(),
+            })
+        })
+    }
+
+    fn states(&mut self) -> Result<Option<SimState>, EnvError> {
+        self.sim_states().map(Some)
+    }
+}
+
+impl GymVecEnv {
+    fn sim_states(&self) -> Result<SimState, EnvError> {
+        Python::attach(|py| {
+            let err = |e| self.call_err(py, "states", e);
+            let out = self.batch.bind(py).call_method0("states").map_err(err)?;
+            let (qp, qv): (numpy::PyReadonlyArray2<f64>, numpy::PyReadonlyArray2<f64>) = out.extract().map_err(err)?;
+            Ok(SimState {
+                nq: qp.shape()[1],
+                nv: qv.shape()[1],
+                qpos: qp.as_array().iter().copied().collect(),
+                qvel: qv.as_array().iter().copied().collect(),
             })
         })
     }

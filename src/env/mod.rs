@@ -102,6 +102,19 @@ pub trait VecEnv {
     fn reset_one(&mut self, i: usize, seed: u64) -> Result<Vec<f32>, EnvError>;
     /// Steps every env with `active[i]`; `actions` is `[n, act_dim]` (inactive rows ignored).
     fn step(&mut self, actions: &[f32], active: &[bool]) -> Result<VecStep, EnvError>;
+    /// The simulator state `(qpos [n, nq], qvel [n, nv])`, where the env has one.
+    fn states(&mut self) -> Result<Option<SimState>, EnvError> {
+        Ok(None)
+    }
+}
+
+/// Row-major `[n, nq]` and `[n, nv]` simulator states.
+#[derive(Debug, Clone)]
+pub struct SimState {
+    pub nq: usize,
+    pub nv: usize,
+    pub qpos: Vec<f64>,
+    pub qvel: Vec<f64>,
 }
 
 /// Any `Env` list is a `VecEnv` (used by the fake env; the gymnasium one batches in Python).
