@@ -584,7 +584,11 @@ fn collect_cmd(a: CollectArgs) -> Result<()> {
     if a.size == 0 || a.eval_every == 0 || a.checkpoint_every == 0 || a.eval_episodes == 0 {
         bail!("--size, --eval-every, --checkpoint-every and --eval-episodes must be ≥ 1");
     }
-    let sac = crate::agents::sac::SacConfig { warmup_steps: a.warmup, buffer_size: a.steps as usize, ..Default::default() };
+    let sac = crate::agents::sac::SacConfig {
+        warmup_steps: a.warmup,
+        buffer_size: a.steps as usize,
+        ..Default::default()
+    };
     let o = crate::collect::CollectOptions {
         task,
         level: a.level,
@@ -612,7 +616,9 @@ fn collect_cmd(a: CollectArgs) -> Result<()> {
         rets.len(),
         s.return_mean,
         s.return_std,
-        s.score_mean.map(|m| format!("{m:.1}")).unwrap_or_else(|| "n/a".into()),
+        s.score_mean
+            .map(|m| format!("{m:.1}"))
+            .unwrap_or_else(|| "n/a".into()),
         t0.elapsed().as_secs_f64()
     );
     Ok(())

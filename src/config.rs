@@ -351,7 +351,8 @@ impl Config {
         }
         let tr = &self.truncation;
         let atoms = c.n_critics * c.n_quantiles;
-        if self.algo.distributional() {
+        // Truncation settings matter to darl and tqc (n-darl drops nothing).
+        if matches!(self.algo, Algo::Darl | Algo::Tqc) {
             if !(tr.eta >= 0.0) {
                 return bad("truncation.eta", format!("must be ≥ 0, got {}", tr.eta));
             }

@@ -5,6 +5,7 @@
 //! `eval`, `cli`.
 pub mod agents;
 pub mod cli;
+pub mod collect;
 pub mod config;
 pub mod data;
 pub mod env;
@@ -14,4 +15,3 @@ pub mod python;
 pub mod scores;
 pub mod train;
 pub mod uncertainty;
-pub mod collect;

@@ -8,3 +8,5 @@ mod datasets;
 mod envs;
 #[path = "integration/setup.rs"]
 mod setup;
+#[path = "integration/train.rs"]
+mod train;

@@ -19,6 +19,14 @@ pub fn resolve_path(spec: &str) -> Result<PathBuf, DataError> {
         return Ok(p);
     }
     let mut tried = vec![p.display().to_string()];
+    // Paths in configs/ are relative to the project root (the binary runs from anywhere).
+    if p.is_relative() {
+        let rooted = PathBuf::from(env!("DARL_BUILD_ROOT")).join(&p);
+        if rooted.exists() {
+            return Ok(rooted);
+        }
+        tried.push(rooted.display().to_string());
+    }
     let home = std::env::var_os("HOME").map(PathBuf::from);
     let mut d4rl_dirs = Vec::new();
     if let Some(d) = std::env::var_os("D4RL_DATASET_DIR") {

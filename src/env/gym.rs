@@ -179,7 +179,8 @@ impl GymVecEnv {
         Python::attach(|py| {
             let err = |e| self.call_err(py, "states", e);
             let out = self.batch.bind(py).call_method0("states").map_err(err)?;
-            let (qp, qv): (numpy::PyReadonlyArray2<f64>, numpy::PyReadonlyArray2<f64>) = out.extract().map_err(err)?;
+            let (qp, qv): (numpy::PyReadonlyArray2<f64>, numpy::PyReadonlyArray2<f64>) =
+                out.extract().map_err(err)?;
             Ok(SimState {
                 nq: qp.shape()[1],
                 nv: qv.shape()[1],

@@ -109,7 +109,13 @@ mod tests {
     fn spectral_norm_is_bounded_by_u() {
         let net = FeatureNet::new(14, 8, 3, 0.9, 50, 1, Device::Cpu);
         for (w, _) in &net.layers {
-            let s = w.tr().matmul(w).linalg_eigvalsh("L").max().double_value(&[]).sqrt();
+            let s = w
+                .tr()
+                .matmul(w)
+                .linalg_eigvalsh("L")
+                .max()
+                .double_value(&[])
+                .sqrt();
             assert!(s <= 0.9 * (1.0 + 1e-4), "σ = {s}");
             assert!(
                 s > 0.5,

@@ -1,0 +1,8 @@
+# td3bc on walker2d-medium-replay-gen-v2 — full budget (1M gradient steps); scale down with --steps.
+algo: td3bc
+task: walker2d-medium-replay-gen-v2
+dataset: data/walker2d-medium-replay-gen-v2.hdf5   # made by: darl collect --task walker2d --level medium-replay
+seed: 0
+train: {steps: 1000000, batch_size: 256, eval_every: 5000, eval_episodes: 10}
+actor: {hidden: [256, 256], lr: 0.0003, alpha: 2.5, policy_delay: 2, policy_noise: 0.2, noise_clip: 0.5}
+critic: {n_critics: 2, n_quantiles: 1, hidden: [256, 256], lr: 0.0003, gamma: 0.99, tau: 0.005}

@@ -1,0 +1,158 @@
+//! `darl collect` + `darl train` + `darl eval --checkpoint` end to end on the pure-Rust point
+//! mass (no MuJoCo): every algorithm trains, runs are deterministic, the run dir is complete.
+use std::sync::OnceLock;
+
+use super::common::*;
+
+const TASK: &str = "darl/PointMass-v0";
+
+/// A small random dataset of the point mass, made once by `darl collect`.
+fn point_mass_dataset() -> &'static str {
+    static P: OnceLock<String> = OnceLock::new();
+    P.get_or_init(|| {
+        let out = scratch("pm").join("pm-random.hdf5");
+        let o = out.display().to_string();
+        let r = darl(&[
+            "collect", "--task", TASK, "--level", "random", "--size", "3000", "--seed", "1",
+            "--out", &o,
+        ]);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        assert!(r.stdout.contains("3000 rows"), "{}", r.stdout);
+        o
+    })
+}
+
+fn config(algo: &str) -> String {
+    let critic = match algo {
+        "td3bc" => "critic: {n_critics: 2, n_quantiles: 1, hidden: [32, 32]}\n",
+        "bc" => "",
+        _ => "critic: {n_critics: 3, n_quantiles: 5, hidden: [32, 32]}\n",
+    };
+    let trunc = match algo {
+        "darl" => "truncation: {eta: 10.0, c_min: 1, c_max: 8}\nuncertainty: {k: 3, reference_samples: 500}\n",
+        "tqc" => "truncation: {c_min: 2, c_max: 2}\n",
+        _ => "",
+    };
+    let y = format!(
+        "algo: {algo}\ntask: {TASK}\nseed: 3\ntrain: {{steps: 120, batch_size: 32, eval_every: 60, eval_episodes: 3, log_every: 20, checkpoint_every: 60}}\nactor: {{hidden: [32, 32]}}\n{critic}{trunc}"
+    );
+    let p = scratch("cfg").join(format!("{algo}.yaml"));
+    std::fs::write(&p, y).unwrap();
+    p.display().to_string()
+}
+
+fn train(algo: &str, out: &str, extra: &[&str]) -> Run {
+    let cfg = config(algo);
+    let ds = point_mass_dataset();
+    let mut args = vec![
+        "train",
+        "--config",
+        cfg.as_str(),
+        "--dataset",
+        ds,
+        "--out",
+        out,
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    darl(&args)
+}
+
+#[test]
+fn every_algorithm_trains_and_writes_a_complete_run_dir() {
+    for algo in ["darl", "n-darl", "tqc", "td3bc", "bc"] {
+        let out = scratch("runs").join(algo).display().to_string();
+        let r = train(algo, &out, &[]);
+        assert_eq!(r.code, 0, "{algo}: {}", r.stderr);
+        let v = r.json();
+        assert_eq!(v["algo"], algo);
+        assert_eq!(v["steps"], 120);
+        assert_eq!(
+            v["evals"].as_array().unwrap().len(),
+            2,
+            "{algo}: evaluations at 60 and 120"
+        );
+        assert!(
+            v["final_score"].is_null(),
+            "the point mass has no D4RL reference"
+        );
+        for f in [
+            "config.yaml",
+            "metrics.csv",
+            "eval.json",
+            "checkpoint/model.pt",
+            "checkpoint/state.json",
+        ] {
+            assert!(
+                std::path::Path::new(&out).join(f).exists(),
+                "{algo}: missing {f}"
+            );
+        }
+        let csv = std::fs::read_to_string(format!("{out}/metrics.csv")).unwrap();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert!(
+            lines[0].starts_with("step,critic_loss,actor_loss,q_mean"),
+            "{}",
+            lines[0]
+        );
+        assert_eq!(lines.len(), 1 + 6, "{algo}: rows at 20, 40, …, 120");
+        if algo == "darl" {
+            // U columns and the number of dropped atoms are filled for darl only.
+            let row: Vec<&str> = lines[1].split(',').collect();
+            let drop: f64 = row[9].parse().unwrap();
+            assert!((1.0..=8.0).contains(&drop), "drop_mean {drop}");
+            assert!(!row[5].is_empty());
+        }
+        // The resolved config is written and parses again.
+        let yaml = std::fs::read_to_string(format!("{out}/config.yaml")).unwrap();
+        assert!(yaml.contains(&format!("algo: {algo}")));
+        // The checkpoint evaluates through `darl eval --checkpoint`.
+        let e = darl(&["eval", "--checkpoint", &out, "--episodes", "2", "--json"]);
+        assert_eq!(e.code, 0, "{algo}: {}", e.stderr);
+        assert_eq!(e.json()["episodes"], 2);
+    }
+}
+
+#[test]
+fn same_seed_gives_identical_metrics() {
+    let a = scratch("det").join("a").display().to_string();
+    let b = scratch("det").join("b").display().to_string();
+    assert_eq!(train("darl", &a, &[]).code, 0);
+    assert_eq!(train("darl", &b, &[]).code, 0);
+    let ma = std::fs::read(format!("{a}/metrics.csv")).unwrap();
+    let mb = std::fs::read(format!("{b}/metrics.csv")).unwrap();
+    assert_eq!(ma, mb, "same seed, same bytes");
+    let c = scratch("det").join("c").display().to_string();
+    assert_eq!(train("darl", &c, &["--seed", "4"]).code, 0);
+    assert_ne!(ma, std::fs::read(format!("{c}/metrics.csv")).unwrap());
+}
+
+#[test]
+fn bad_train_inputs_fail_cleanly() {
+    let out = scratch("bad").join("r").display().to_string();
+    let r = train("darl", &out, &["--device", "cuda"]);
+    if r.code != 0 {
+        assert!(r.stderr.contains("CUDA is not usable"), "{}", r.stderr);
+    }
+    let p = scratch("bad").join("unknown.yaml");
+    std::fs::write(
+        &p,
+        "algo: darl\ntask: darl/PointMass-v0\ntruncation: {etaa: 1}\n",
+    )
+    .unwrap();
+    let r = darl(&[
+        "train",
+        "--config",
+        p.to_str().unwrap(),
+        "--dataset",
+        point_mass_dataset(),
+        "--out",
+        &out,
+    ]);
+    assert_eq!(r.code, 1);
+    assert!(
+        r.stderr.contains("unknown field `etaa`") && r.stderr.contains("unknown.yaml"),
+        "{}",
+        r.stderr
+    );
+}
