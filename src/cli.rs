@@ -84,6 +84,9 @@ pub struct CollectArgs {
     /// Regenerate even if the output exists.
     #[arg(long)]
     pub force: bool,
+    /// Where generated files and policies go (default <project>/data).
+    #[arg(long)]
+    pub data_dir: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -602,7 +605,9 @@ fn collect_cmd(a: CollectArgs) -> Result<()> {
         force: a.force,
         sac,
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
-        data_dir: PathBuf::from(env!("DARL_BUILD_ROOT")).join("data"),
+        data_dir: a
+            .data_dir
+            .unwrap_or_else(|| PathBuf::from(env!("DARL_BUILD_ROOT")).join("data")),
     };
     let t0 = std::time::Instant::now();
     let path = crate::collect::collect(&o)?;

@@ -691,6 +691,18 @@ impl SacRun {
             pb.set_position(self.step);
         }
         self.save()?;
+        let mut curve = String::from("env_step,grad_steps_at_eval,eval_return,eval_score\n");
+        for e in &self.evals {
+            let warm = self.sac.cfg.warmup_steps as u64;
+            curve.push_str(&format!(
+                "{},{},{},{}\n",
+                e.step,
+                e.step.saturating_sub(warm),
+                e.return_mean,
+                e.score_mean.map(|s| s.to_string()).unwrap_or_default()
+            ));
+        }
+        std::fs::write(self.dir.join("curve.csv"), curve)?;
         pb.finish_and_clear();
         eprintln!(
             "SAC {}: stopped at env step {} ({last_msg})",
@@ -989,4 +1001,98 @@ fn dataset_rows(d: &crate::data::Dataset) -> Rows {
     }
     r.log_probs = vec![0.0; d.rows()];
     r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rows() -> Rows {
+        let mut r = Rows::new(2, 1);
+        for i in 0..5 {
+            let o = [i as f32, -(i as f32)];
+            r.push(
+                &o,
+                &[0.5],
+                1.0,
+                &[o[0] + 1.0, o[1]],
+                i == 2,
+                i == 4,
+                &[i as f64, 0.0, 1.0],
+                &[0.5],
+                -0.7,
+            );
+        }
+        r
+    }
+
+    #[test]
+    fn rows_keep_every_column_aligned() {
+        let r = rows();
+        assert_eq!(r.len(), 5);
+        assert_eq!((r.nq, r.nv), (3, 1));
+        assert_eq!(r.qpos.len(), 15);
+        assert_eq!(r.episode_returns(), vec![3.0, 2.0]);
+        let mut s = Rows::new(2, 1);
+        s.extend_from(&r, 3);
+        assert_eq!(s.len(), 3);
+        assert_eq!(s.qpos.len(), 9);
+        assert_eq!(s.next_obs[4..6], [3.0, -2.0]);
+    }
+
+    #[test]
+    fn d4rl_layout_round_trips_through_the_loader() {
+        let dir = std::env::temp_dir().join(format!("darl-collect-rt-{}", std::process::id()));
+        let p = dir.join("x.hdf5");
+        let r = rows();
+        r.write(
+            &p,
+            &[
+                ("algorithm", Meta::Str("SAC".into())),
+                ("seed", Meta::I64(3)),
+            ],
+            Some(Family::Hopper),
+        )
+        .unwrap();
+        let d = crate::data::load(&p).unwrap();
+        assert_eq!(d.observations.data, r.obs);
+        assert_eq!(d.next_observations.unwrap().data, r.next_obs);
+        assert_eq!(d.terminals, r.terminals);
+        assert_eq!(d.timeouts, r.timeouts);
+        assert_eq!(d.qpos.unwrap().dim, 3);
+        assert_eq!(d.qvel.unwrap().dim, 1);
+        assert_eq!(d.metadata.get("algorithm").map(String::as_str), Some("SAC"));
+        assert_eq!(d.metadata.get("episodes").map(String::as_str), Some("2"));
+        assert!(d.metadata.contains_key("score_mean"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn medium_point_uses_d4rl_targets_or_a_third_of_the_best() {
+        let ev = |r: f64, s: Option<f64>| EvalPoint {
+            step: 0,
+            buffer_len: 0,
+            return_mean: r,
+            score_mean: s,
+        };
+        let evals = vec![
+            ev(100.0, Some(3.0)),
+            ev(1500.0, Some(46.0)),
+            ev(900.0, Some(28.0)),
+        ];
+        assert_eq!(medium_point(&evals, Some(Family::Hopper), false), Some(1));
+        assert_eq!(medium_point(&evals, Some(Family::Walker2d), true), None);
+        let raw = vec![
+            ev(0.0, None),
+            ev(20.0, None),
+            ev(40.0, None),
+            ev(90.0, None),
+        ];
+        assert_eq!(
+            medium_point(&raw, None, false),
+            None,
+            "raw tasks need the finished run"
+        );
+        assert_eq!(medium_point(&raw, None, true), Some(2), "first ≥ 0 + 90/3");
+    }
 }

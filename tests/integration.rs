@@ -1,5 +1,7 @@
 //! darl's one integration-test binary: runs `target/release/darl` as a user would (from other
 //! directories, with nothing exported) over small files the tests write themselves.
+#[path = "integration/collect.rs"]
+mod collect;
 #[path = "integration/common.rs"]
 mod common;
 #[path = "integration/datasets.rs"]

@@ -1,0 +1,125 @@
+//! `darl collect`: D4RL layout on disk, reuse without --force, resumable SAC runs, and an
+//! atomic writer (a write killed midway leaves nothing under the final name).
+use std::process::Command;
+
+use super::common::*;
+
+const TASK: &str = "darl/PointMass-v0";
+
+#[test]
+fn random_hopper_dataset_passes_the_state_check_and_loads_like_d4rl() {
+    let dir = scratch("collect-hopper");
+    let out = dir.join("hopper-random.hdf5").display().to_string();
+    let r = darl(&[
+        "collect", "--task", "hopper", "--level", "random", "--size", "3000", "--out", &out,
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let c = darl(&[
+        "dataset",
+        "check",
+        &out,
+        "--task",
+        "hopper-random-v2",
+        "--json",
+    ]);
+    assert_eq!(c.code, 0, "{}", c.stderr);
+    assert_eq!(c.json()["pass"], true);
+    let v = darl(&[
+        "dataset",
+        "info",
+        &out,
+        "--task",
+        "hopper-random-v2",
+        "--json",
+    ])
+    .json();
+    assert_eq!(v["rows"], 3000);
+    assert_eq!(v["has_qpos_qvel"], true);
+    let s = v["score_mean"].as_f64().unwrap();
+    assert!(
+        (-2.0..=5.0).contains(&s),
+        "random hopper score {s} outside D4RL's band"
+    );
+    // A finished file is reused, never regenerated silently.
+    let again = darl(&[
+        "collect", "--task", "hopper", "--level", "random", "--size", "10", "--out", &out,
+    ]);
+    assert!(again.stderr.contains("reusing"), "{}", again.stderr);
+    assert!(again.stdout.contains("3000 rows"), "{}", again.stdout);
+}
+
+#[test]
+fn sac_run_resumes_where_it_stopped() {
+    let data = scratch("collect-resume").display().to_string();
+    let common = [
+        "--task",
+        TASK,
+        "--level",
+        "expert",
+        "--size",
+        "500",
+        "--warmup",
+        "100",
+        "--eval-every",
+        "100",
+        "--eval-episodes",
+        "2",
+        "--checkpoint-every",
+        "100",
+        "--data-dir",
+        &data,
+    ];
+    let mut a = vec!["collect", "--steps", "300"];
+    a.extend_from_slice(&common);
+    let r = darl(&a);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("stopped at env step 300"), "{}", r.stderr);
+    let mut b = vec!["collect", "--steps", "500", "--force"];
+    b.extend_from_slice(&common);
+    let r = darl(&b);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("resuming SAC run") && r.stderr.contains("at env step 300"),
+        "{}",
+        r.stderr
+    );
+    assert!(r.stderr.contains("stopped at env step 500"), "{}", r.stderr);
+    let curve = std::fs::read_to_string(format!(
+        "{data}/policies/darl_pointmass-v0-sac-s0/curve.csv"
+    ))
+    .unwrap();
+    assert_eq!(curve.lines().count(), 1 + 5, "{curve}");
+    assert!(std::path::Path::new(&format!(
+        "{data}/policies/darl_pointmass-v0-expert/actor.pt"
+    ))
+    .exists());
+}
+
+#[test]
+fn a_killed_write_leaves_no_file_under_the_final_name() {
+    let dir = scratch("atomic");
+    let fin = dir.join("final.hdf5");
+    // Kill the writer with SIGKILL after its first dataset is written.
+    let code = format!(
+        "import sys, os, signal, numpy as np\nsys.path.insert(0, {py:?})\nimport h5py, darl_io\norig = h5py.Group.create_dataset\ndef boom(self, *a, **k):\n    r = orig(self, *a, **k); self.file.flush(); os.kill(os.getpid(), signal.SIGKILL)\nh5py.Group.create_dataset = boom\ndarl_io.write_d4rl({fin:?}, {{'observations': np.zeros((1000, 3), np.float32), 'actions': np.zeros((1000, 1), np.float32)}}, {{}})\n",
+        py = concat!(env!("CARGO_MANIFEST_DIR"), "/py"),
+        fin = fin.display().to_string()
+    );
+    let st = Command::new(PYTHON).arg("-c").arg(&code).status().unwrap();
+    assert!(!st.success(), "the writer was supposed to die");
+    assert!(
+        !fin.exists(),
+        "a half-written file appeared under the final name"
+    );
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name())
+        .collect();
+    assert!(
+        leftovers
+            .iter()
+            .all(|n| n.to_string_lossy().contains(".tmp-")),
+        "{leftovers:?}"
+    );
+}
