@@ -47,6 +47,27 @@ pub enum Command {
     Train(TrainArgs),
     /// Generate a D4RL-style dataset with D4RL's recipe (online SAC + rollouts).
     Collect(CollectArgs),
+    /// Score table (rows = tasks, columns = algorithms) from the eval.json files under a dir.
+    Table {
+        /// Directory searched recursively for eval.json (e.g. results/runs).
+        runs_dir: PathBuf,
+        /// md, latex or csv.
+        #[arg(long, value_enum, default_value = "md")]
+        format: crate::report::TableFormat,
+        /// Add the paper's published columns (Table 3 / Table 4), labelled as such.
+        #[arg(long)]
+        paper: bool,
+        /// Write to this file instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Learning curves (mean ± std over seeds) per task as PNG, from the runs under a dir.
+    Plot {
+        runs_dir: PathBuf,
+        /// Output directory (default RUNS_DIR/plots).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 #[derive(clap::Args, Debug)]
@@ -200,7 +221,7 @@ pub struct EvalArgs {
 pub fn run(cli: Cli) -> Result<()> {
     // Every command but `info` needs Python: check it first so that a missing venv or
     // package is reported as one line, before any other context is attached.
-    if !matches!(cli.command, Command::Info { .. }) {
+    if !matches!(cli.command, Command::Info { .. } | Command::Table { .. } | Command::Plot { .. }) {
         crate::python::ensure()?;
     }
     match cli.command {
@@ -223,6 +244,26 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => eval_baseline(a),
         Command::Train(a) => train_cmd(a),
         Command::Collect(a) => collect_cmd(a),
+        Command::Table { runs_dir, format, paper, out } => {
+            let runs = crate::report::find_runs(&runs_dir)?;
+            if runs.is_empty() {
+                bail!("no eval.json under {}", runs_dir.display());
+            }
+            let text = crate::report::render(&crate::report::build_table(&runs), format, paper);
+            match out {
+                Some(p) => std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?,
+                None => print!("{text}"),
+            }
+            Ok(())
+        }
+        Command::Plot { runs_dir, out } => {
+            let runs = crate::report::find_runs(&runs_dir)?;
+            let files = crate::report::plot_curves(&runs, &out.unwrap_or_else(|| runs_dir.join("plots")))?;
+            for f in files {
+                println!("{}", f.display());
+            }
+            Ok(())
+        }
     }
 }
 

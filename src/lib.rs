@@ -15,3 +15,4 @@ pub mod python;
 pub mod scores;
 pub mod train;
 pub mod uncertainty;
+pub mod report;

@@ -1,0 +1,400 @@
+//! Results of many runs: score tables (Table 3/4 style, markdown/LaTeX/CSV, with the paper's
+//! published numbers) and learning-curve PNGs (plotters).
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use plotters::prelude::*;
+
+use crate::scores::mean_std;
+use crate::train::EvalSummary;
+
+/// All `eval.json` files below `dir` (any depth).
+pub fn find_runs(dir: &Path) -> Result<Vec<(PathBuf, EvalSummary)>> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let rd = std::fs::read_dir(&d).with_context(|| format!("cannot read {}", d.display()))?;
+        for e in rd.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.file_name().is_some_and(|n| n == "eval.json") {
+                let text = std::fs::read_to_string(&p)?;
+                let s: EvalSummary = serde_json::from_str(&text).with_context(|| format!("{}: not a darl eval.json", p.display()))?;
+                out.push((p, s));
+            }
+        }
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(out)
+}
+
+/// One table cell: mean ± std over seeds of the last-10 and the best evaluation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Cell {
+    pub last_mean: f64,
+    pub last_std: f64,
+    pub best_mean: f64,
+    pub best_std: f64,
+    pub seeds: usize,
+    /// Normalised scores (true) or raw returns (tasks without D4RL references).
+    pub normalized: bool,
+}
+
+/// rows = tasks, columns = algorithms.
+pub struct Table {
+    pub algos: Vec<String>,
+    pub rows: BTreeMap<String, BTreeMap<String, Cell>>,
+}
+
+pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
+    let mut groups: BTreeMap<(String, String), Vec<&EvalSummary>> = BTreeMap::new();
+    for (_, s) in runs {
+        groups.entry((s.task.clone(), s.algo.clone())).or_default().push(s);
+    }
+    let mut algos: Vec<String> = groups.keys().map(|(_, a)| a.clone()).collect();
+    algos.sort_by_key(|a| algo_order(a));
+    algos.dedup();
+    let mut rows: BTreeMap<String, BTreeMap<String, Cell>> = BTreeMap::new();
+    for ((task, algo), v) in groups {
+        let normalized = v.iter().all(|s| s.last10_score.is_some());
+        let pick = |s: &EvalSummary, last: bool| match (normalized, last) {
+            (true, true) => s.last10_score.unwrap_or(f64::NAN),
+            (true, false) => s.best_score.unwrap_or(f64::NAN),
+            (false, true) => s.last10_return,
+            (false, false) => s.best_return,
+        };
+        let last: Vec<f64> = v.iter().map(|s| pick(s, true)).collect();
+        let best: Vec<f64> = v.iter().map(|s| pick(s, false)).collect();
+        let (lm, ls) = mean_std(&last);
+        let (bm, bs) = mean_std(&best);
+        rows.entry(task).or_default().insert(algo, Cell { last_mean: lm, last_std: ls, best_mean: bm, best_std: bs, seeds: v.len(), normalized });
+    }
+    Table { algos, rows }
+}
+
+fn algo_order(a: &str) -> usize {
+    ["bc", "td3bc", "tqc", "n-darl", "darl"].iter().position(|x| *x == a).unwrap_or(99)
+}
+
+/// The paper's published numbers: (column, value) per task of Table 3 and Table 4.
+pub fn paper_row(task: &str) -> Option<(&'static str, Vec<(&'static str, &'static str)>)> {
+    let base = task.trim_end_matches("-v2").trim_end_matches("-v1").trim_end_matches("-gen");
+    let t3 = ["BEAR", "BRAC", "UWAC", "TD3BC", "CQL", "IQL", "DARL"];
+    let t4 = ["BC", "BEAR", "CQL", "DARL"];
+    let row: (&str, &[&str]) = match base {
+        "halfcheetah-random" => ("3", &["12.6±1.0", "24.3±0.7", "2.3±0.0", "11.7±1.3", "31.3±3.5", "-", "32.4±2.2"]),
+        "halfcheetah-medium" => ("3", &["42.8±0.1", "51.9±0.3", "43.7±0.4", "48.8±0.2", "46.9±0.4", "47.4±0.2", "69.8±3.8"]),
+        "halfcheetah-expert" => ("3", &["92.6±0.6", "39.0±13.8", "94.7±1.1", "93.4±4.2", "97.3±1.1", "-", "98.9±4.0"]),
+        "halfcheetah-medium-expert" => ("3", &["45.7±4.2", "52.3±0.1", "47.0±6.0", "87.3±1.8", "95.0±1.4", "86.7±5.3", "95.7±3.6"]),
+        "halfcheetah-medium-replay" => ("3", &["39.4±0.8", "48.6±0.4", "38.9±1.1", "44.8±0.3", "45.3±0.3", "44.2±1.2", "59.6±3.3"]),
+        "hopper-random" => ("3", &["3.6±3.6", "8.1±0.6", "2.6±0.3", "8.3±0.4", "5.3±0.6", "-", "32.3±2.9"]),
+        "hopper-medium" => ("3", &["55.3±3.2", "77.8±6.1", "52.6±4.0", "58.5±0.7", "61.9±6.4", "66.2±5.7", "63.7±2.6"]),
+        "hopper-expert" => ("3", &["39.4±20.5", "78.1±52.3", "111.0±0.8", "110.1±0.1", "106.5±9.1", "-", "108±1.3"]),
+        "hopper-medium-expert" => ("3", &["66.2±8.5", "81.3±8.0", "54.8±3.2", "99.5±5.1", "96.9±15.1", "91.5±14.3", "110.6±0.7"]),
+        "hopper-medium-replay" => ("3", &["57.7±16.5", "62.7±30.4", "31.1±14.8", "60.3±13.7", "86.3±7.3", "94.7±8.6", "96.7±6.9"]),
+        "walker2d-random" => ("3", &["4.3±1.2", "1.3±1.4", "1.5±0.3", "0.8±0.5", "5.4±1.7", "-", "21.7±2.7"]),
+        "walker2d-medium" => ("3", &["59.8±40.0", "59.7±39.9", "66.0±9.0", "84.2±0.2", "79.5±3.2", "78.3±8.7", "84.5±0.2"]),
+        "walker2d-expert" => ("3", &["110.1±0.6", "55.2±62.2", "108.4±0.5", "110.9±0.2", "109.3±0.1", "-", "111.2±0.4"]),
+        "walker2d-medium-expert" => ("3", &["107.0±2.9", "9.3±18.9", "85.7±14.0", "110.4±0.2", "109.1±0.2", "109.6±1.0", "110±0.6"]),
+        "walker2d-medium-replay" => ("3", &["12.2±4.7", "40.1±47.9", "27.1±9.6", "73.7±7.4", "76.8±10.0", "73.8±7.1", "99.4±4.1"]),
+        "pen-human" => ("4", &["25.8", "-1.0", "55.8", "70.4±8.2"]),
+        "hammer-human" => ("4", &["3.1", "0.3", "2.1", "3.2±1.1"]),
+        "door-human" => ("4", &["2.8", "-0.3", "9.1", "2.3±0.3"]),
+        "relocate-human" => ("4", &["0.0", "-0.3", "0.35", "0.2±0.0"]),
+        "pen-cloned" => ("4", &["38.3", "26.5", "40.3", "41.6±4.7"]),
+        "hammer-cloned" => ("4", &["0.7", "0.3", "5.7", "0.4±0.1"]),
+        "door-cloned" => ("4", &["0.0", "-0.1", "3.5", "3.5±0.7"]),
+        "relocate-cloned" => ("4", &["0.1", "-0.3", "-0.1", "0.0±0.0"]),
+        _ => return None,
+    };
+    let cols: &[&'static str] = if row.0 == "3" { &t3 } else { &t4 };
+    Some((if row.0 == "3" { "Table 3" } else { "Table 4" }, cols.iter().copied().zip(row.1.iter().copied()).collect()))
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TableFormat {
+    Md,
+    Latex,
+    Csv,
+}
+
+/// Renders the table. Cells read "last ± std / best ± std (n)"; the best last-10 mean of a
+/// row is bold. With `paper`, the published columns follow, labelled as such.
+pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
+    let paper_cols: Vec<&str> = if paper {
+        let mut v: Vec<&str> = Vec::new();
+        for task in t.rows.keys() {
+            if let Some((_, cols)) = paper_row(task) {
+                for (c, _) in cols {
+                    if !v.contains(&c) {
+                        v.push(c);
+                    }
+                }
+            }
+        }
+        v
+    } else {
+        vec![]
+    };
+    let fmt_cell = |c: &Cell, bold: bool, latex: bool| {
+        let core = format!("{:.1} ± {:.1} / {:.1} ± {:.1} (n={})", c.last_mean, c.last_std, c.best_mean, c.best_std, c.seeds);
+        let core = if latex { core.replace('±', "$\\pm$") } else { core };
+        match (bold, latex) {
+            (true, false) => format!("**{core}**"),
+            (true, true) => format!("\\textbf{{{core}}}"),
+            _ => core,
+        }
+    };
+    let mut out = String::new();
+    let header: Vec<String> = std::iter::once("task".to_string())
+        .chain(t.algos.iter().cloned())
+        .chain(paper_cols.iter().map(|c| format!("{c} (paper)")))
+        .collect();
+    match format {
+        TableFormat::Md => {
+            out.push_str("Cells: last-10-evaluation mean ± std / best evaluation mean ± std over seeds (n); normalised D4RL scores, or raw returns for tasks without references. Bold: best last-10 mean in the row. \"(paper)\" columns are the published numbers of the DARL paper on the real D4RL data.\n\n");
+            out.push_str(&format!("| {} |\n", header.join(" | ")));
+            out.push_str(&format!("|{}\n", " --- |".repeat(header.len())));
+        }
+        TableFormat::Latex => {
+            out.push_str(&format!("\\begin{{tabular}}{{l{}}}\n\\hline\n", "c".repeat(header.len() - 1)));
+            out.push_str(&format!("{} \\\\\n\\hline\n", header.join(" & ")));
+        }
+        TableFormat::Csv => {
+            let mut h = vec!["task".to_string()];
+            for a in &t.algos {
+                for k in ["last_mean", "last_std", "best_mean", "best_std", "seeds"] {
+                    h.push(format!("{a}_{k}"));
+                }
+            }
+            h.extend(paper_cols.iter().map(|c| format!("paper_{c}")));
+            out.push_str(&format!("{}\n", h.join(",")));
+        }
+    }
+    for (task, cells) in &t.rows {
+        let best = cells.values().map(|c| c.last_mean).fold(f64::NEG_INFINITY, f64::max);
+        let pub_row = paper_row(task).map(|(_, v)| v).unwrap_or_default();
+        let pub_val = |c: &str| pub_row.iter().find(|(k, _)| *k == c).map(|(_, v)| *v).unwrap_or("-");
+        match format {
+            TableFormat::Csv => {
+                let mut f = vec![task.clone()];
+                for a in &t.algos {
+                    match cells.get(a) {
+                        Some(c) => f.extend([c.last_mean, c.last_std, c.best_mean, c.best_std].iter().map(|x| format!("{x}")).chain([c.seeds.to_string()])),
+                        None => f.extend(std::iter::repeat_n(String::new(), 5)),
+                    }
+                }
+                f.extend(paper_cols.iter().map(|c| pub_val(c).to_string()));
+                out.push_str(&format!("{}\n", f.join(",")));
+            }
+            _ => {
+                let latex = format == TableFormat::Latex;
+                let mut f = vec![if latex { task.replace('_', "\\_") } else { task.clone() }];
+                for a in &t.algos {
+                    f.push(match cells.get(a) {
+                        Some(c) => fmt_cell(c, c.last_mean == best && cells.len() > 1, latex),
+                        None => "-".into(),
+                    });
+                }
+                f.extend(paper_cols.iter().map(|c| if latex { pub_val(c).replace('±', "$\\pm$") } else { pub_val(c).to_string() }));
+                if latex {
+                    out.push_str(&format!("{} \\\\\n", f.join(" & ")));
+                } else {
+                    out.push_str(&format!("| {} |\n", f.join(" | ")));
+                }
+            }
+        }
+    }
+    if format == TableFormat::Latex {
+        out.push_str("\\hline\n\\end{tabular}\n");
+    }
+    out
+}
+
+/// Registers a system sans-serif font for plot text; without one, plots are drawn without text.
+fn font_available() -> bool {
+    static OK: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *OK.get_or_init(|| {
+        let candidates = [
+            "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+            "/usr/share/fonts/TTF/DejaVuSans.ttf",
+            "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+            "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+            "/System/Library/Fonts/Supplemental/Arial.ttf",
+        ];
+        for c in candidates {
+            if let Ok(bytes) = std::fs::read(c) {
+                let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, leaked).is_ok() {
+                    return true;
+                }
+            }
+        }
+        eprintln!("darl: no TrueType font found (e.g. apt-get install fonts-dejavu-core); plots are drawn without text");
+        false
+    })
+}
+
+/// One PNG per task: the mean evaluation score over seeds against gradient steps, with a ±std
+/// band, one line per algorithm. Returns the files written.
+pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(out_dir)?;
+    let text = font_available();
+    let mut by_task: BTreeMap<String, BTreeMap<String, Vec<&EvalSummary>>> = BTreeMap::new();
+    for (_, s) in runs {
+        by_task.entry(s.task.clone()).or_default().entry(s.algo.clone()).or_default().push(s);
+    }
+    let palette = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189)];
+    let mut files = Vec::new();
+    for (task, algos) in &by_task {
+        // (algo, [(step, mean, std)])
+        let mut series: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+        let mut normalized = true;
+        for (algo, v) in algos {
+            let mut steps: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+            for s in v {
+                for e in &s.evals {
+                    normalized &= e.score_mean.is_some();
+                    steps.entry(e.step).or_default().push(e.score_mean.unwrap_or(e.return_mean));
+                }
+            }
+            let pts = steps.into_iter().map(|(k, xs)| {
+                let (m, sd) = mean_std(&xs);
+                (k as f64, m, sd)
+            });
+            series.push((algo.clone(), pts.collect()));
+        }
+        series.sort_by_key(|(a, _)| algo_order(a));
+        let (mut x1, mut y0, mut y1) = (1.0f64, f64::INFINITY, f64::NEG_INFINITY);
+        for (_, pts) in &series {
+            for (x, m, s) in pts {
+                x1 = x1.max(*x);
+                y0 = y0.min(m - s);
+                y1 = y1.max(m + s);
+            }
+        }
+        if !y0.is_finite() {
+            continue;
+        }
+        let pad = ((y1 - y0) * 0.08).max(1.0);
+        let file = out_dir.join(format!("{}.png", task.replace('/', "_")));
+        {
+            let root = BitMapBackend::new(&file, (800, 500)).into_drawing_area();
+            root.fill(&WHITE)?;
+            let mut b = ChartBuilder::on(&root);
+            b.margin(15);
+            if text {
+                b.caption(task, ("sans-serif", 24)).x_label_area_size(40).y_label_area_size(55);
+            }
+            let mut chart = b.build_cartesian_2d(0.0..x1, (y0 - pad)..(y1 + pad))?;
+            let mut mesh = chart.configure_mesh();
+            if text {
+                mesh.x_desc("gradient steps").y_desc(if normalized { "normalised score" } else { "return" });
+            } else {
+                mesh.disable_x_axis().disable_y_axis();
+            }
+            mesh.draw()?;
+            for (i, (algo, pts)) in series.iter().enumerate() {
+                let c = palette[i % palette.len()];
+                let mut band: Vec<(f64, f64)> = pts.iter().map(|(x, m, s)| (*x, m + s)).collect();
+                band.extend(pts.iter().rev().map(|(x, m, s)| (*x, m - s)));
+                chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18))))?;
+                let line = chart.draw_series(LineSeries::new(pts.iter().map(|(x, m, _)| (*x, *m)), c.stroke_width(2)))?;
+                if text {
+                    let n = algos.get(algo).map_or(0, |v| v.len());
+                    line.label(format!("{algo} (n={n})")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                }
+            }
+            if text {
+                chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).position(SeriesLabelPosition::UpperLeft).draw()?;
+            }
+            root.present()?;
+        }
+        files.push(file);
+    }
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::EvalRecord;
+
+    fn run(task: &str, algo: &str, seed: u64, last10: f64, best: f64) -> (PathBuf, EvalSummary) {
+        let evals = vec![EvalRecord { step: 10, return_mean: 1.0, score_mean: Some(last10 - 1.0) }, EvalRecord { step: 20, return_mean: 2.0, score_mean: Some(last10 + 1.0) }];
+        (
+            PathBuf::from(format!("{task}/{algo}/{seed}/eval.json")),
+            EvalSummary {
+                task: task.into(),
+                algo: algo.into(),
+                seed,
+                steps: 20,
+                dataset: "d".into(),
+                final_score: Some(last10),
+                last10_score: Some(last10),
+                best_score: Some(best),
+                final_return: 0.0,
+                last10_return: 0.0,
+                best_return: 0.0,
+                evals,
+                wall_s: 1.0,
+                steps_per_s: 1.0,
+            },
+        )
+    }
+
+    fn runs() -> Vec<(PathBuf, EvalSummary)> {
+        vec![
+            run("hopper-medium-v2", "darl", 0, 60.0, 70.0),
+            run("hopper-medium-v2", "darl", 1, 64.0, 74.0),
+            run("hopper-medium-v2", "td3bc", 0, 50.0, 55.0),
+            run("walker2d-random-v2", "darl", 0, 5.0, 6.0),
+        ]
+    }
+
+    #[test]
+    fn cells_are_mean_and_std_over_seeds() {
+        let t = build_table(&runs());
+        let c = &t.rows["hopper-medium-v2"]["darl"];
+        assert_eq!(c.seeds, 2);
+        assert!((c.last_mean - 62.0).abs() < 1e-12 && (c.last_std - 2.0).abs() < 1e-12);
+        assert!((c.best_mean - 72.0).abs() < 1e-12 && (c.best_std - 2.0).abs() < 1e-12);
+        assert_eq!(t.algos, vec!["td3bc".to_string(), "darl".to_string()]);
+    }
+
+    #[test]
+    fn markdown_bolds_the_row_best_and_adds_paper_columns() {
+        let md = render(&build_table(&runs()), TableFormat::Md, true);
+        assert!(md.contains("**62.0 ± 2.0 / 72.0 ± 2.0 (n=2)**"), "{md}");
+        assert!(md.contains("| 50.0 ± 0.0 / 55.0 ± 0.0 (n=1) |"), "{md}");
+        assert!(md.contains("DARL (paper)") && md.contains("63.7±2.6"), "{md}");
+    }
+
+    #[test]
+    fn latex_is_a_balanced_tabular_with_one_row_per_task() {
+        let tex = render(&build_table(&runs()), TableFormat::Latex, false);
+        assert_eq!(tex.matches("\\begin{tabular}").count(), 1);
+        assert_eq!(tex.matches("\\end{tabular}").count(), 1);
+        let body: Vec<&str> = tex.lines().filter(|l| l.ends_with("\\\\") && !l.starts_with("task")).collect();
+        assert_eq!(body.len(), 2, "{tex}");
+        let cols = tex.lines().nth(0).unwrap().matches('c').count() + 1; // l + c…
+        for l in &body {
+            assert_eq!(l.matches(" & ").count() + 1, cols, "{l}");
+        }
+        assert_eq!(tex.matches('{').count(), tex.matches('}').count());
+    }
+
+    #[test]
+    fn plots_one_png_per_task() {
+        let dir = std::env::temp_dir().join(format!("darl-plot-{}", std::process::id()));
+        let files = plot_curves(&runs(), &dir).unwrap();
+        assert_eq!(files.len(), 2);
+        for f in &files {
+            let bytes = std::fs::read(f).unwrap();
+            assert_eq!(&bytes[1..4], b"PNG");
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
