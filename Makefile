@@ -26,11 +26,28 @@ $(STAMP): py/requirements.txt
 build: $(STAMP)
 	cargo build --release
 
+# The main job: generate the default dataset (hopper random, D4RL's recipe and size), train
+# darl and td3bc on it for a budget that fits ~30 min on 2 cores, evaluate, tabulate, plot.
+# `make run TASK=hopper-medium-v2` runs a real D4RL task instead (file in ~/.d4rl/datasets).
+RUN_STEPS ?= 20000
+RUN_EVAL ?= 2000
+RUN_SEED ?= 0
+RUN_SIZE ?= 1000000
+RUN_DIR := results/default
+RUN_TASK := $(if $(TASK),$(TASK),hopper-random-gen-v2)
+
 run: setup
 	$(BIN) info
-	$(BIN) eval --task hopper-random-v2 --policy random --episodes 20 --seed 0
-	$(BIN) eval --task halfcheetah-random-v2 --policy random --episodes 10 --seed 0
-	$(BIN) eval --task walker2d-random-v2 --policy random --episodes 20 --seed 0
+	$(if $(TASK),,$(BIN) collect --task hopper --level random --size $(RUN_SIZE) --seed $(RUN_SEED))
+	$(BIN) dataset info $(if $(TASK),$(TASK),data/hopper-random-gen-v2.hdf5) --task $(RUN_TASK)
+	@for algo in darl td3bc; do \
+	  $(BIN) train --config configs/$$algo/$(RUN_TASK).yaml --steps $(RUN_STEPS) --eval-every $(RUN_EVAL) \
+	    --seed $(RUN_SEED) --out $(RUN_DIR)/runs/$$algo-$(RUN_TASK)-s$(RUN_SEED) || exit 1; \
+	done
+	$(BIN) table $(RUN_DIR)/runs --paper --out $(RUN_DIR)/table.md
+	$(BIN) plot $(RUN_DIR)/runs --out $(RUN_DIR)
+	@cat $(RUN_DIR)/table.md
+	@echo "results: $(RUN_DIR)/table.md and $(RUN_DIR)/*.png (runs in $(RUN_DIR)/runs)"
 
 test: setup
 	cargo test --release -- --test-threads=2

@@ -184,3 +184,11 @@ def registered(env_id):
     if env_id.startswith("AdroitHand"):
         _register_robotics()
     return env_id in gym.registry
+
+
+def write_video(path, frames, fps):
+    """frames: uint8 [T, H, W, 3]. Raises ImportError/ValueError with imageio's own message
+    when no writer for the extension is installed (mp4 needs imageio-ffmpeg)."""
+    import imageio.v2 as imageio
+
+    imageio.mimwrite(path, frames, fps=fps)

@@ -45,6 +45,21 @@ pub enum Command {
     Eval(EvalArgs),
     /// Train an offline agent (darl, n-darl, tqc, td3bc, bc) from a YAML config.
     Train(TrainArgs),
+    /// Roll a trained checkpoint out episode by episode; optionally record a video.
+    Rollout {
+        /// A run directory or its checkpoint/ directory.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Write rgb frames of the episodes to this file (.mp4 needs imageio-ffmpeg; .gif works with Pillow).
+        #[arg(long)]
+        video: Option<PathBuf>,
+        #[arg(long, default_value_t = 30)]
+        fps: u32,
+    },
     /// Generate a D4RL-style dataset with D4RL's recipe (online SAC + rollouts).
     Collect(CollectArgs),
     /// Score table (rows = tasks, columns = algorithms) from the eval.json files under a dir.
@@ -221,7 +236,10 @@ pub struct EvalArgs {
 pub fn run(cli: Cli) -> Result<()> {
     // Every command but `info` needs Python: check it first so that a missing venv or
     // package is reported as one line, before any other context is attached.
-    if !matches!(cli.command, Command::Info { .. } | Command::Table { .. } | Command::Plot { .. }) {
+    if !matches!(
+        cli.command,
+        Command::Info { .. } | Command::Table { .. } | Command::Plot { .. }
+    ) {
         crate::python::ensure()?;
     }
     match cli.command {
@@ -243,22 +261,36 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) if a.checkpoint.is_some() => eval_checkpoint(a),
         Command::Eval(a) => eval_baseline(a),
         Command::Train(a) => train_cmd(a),
+        Command::Rollout {
+            checkpoint,
+            episodes,
+            seed,
+            video,
+            fps,
+        } => rollout_cmd(&checkpoint, episodes, seed, video.as_deref(), fps),
         Command::Collect(a) => collect_cmd(a),
-        Command::Table { runs_dir, format, paper, out } => {
+        Command::Table {
+            runs_dir,
+            format,
+            paper,
+            out,
+        } => {
             let runs = crate::report::find_runs(&runs_dir)?;
             if runs.is_empty() {
                 bail!("no eval.json under {}", runs_dir.display());
             }
             let text = crate::report::render(&crate::report::build_table(&runs), format, paper);
             match out {
-                Some(p) => std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?,
+                Some(p) => std::fs::write(&p, text)
+                    .with_context(|| format!("cannot write {}", p.display()))?,
                 None => print!("{text}"),
             }
             Ok(())
         }
         Command::Plot { runs_dir, out } => {
             let runs = crate::report::find_runs(&runs_dir)?;
-            let files = crate::report::plot_curves(&runs, &out.unwrap_or_else(|| runs_dir.join("plots")))?;
+            let files =
+                crate::report::plot_curves(&runs, &out.unwrap_or_else(|| runs_dir.join("plots")))?;
             for f in files {
                 println!("{}", f.display());
             }
@@ -573,18 +605,21 @@ pub fn checkpoint_dir(p: &Path) -> PathBuf {
     }
 }
 
-fn eval_checkpoint(a: EvalArgs) -> Result<()> {
-    use crate::agents::Actor;
-    use crate::eval::ActorPolicy;
-    let Some(ck) = &a.checkpoint else {
-        bail!("--checkpoint is required")
-    };
+/// Loads a checkpoint's actor: (config, state, actor, device).
+fn load_actor(
+    ck: &Path,
+) -> Result<(
+    crate::config::Config,
+    crate::train::CheckpointState,
+    crate::agents::Actor,
+    tch::Device,
+)> {
     let dir = checkpoint_dir(ck);
     let st = crate::train::load_checkpoint_state(&dir)?;
     let cfg = crate::config::Config::from_yaml(&st.config_yaml, &dir.join("state.json"))?;
     let tensors = crate::train::load_checkpoint_tensors(&dir)?;
     let device = crate::train::pick_device(cfg.device).unwrap_or(tch::Device::Cpu);
-    let actor = Actor::new(
+    let actor = crate::agents::Actor::new(
         st.obs_dim as i64,
         st.act_dim as i64,
         &cfg.actor.hidden,
@@ -592,6 +627,90 @@ fn eval_checkpoint(a: EvalArgs) -> Result<()> {
         device,
     );
     crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(anyhow::Error::msg)?;
+    Ok((cfg, st, actor, device))
+}
+
+fn rollout_cmd(
+    ck: &Path,
+    episodes: usize,
+    seed: u64,
+    video: Option<&Path>,
+    fps: u32,
+) -> Result<()> {
+    use crate::env::VecEnv;
+    use crate::eval::Policy;
+    use numpy::{PyArray1, PyArrayMethods};
+    use pyo3::prelude::*;
+    let (cfg, st, actor, device) = load_actor(ck)?;
+    let task = resolve_task(&cfg.task)?;
+    let mut env = GymVecEnv::with_render(&task, 1, video.map(|_| "rgb_array"))?;
+    let (mean, std) = st.norm.tensors(device);
+    let mut policy = crate::eval::ActorPolicy {
+        actor: &actor,
+        mean,
+        std,
+        obs_dim: st.obs_dim,
+        label: cfg.algo.name().into(),
+    };
+    let mut frames: Vec<u8> = Vec::new();
+    let mut shape = (0usize, 0usize);
+    for ep in 0..episodes {
+        let mut obs = env.reset_one(0, seed + ep as u64)?;
+        let (mut ret, mut len) = (0.0, 0usize);
+        loop {
+            if video.is_some() {
+                let (h, w, f) = env.render()?;
+                shape = (h, w);
+                frames.extend_from_slice(&f);
+            }
+            let mut a = policy.act(&obs, &[ep])?;
+            env.spec().clip_actions(&mut a);
+            let s = VecEnv::step(&mut env, &a, &[true])?;
+            ret += s.rewards[0];
+            len += 1;
+            obs = s.obs[..st.obs_dim].to_vec();
+            if s.terminated[0] || s.truncated[0] {
+                break;
+            }
+        }
+        let score = task
+            .family
+            .map(|f| format!(", score {:.1}", f.normalize(ret)))
+            .unwrap_or_default();
+        println!(
+            "episode {ep} (seed {}): return {ret:.1}, length {len}{score}",
+            seed + ep as u64
+        );
+    }
+    if let Some(path) = video {
+        let (h, w) = shape;
+        let n = frames.len() / (h * w * 3).max(1);
+        Python::attach(|py| -> Result<()> {
+            let m = crate::python::glue(py, "darl_env")?;
+            let arr = PyArray1::from_vec(py, frames)
+                .reshape([n, h, w, 3])
+                .map_err(|e| anyhow::anyhow!(crate::python::format_err(py, &e)))?;
+            m.call_method1("write_video", (path.display().to_string(), arr, fps)).map_err(|e| {
+                anyhow::anyhow!(
+                    "cannot write {}: {} (for .mp4 install imageio-ffmpeg into .venv, or use a .gif path)",
+                    path.display(),
+                    crate::python::format_err(py, &e)
+                )
+            })?;
+            Ok(())
+        })?;
+        println!("wrote {n} frames to {}", path.display());
+    }
+    Ok(())
+}
+
+fn eval_checkpoint(a: EvalArgs) -> Result<()> {
+    use crate::eval::ActorPolicy;
+    let Some(ck) = &a.checkpoint else {
+        bail!("--checkpoint is required")
+    };
+    let dir = checkpoint_dir(ck);
+    let (cfg, st, actor, device) = load_actor(&dir)?;
     let task = resolve_task(a.task.as_deref().unwrap_or(&cfg.task))?;
     let n = if a.num_envs == 0 {
         a.episodes.min(10)

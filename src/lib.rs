@@ -12,7 +12,7 @@ pub mod env;
 pub mod eval;
 pub mod nets;
 pub mod python;
+pub mod report;
 pub mod scores;
 pub mod train;
 pub mod uncertainty;
-pub mod report;

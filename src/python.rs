@@ -105,6 +105,10 @@ fn init() -> Result<(), PyEnvError> {
         std::env::set_var("PYTHONHOME", home);
     }
     std::env::set_var("PYTHONNOUSERSITE", "1");
+    // Headless rendering (videos): MuJoCo picks its GL backend from MUJOCO_GL at import.
+    if std::env::var_os("MUJOCO_GL").is_none() {
+        std::env::set_var("MUJOCO_GL", "egl");
+    }
     Python::attach(|py| -> Result<(), PyEnvError> {
         let sys = py
             .import("sys")
