@@ -27,11 +27,8 @@ except Exception:
 fn main() {
     println!("cargo:rerun-if-env-changed=PYO3_PYTHON");
     println!("cargo:rerun-if-changed=build.rs");
-    let manifest =
-        PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
-    let python = std::env::var("PYO3_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| manifest.join(".venv/bin/python"));
+    let manifest = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
+    let python = std::env::var("PYO3_PYTHON").map(PathBuf::from).unwrap_or_else(|_| manifest.join(".venv/bin/python"));
     let out = Command::new(&python).arg("-c").arg(PROBE).output();
     let text = match out {
         Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout).to_string(),
@@ -43,35 +40,20 @@ fn main() {
             String::new()
         }
     };
-    let get = |k: &str| {
-        text.lines()
-            .find_map(|l| l.strip_prefix(&format!("{k}=")))
-            .unwrap_or("")
-            .to_string()
-    };
+    let get = |k: &str| text.lines().find_map(|l| l.strip_prefix(&format!("{k}="))).unwrap_or("").to_string();
     let libdir = get("LIBDIR");
     let torchlib = get("TORCHLIB");
     let prefix = get("PREFIX");
     // The venv's own interpreter path (not resolved through symlinks: that would leave the venv).
-    let python_abs = if python.is_absolute() {
-        python.clone()
-    } else {
-        manifest.join(&python)
-    };
+    let python_abs = if python.is_absolute() { python.clone() } else { manifest.join(&python) };
     println!("cargo:rustc-env=DARL_BUILD_PYTHON={}", python_abs.display());
     println!("cargo:rustc-env=DARL_BUILD_VENV={}", prefix);
     println!("cargo:rustc-env=DARL_BUILD_SITE={}", get("PURELIB"));
     println!("cargo:rustc-env=DARL_BUILD_PYHOME={}", get("BASE_PREFIX"));
     println!("cargo:rustc-env=DARL_BUILD_PYVERSION={}", get("VERSION"));
-    println!(
-        "cargo:rustc-env=DARL_BUILD_PYDIR={}",
-        manifest.join("py").display()
-    );
+    println!("cargo:rustc-env=DARL_BUILD_PYDIR={}", manifest.join("py").display());
     println!("cargo:rustc-env=DARL_BUILD_ROOT={}", manifest.display());
-    println!(
-        "cargo:rustc-env=DARL_BUILD_TORCH_VERSION={}",
-        get("TORCHVERSION")
-    );
+    println!("cargo:rustc-env=DARL_BUILD_TORCH_VERSION={}", get("TORCHVERSION"));
     // RUNPATH entries are searched before the ldconfig cache, so the interpreter's own
     // libpython wins over a system libpython3.x of the same soname.
     if !libdir.is_empty() {

@@ -236,61 +236,39 @@ pub struct EvalArgs {
 pub fn run(cli: Cli) -> Result<()> {
     // Every command but `info` needs Python: check it first so that a missing venv or
     // package is reported as one line, before any other context is attached.
-    if !matches!(
-        cli.command,
-        Command::Info { .. } | Command::Table { .. } | Command::Plot { .. }
-    ) {
+    if !matches!(cli.command, Command::Info { .. } | Command::Table { .. } | Command::Plot { .. }) {
         crate::python::ensure()?;
     }
     match cli.command {
         Command::Info { json } => info(json),
         Command::Dataset { command } => match command {
-            DatasetCommand::Info {
-                path,
-                task,
-                keep_timeouts,
-                json,
-            } => dataset_info(&path, task.as_deref(), keep_timeouts, json),
-            DatasetCommand::Check {
-                path,
-                task,
-                limit,
-                json,
-            } => dataset_check(&path, &task, limit, json),
+            DatasetCommand::Info { path, task, keep_timeouts, json } => {
+                dataset_info(&path, task.as_deref(), keep_timeouts, json)
+            }
+            DatasetCommand::Check { path, task, limit, json } => dataset_check(&path, &task, limit, json),
         },
         Command::Eval(a) if a.checkpoint.is_some() => eval_checkpoint(a),
         Command::Eval(a) => eval_baseline(a),
         Command::Train(a) => train_cmd(a),
-        Command::Rollout {
-            checkpoint,
-            episodes,
-            seed,
-            video,
-            fps,
-        } => rollout_cmd(&checkpoint, episodes, seed, video.as_deref(), fps),
+        Command::Rollout { checkpoint, episodes, seed, video, fps } => {
+            rollout_cmd(&checkpoint, episodes, seed, video.as_deref(), fps)
+        }
         Command::Collect(a) => collect_cmd(a),
-        Command::Table {
-            runs_dir,
-            format,
-            paper,
-            out,
-        } => {
+        Command::Table { runs_dir, format, paper, out } => {
             let runs = crate::report::find_runs(&runs_dir)?;
             if runs.is_empty() {
                 bail!("no eval.json under {}", runs_dir.display());
             }
             let text = crate::report::render(&crate::report::build_table(&runs), format, paper);
             match out {
-                Some(p) => std::fs::write(&p, text)
-                    .with_context(|| format!("cannot write {}", p.display()))?,
+                Some(p) => std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?,
                 None => print!("{text}"),
             }
             Ok(())
         }
         Command::Plot { runs_dir, out } => {
             let runs = crate::report::find_runs(&runs_dir)?;
-            let files =
-                crate::report::plot_curves(&runs, &out.unwrap_or_else(|| runs_dir.join("plots")))?;
+            let files = crate::report::plot_curves(&runs, &out.unwrap_or_else(|| runs_dir.join("plots")))?;
             for f in files {
                 println!("{}", f.display());
             }
@@ -336,11 +314,7 @@ fn dataset_info(spec: &str, task: Option<&str>, keep_timeouts: bool, as_json: bo
         ds.check_dims(env.spec().obs_dim, env.spec().act_dim)?;
         max_steps = env.spec().max_episode_steps;
     }
-    let mode = if keep_timeouts {
-        TimeLimits::Bootstrap
-    } else {
-        TimeLimits::Drop
-    };
+    let mode = if keep_timeouts { TimeLimits::Bootstrap } else { TimeLimits::Drop };
     let tr = ds.transitions(mode, max_steps)?;
     let eps = ds.episodes();
     let rets: Vec<f64> = eps.iter().map(|e| e.ret).collect();
@@ -394,27 +368,16 @@ fn dataset_check(spec: &str, task: &str, limit: usize, as_json: bool) -> Result<
     let env = GymVecEnv::new(&task, 1)?;
     ds.check_dims(env.spec().obs_dim, env.spec().act_dim)?;
     let (Some(qpos), Some(qvel)) = (&ds.qpos, &ds.qvel) else {
-        bail!(
-            "{}: infos/qpos, infos/qvel: missing keys; the state-replay check needs them",
-            path.display()
-        );
+        bail!("{}: infos/qpos, infos/qvel: missing keys; the state-replay check needs them", path.display());
     };
-    let limit = if limit == 0 {
-        ds.rows()
-    } else {
-        limit.min(ds.rows())
-    };
-    let boundary: Vec<bool> = (0..ds.rows())
-        .map(|i| ds.terminals[i] || ds.timeouts[i])
-        .collect();
+    let limit = if limit == 0 { ds.rows() } else { limit.min(ds.rows()) };
+    let boundary: Vec<bool> = (0..ds.rows()).map(|i| ds.terminals[i] || ds.timeouts[i]).collect();
     let report: serde_json::Value = Python::attach(|py| -> Result<serde_json::Value> {
         let m = crate::python::glue(py, "darl_env")?;
         let mat = |x: &data::Matrix| -> PyResult<Bound<'_, PyAny>> {
-            Ok(
-                PyArray1::from_slice(py, &x.data[..limit.min(x.rows) * x.dim])
-                    .reshape([limit.min(x.rows), x.dim])?
-                    .into_any(),
-            )
+            Ok(PyArray1::from_slice(py, &x.data[..limit.min(x.rows) * x.dim])
+                .reshape([limit.min(x.rows), x.dim])?
+                .into_any())
         };
         let take = (limit + 1).min(ds.rows());
         let obs = PyArray1::from_slice(py, &ds.observations.data[..take * ds.obs_dim()])
@@ -436,16 +399,9 @@ fn dataset_check(spec: &str, task: &str, limit: usize, as_json: bool) -> Result<
             )
         })()
         .map_err(|e| {
-            anyhow::anyhow!(
-                "state replay on {} failed: {}",
-                task.env_id,
-                crate::python::format_err(py, &e)
-            )
+            anyhow::anyhow!("state replay on {} failed: {}", task.env_id, crate::python::format_err(py, &e))
         })?;
-        let js = py
-            .import("json")
-            .and_then(|j| j.call_method1("dumps", (r,)))
-            .and_then(|s| s.extract::<String>());
+        let js = py.import("json").and_then(|j| j.call_method1("dumps", (r,))).and_then(|s| s.extract::<String>());
         let js = js.map_err(|e| anyhow::anyhow!(crate::python::format_err(py, &e)))?;
         Ok(serde_json::from_str(&js)?)
     })?;
@@ -477,19 +433,12 @@ fn eval_baseline(a: EvalArgs) -> Result<()> {
         bail!("--episodes must be at least 1");
     }
     let task = resolve_task(a.task.as_deref().unwrap_or_default())?;
-    let n = if a.num_envs == 0 {
-        a.episodes.min(10)
-    } else {
-        a.num_envs.min(a.episodes)
-    };
-    let mut env =
-        GymVecEnv::new(&task, n).with_context(|| format!("building {} × {}", n, task.env_id))?;
+    let n = if a.num_envs == 0 { a.episodes.min(10) } else { a.num_envs.min(a.episodes) };
+    let mut env = GymVecEnv::new(&task, n).with_context(|| format!("building {} × {}", n, task.env_id))?;
     let spec = env.spec().clone();
     let mut policy: Box<dyn Policy> = match a.policy {
         BaselinePolicy::Random => Box::new(RandomPolicy::new(&spec, a.seed)),
-        BaselinePolicy::Zero => Box::new(ZeroPolicy {
-            act_dim: spec.act_dim,
-        }),
+        BaselinePolicy::Zero => Box::new(ZeroPolicy { act_dim: spec.act_dim }),
     };
     let r = evaluate(&mut env, policy.as_mut(), a.episodes, a.seed)?;
     let report = EvalReport::new(&task, &policy.name(), a.seed, n, &r);
@@ -559,10 +508,7 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
     let dataset = data::load(&path)?;
     let n_env = cfg.train.eval_envs.min(cfg.train.eval_episodes).max(1);
     let mut env = crate::env::make_vec(&task, n_env)?;
-    let run_dir = a
-        .out
-        .clone()
-        .unwrap_or_else(|| crate::train::default_run_dir(&cfg));
+    let run_dir = a.out.clone().unwrap_or_else(|| crate::train::default_run_dir(&cfg));
     let summary = crate::train::train(
         &cfg,
         crate::train::TrainInputs {
@@ -608,35 +554,19 @@ pub fn checkpoint_dir(p: &Path) -> PathBuf {
 /// Loads a checkpoint's actor: (config, state, actor, device).
 fn load_actor(
     ck: &Path,
-) -> Result<(
-    crate::config::Config,
-    crate::train::CheckpointState,
-    crate::agents::Actor,
-    tch::Device,
-)> {
+) -> Result<(crate::config::Config, crate::train::CheckpointState, crate::agents::Actor, tch::Device)> {
     let dir = checkpoint_dir(ck);
     let st = crate::train::load_checkpoint_state(&dir)?;
     let cfg = crate::config::Config::from_yaml(&st.config_yaml, &dir.join("state.json"))?;
     let tensors = crate::train::load_checkpoint_tensors(&dir)?;
     let device = crate::train::pick_device(cfg.device).unwrap_or(tch::Device::Cpu);
-    let actor = crate::agents::Actor::new(
-        st.obs_dim as i64,
-        st.act_dim as i64,
-        &cfg.actor.hidden,
-        st.max_action,
-        device,
-    );
+    let actor =
+        crate::agents::Actor::new(st.obs_dim as i64, st.act_dim as i64, &cfg.actor.hidden, st.max_action, device);
     crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(anyhow::Error::msg)?;
     Ok((cfg, st, actor, device))
 }
 
-fn rollout_cmd(
-    ck: &Path,
-    episodes: usize,
-    seed: u64,
-    video: Option<&Path>,
-    fps: u32,
-) -> Result<()> {
+fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&Path>, fps: u32) -> Result<()> {
     use crate::env::VecEnv;
     use crate::eval::Policy;
     use numpy::{PyArray1, PyArrayMethods};
@@ -645,13 +575,8 @@ fn rollout_cmd(
     let task = resolve_task(&cfg.task)?;
     let mut env = GymVecEnv::with_render(&task, 1, video.map(|_| "rgb_array"))?;
     let (mean, std) = st.norm.tensors(device);
-    let mut policy = crate::eval::ActorPolicy {
-        actor: &actor,
-        mean,
-        std,
-        obs_dim: st.obs_dim,
-        label: cfg.algo.name().into(),
-    };
+    let mut policy =
+        crate::eval::ActorPolicy { actor: &actor, mean, std, obs_dim: st.obs_dim, label: cfg.algo.name().into() };
     let mut frames: Vec<u8> = Vec::new();
     let mut shape = (0usize, 0usize);
     for ep in 0..episodes {
@@ -673,14 +598,8 @@ fn rollout_cmd(
                 break;
             }
         }
-        let score = task
-            .family
-            .map(|f| format!(", score {:.1}", f.normalize(ret)))
-            .unwrap_or_default();
-        println!(
-            "episode {ep} (seed {}): return {ret:.1}, length {len}{score}",
-            seed + ep as u64
-        );
+        let score = task.family.map(|f| format!(", score {:.1}", f.normalize(ret))).unwrap_or_default();
+        println!("episode {ep} (seed {}): return {ret:.1}, length {len}{score}", seed + ep as u64);
     }
     if let Some(path) = video {
         let (h, w) = shape;
@@ -706,17 +625,11 @@ fn rollout_cmd(
 
 fn eval_checkpoint(a: EvalArgs) -> Result<()> {
     use crate::eval::ActorPolicy;
-    let Some(ck) = &a.checkpoint else {
-        bail!("--checkpoint is required")
-    };
+    let Some(ck) = &a.checkpoint else { bail!("--checkpoint is required") };
     let dir = checkpoint_dir(ck);
     let (cfg, st, actor, device) = load_actor(&dir)?;
     let task = resolve_task(a.task.as_deref().unwrap_or(&cfg.task))?;
-    let n = if a.num_envs == 0 {
-        a.episodes.min(10)
-    } else {
-        a.num_envs.min(a.episodes)
-    };
+    let n = if a.num_envs == 0 { a.episodes.min(10) } else { a.num_envs.min(a.episodes) };
     let mut env = crate::env::make_vec(&task, n)?;
     if env.spec().obs_dim != st.obs_dim || env.spec().act_dim != st.act_dim {
         bail!(
@@ -747,11 +660,8 @@ fn collect_cmd(a: CollectArgs) -> Result<()> {
     if a.size == 0 || a.eval_every == 0 || a.checkpoint_every == 0 || a.eval_episodes == 0 {
         bail!("--size, --eval-every, --checkpoint-every and --eval-episodes must be ≥ 1");
     }
-    let sac = crate::agents::sac::SacConfig {
-        warmup_steps: a.warmup,
-        buffer_size: a.steps as usize,
-        ..Default::default()
-    };
+    let sac =
+        crate::agents::sac::SacConfig { warmup_steps: a.warmup, buffer_size: a.steps as usize, ..Default::default() };
     let o = crate::collect::CollectOptions {
         task,
         level: a.level,
@@ -765,9 +675,7 @@ fn collect_cmd(a: CollectArgs) -> Result<()> {
         force: a.force,
         sac,
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
-        data_dir: a
-            .data_dir
-            .unwrap_or_else(|| PathBuf::from(env!("DARL_BUILD_ROOT")).join("data")),
+        data_dir: a.data_dir.unwrap_or_else(|| PathBuf::from(env!("DARL_BUILD_ROOT")).join("data")),
     };
     let t0 = std::time::Instant::now();
     let path = crate::collect::collect(&o)?;
@@ -781,9 +689,7 @@ fn collect_cmd(a: CollectArgs) -> Result<()> {
         rets.len(),
         s.return_mean,
         s.return_std,
-        s.score_mean
-            .map(|m| format!("{m:.1}"))
-            .unwrap_or_else(|| "n/a".into()),
+        s.score_mean.map(|m| format!("{m:.1}")).unwrap_or_else(|| "n/a".into()),
         t0.elapsed().as_secs_f64()
     );
     Ok(())

@@ -74,19 +74,12 @@ pub struct CollectOptions {
 pub fn task_slug(t: &Task) -> String {
     match t.family {
         Some(f) => f.name().to_string(),
-        None => t
-            .env_id
-            .to_ascii_lowercase()
-            .replace(|c: char| !c.is_ascii_alphanumeric() && c != '-', "_"),
+        None => t.env_id.to_ascii_lowercase().replace(|c: char| !c.is_ascii_alphanumeric() && c != '-', "_"),
     }
 }
 
 pub fn default_out(o: &CollectOptions, level: Level) -> PathBuf {
-    o.data_dir.join(format!(
-        "{}-{}-gen-v2.hdf5",
-        task_slug(&o.task),
-        level.name()
-    ))
+    o.data_dir.join(format!("{}-{}-gen-v2.hdf5", task_slug(&o.task), level.name()))
 }
 
 /// Rows of a dataset being assembled, episodes contiguous.
@@ -109,11 +102,7 @@ pub struct Rows {
 
 impl Rows {
     pub fn new(obs_dim: usize, act_dim: usize) -> Self {
-        Rows {
-            obs_dim,
-            act_dim,
-            ..Default::default()
-        }
+        Rows { obs_dim, act_dim, ..Default::default() }
     }
     pub fn len(&self) -> usize {
         self.rewards.len()
@@ -152,10 +141,8 @@ impl Rows {
         self.nq = other.nq;
         self.nv = other.nv;
         self.obs.extend_from_slice(&other.obs[..n * other.obs_dim]);
-        self.next_obs
-            .extend_from_slice(&other.next_obs[..n * other.obs_dim]);
-        self.actions
-            .extend_from_slice(&other.actions[..n * other.act_dim]);
+        self.next_obs.extend_from_slice(&other.next_obs[..n * other.obs_dim]);
+        self.actions.extend_from_slice(&other.actions[..n * other.act_dim]);
         self.rewards.extend_from_slice(&other.rewards[..n]);
         self.terminals.extend_from_slice(&other.terminals[..n]);
         self.timeouts.extend_from_slice(&other.timeouts[..n]);
@@ -184,16 +171,9 @@ impl Rows {
 
     pub fn write(&self, path: &Path, meta: &[(&str, Meta)], family: Option<Family>) -> Result<()> {
         let n = self.len();
-        let m = |data: &Vec<f32>, dim: usize| Matrix {
-            rows: n,
-            dim,
-            data: data.clone(),
-        };
-        let (obs, next, act) = (
-            m(&self.obs, self.obs_dim),
-            m(&self.next_obs, self.obs_dim),
-            m(&self.actions, self.act_dim),
-        );
+        let m = |data: &Vec<f32>, dim: usize| Matrix { rows: n, dim, data: data.clone() };
+        let (obs, next, act) =
+            (m(&self.obs, self.obs_dim), m(&self.next_obs, self.obs_dim), m(&self.actions, self.act_dim));
         let (qp, qv) = (m(&self.qpos, self.nq), m(&self.qvel, self.nv));
         let rets = self.episode_returns();
         let s = scores::summarize(&rets, family);
@@ -236,12 +216,7 @@ pub struct Uniform {
 
 impl Behaviour for Uniform {
     fn act(&mut self, _obs: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
-        let logp = -self
-            .low
-            .iter()
-            .zip(&self.high)
-            .map(|(l, h)| ((h - l) as f64).ln())
-            .sum::<f64>() as f32;
+        let logp = -self.low.iter().zip(&self.high).map(|(l, h)| ((h - l) as f64).ln()).sum::<f64>() as f32;
         let mut a = Vec::with_capacity(n * self.low.len());
         for _ in 0..n {
             for (l, h) in self.low.iter().zip(&self.high) {
@@ -264,14 +239,11 @@ pub struct SacBehaviour<'a> {
 
 impl Behaviour for SacBehaviour<'_> {
     fn act(&mut self, obs: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
-        let eps: Vec<f32> = (0..n * self.act_dim)
-            .map(|_| self.rng.sample(StandardNormal))
-            .collect();
+        let eps: Vec<f32> = (0..n * self.act_dim).map(|_| self.rng.sample(StandardNormal)).collect();
         let x = crate::nets::tensor2(obs, n, self.obs_dim, self.device);
         let e = crate::nets::tensor2(&eps, n, self.act_dim, self.device);
         let (a, lp) = tch::no_grad(|| self.actor.sample(&x, &e));
-        let a = Vec::<f32>::try_from((a * self.scale as f64).to_device(Device::Cpu).flatten(0, 1))
-            .unwrap_or_default();
+        let a = Vec::<f32>::try_from((a * self.scale as f64).to_device(Device::Cpu).flatten(0, 1)).unwrap_or_default();
         let lp = Vec::<f32>::try_from(lp.to_device(Device::Cpu)).unwrap_or_default();
         (a, lp)
     }
@@ -279,12 +251,7 @@ impl Behaviour for SacBehaviour<'_> {
 
 /// Rolls `policy` out on all envs until `size` transitions are recorded; each env's episode is
 /// kept contiguous. Episode k is reset with seed `seed + k`.
-pub fn rollouts(
-    env: &mut dyn VecEnv,
-    policy: &mut dyn Behaviour,
-    size: usize,
-    seed: u64,
-) -> Result<Rows> {
+pub fn rollouts(env: &mut dyn VecEnv, policy: &mut dyn Behaviour, size: usize, seed: u64) -> Result<Rows> {
     let spec = env.spec().clone();
     let (n, od, ad) = (env.num_envs(), spec.obs_dim, spec.act_dim);
     let mut out = Rows::new(od, ad);
@@ -303,10 +270,7 @@ pub fn rollouts(
         let s = env.step(&a, &active)?;
         for i in 0..n {
             let (qp, qv) = match &st {
-                Some(st) => (
-                    &st.qpos[i * st.nq..(i + 1) * st.nq],
-                    &st.qvel[i * st.nv..(i + 1) * st.nv],
-                ),
+                Some(st) => (&st.qpos[i * st.nq..(i + 1) * st.nq], &st.qvel[i * st.nv..(i + 1) * st.nv]),
                 None => (&[][..], &[][..]),
             };
             let o2 = &s.obs[i * od..(i + 1) * od];
@@ -390,25 +354,14 @@ fn rows_tensors(r: &Rows) -> Vec<(String, Tensor)> {
         ("buf.qpos".into(), f(&r.qpos)),
         ("buf.qvel".into(), f(&r.qvel)),
         ("buf.log_probs".into(), f(&r.log_probs)),
-        (
-            "buf.dims".into(),
-            Tensor::from_slice(&[r.obs_dim as i64, r.act_dim as i64, r.nq as i64, r.nv as i64]),
-        ),
+        ("buf.dims".into(), Tensor::from_slice(&[r.obs_dim as i64, r.act_dim as i64, r.nq as i64, r.nv as i64])),
     ]
 }
 
 fn rows_from(t: &std::collections::BTreeMap<String, Tensor>) -> Result<Rows> {
-    let g = |k: &str| {
-        t.get(k)
-            .with_context(|| format!("SAC checkpoint lacks {k}"))
-    };
+    let g = |k: &str| t.get(k).with_context(|| format!("SAC checkpoint lacks {k}"));
     let f = |k: &str| -> Result<Vec<f32>> { Ok(Vec::<f32>::try_from(g(k)?)?) };
-    let b = |k: &str| -> Result<Vec<bool>> {
-        Ok(Vec::<u8>::try_from(g(k)?)?
-            .into_iter()
-            .map(|x| x != 0)
-            .collect())
-    };
+    let b = |k: &str| -> Result<Vec<bool>> { Ok(Vec::<u8>::try_from(g(k)?)?.into_iter().map(|x| x != 0).collect()) };
     let dims = Vec::<i64>::try_from(g("buf.dims")?)?;
     Ok(Rows {
         obs_dim: dims[0] as usize,
@@ -441,30 +394,21 @@ impl SacRun {
         let mut sac = Sac::new(obs_dim as i64, act_dim as i64, cfg, device);
         let ck = dir.join("checkpoint");
         if ck.join("state.json").exists() {
-            let st: SacRunState =
-                serde_json::from_str(&std::fs::read_to_string(ck.join("state.json"))?)
-                    .with_context(|| format!("{}: not a SAC run state", ck.display()))?;
+            let st: SacRunState = serde_json::from_str(&std::fs::read_to_string(ck.join("state.json"))?)
+                .with_context(|| format!("{}: not a SAC run state", ck.display()))?;
             let t: std::collections::BTreeMap<String, Tensor> =
-                Tensor::load_multi(ck.join("model.pt"))?
-                    .into_iter()
-                    .collect();
+                Tensor::load_multi(ck.join("model.pt"))?.into_iter().collect();
             sac.load_state(&t).map_err(anyhow::Error::msg)?;
             let mut buffer = rows_from(&t)?;
             // The episode in flight when the run stopped is cut: mark the boundary explicitly.
-            if let (Some(te), Some(to)) =
-                (buffer.terminals.last().copied(), buffer.timeouts.last_mut())
-            {
+            if let (Some(te), Some(to)) = (buffer.terminals.last().copied(), buffer.timeouts.last_mut()) {
                 if !te {
                     *to = true;
                 }
             }
             let mut rng = ChaCha8Rng::from_seed(st.rng_seed);
             rng.set_word_pos(st.rng_word_pos.parse().unwrap_or(0));
-            eprintln!(
-                "darl collect: resuming SAC run {} at env step {}",
-                dir.display(),
-                st.step
-            );
+            eprintln!("darl collect: resuming SAC run {} at env step {}", dir.display(), st.step);
             return Ok(SacRun {
                 dir,
                 sac,
@@ -509,13 +453,7 @@ impl SacRun {
         std::fs::create_dir_all(&tmp)?;
         let mut tensors = self.sac.state();
         tensors.extend(rows_tensors(&self.buffer));
-        Tensor::save_multi(
-            &tensors
-                .iter()
-                .map(|(k, t)| (k.as_str(), t))
-                .collect::<Vec<_>>(),
-            tmp.join("model.pt"),
-        )?;
+        Tensor::save_multi(&tensors.iter().map(|(k, t)| (k.as_str(), t)).collect::<Vec<_>>(), tmp.join("model.pt"))?;
         let st = SacRunState {
             step: self.step,
             episodes: self.episodes,
@@ -534,38 +472,20 @@ impl SacRun {
     }
 
     fn snapshot_path(&self, step: u64) -> PathBuf {
-        self.dir
-            .join("snapshots")
-            .join(format!("actor-{step:08}.pt"))
+        self.dir.join("snapshots").join(format!("actor-{step:08}.pt"))
     }
 
     /// Loads an evaluated snapshot's actor.
-    pub fn snapshot_actor(
-        &self,
-        step: u64,
-        cfg: &SacConfig,
-    ) -> Result<crate::agents::sac::GaussianActor> {
-        let a = crate::agents::sac::GaussianActor::new(
-            self.obs_dim as i64,
-            self.act_dim as i64,
-            cfg,
-            self.device,
-        );
+    pub fn snapshot_actor(&self, step: u64, cfg: &SacConfig) -> Result<crate::agents::sac::GaussianActor> {
+        let a = crate::agents::sac::GaussianActor::new(self.obs_dim as i64, self.act_dim as i64, cfg, self.device);
         let t: std::collections::BTreeMap<String, Tensor> =
-            Tensor::load_multi(self.snapshot_path(step))?
-                .into_iter()
-                .collect();
+            Tensor::load_multi(self.snapshot_path(step))?.into_iter().collect();
         crate::nets::load_named(&a.vs, "actor", &t).map_err(anyhow::Error::msg)?;
         Ok(a)
     }
 
     /// Trains until `stop(evals)` says so or `budget` env steps are done.
-    pub fn run(
-        &mut self,
-        o: &CollectOptions,
-        budget: u64,
-        stop: &dyn Fn(&[EvalPoint]) -> bool,
-    ) -> Result<()> {
+    pub fn run(&mut self, o: &CollectOptions, budget: u64, stop: &dyn Fn(&[EvalPoint]) -> bool) -> Result<()> {
         if stop(&self.evals) || self.step >= budget {
             return Ok(());
         }
@@ -575,16 +495,10 @@ impl SacRun {
         let spec = env.spec().clone();
         let (od, ad) = (self.obs_dim, self.act_dim);
         let mut obs = env.reset_one(0, o.seed.wrapping_mul(1_000_003) + self.episodes)?;
-        let pb = if o.progress {
-            ProgressBar::new(budget)
-        } else {
-            ProgressBar::hidden()
-        };
+        let pb = if o.progress { ProgressBar::new(budget) } else { ProgressBar::hidden() };
         pb.set_style(
-            ProgressStyle::with_template(
-                "SAC {prefix} [{bar:25}] {pos}/{len} env steps, ETA {eta} {msg}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            ProgressStyle::with_template("SAC {prefix} [{bar:25}] {pos}/{len} env steps, ETA {eta} {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
         pb.set_prefix(o.task.env_id.clone());
         pb.set_position(self.step);
@@ -639,10 +553,9 @@ impl SacRun {
             }
             if self.step as usize >= cfg.warmup_steps {
                 let b = self.sample_batch(cfg.batch_size);
-                if let Some(st) = self.sac.update(
-                    &b,
-                    std::env::var_os("DARL_SAC_DEBUG").is_some() && self.step % 500 == 0,
-                ) {
+                if let Some(st) =
+                    self.sac.update(&b, std::env::var_os("DARL_SAC_DEBUG").is_some() && self.step % 500 == 0)
+                {
                     eprintln!("SAC debug step {}: {st:?}", self.step);
                 }
                 self.grad_steps += 1;
@@ -656,12 +569,7 @@ impl SacRun {
                     scale: self.scale,
                     device: self.device,
                 };
-                let r = sampled_eval(
-                    eval_env.as_mut(),
-                    &mut beh,
-                    o.eval_episodes,
-                    o.seed + 100 + self.step,
-                )?;
+                let r = sampled_eval(eval_env.as_mut(), &mut beh, o.eval_episodes, o.seed + 100 + self.step)?;
                 let s = scores::summarize(&r, o.task.family);
                 let det = deterministic_eval(
                     eval_env.as_mut(),
@@ -692,9 +600,7 @@ impl SacRun {
                     (self.step - step0) as f64 / dt,
                     (self.grad_steps - grad0) as f64 / dt,
                     s.return_mean,
-                    s.score_mean
-                        .map(|x| format!(" score {x:.1}"))
-                        .unwrap_or_default(),
+                    s.score_mean.map(|x| format!(" score {x:.1}")).unwrap_or_default(),
                     det_mean
                 );
                 pb.set_message(last_msg.clone());
@@ -724,10 +630,7 @@ impl SacRun {
         }
         std::fs::write(self.dir.join("curve.csv"), curve)?;
         pb.finish_and_clear();
-        eprintln!(
-            "SAC {}: stopped at env step {} ({last_msg})",
-            o.task.env_id, self.step
-        );
+        eprintln!("SAC {}: stopped at env step {} ({last_msg})", o.task.env_id, self.step);
         Ok(())
     }
 
@@ -744,21 +647,11 @@ impl SacRun {
             obs.extend_from_slice(&self.buffer.obs[i * od..(i + 1) * od]);
             next.extend_from_slice(&self.buffer.next_obs[i * od..(i + 1) * od]);
             // SAC acts in [−1, 1]; the buffer holds env actions.
-            act.extend(
-                self.buffer.actions[i * ad..(i + 1) * ad]
-                    .iter()
-                    .map(|a| a / self.scale),
-            );
+            act.extend(self.buffer.actions[i * ad..(i + 1) * ad].iter().map(|a| a / self.scale));
             rew.push(self.buffer.rewards[i]);
-            term.push(if self.buffer.terminals[i] {
-                1.0f32
-            } else {
-                0.0
-            });
+            term.push(if self.buffer.terminals[i] { 1.0f32 } else { 0.0 });
         }
-        let eps: Vec<f32> = (0..2 * b * ad)
-            .map(|_| self.rng.sample(StandardNormal))
-            .collect();
+        let eps: Vec<f32> = (0..2 * b * ad).map(|_| self.rng.sample(StandardNormal)).collect();
         let d = self.device;
         SacBatch {
             obs: crate::nets::tensor2(&obs, b, od, d),
@@ -789,9 +682,7 @@ pub fn deterministic_eval(
         fn act(&mut self, obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>> {
             let x = crate::nets::tensor2(obs, episodes.len(), self.2, self.3);
             let a = tch::no_grad(|| self.0.mean_action(&x)) * self.1 as f64;
-            Ok(Vec::<f32>::try_from(
-                a.to_device(Device::Cpu).flatten(0, 1),
-            )?)
+            Ok(Vec::<f32>::try_from(a.to_device(Device::Cpu).flatten(0, 1))?)
         }
     }
     let od = env.spec().obs_dim;
@@ -799,12 +690,7 @@ pub fn deterministic_eval(
 }
 
 /// Returns of `episodes` episodes of a behaviour policy (sampled actions).
-pub fn sampled_eval(
-    env: &mut dyn VecEnv,
-    beh: &mut dyn Behaviour,
-    episodes: usize,
-    seed: u64,
-) -> Result<Vec<f64>> {
+pub fn sampled_eval(env: &mut dyn VecEnv, beh: &mut dyn Behaviour, episodes: usize, seed: u64) -> Result<Vec<f64>> {
     struct Wrap<'a>(&'a mut dyn Behaviour);
     impl crate::eval::Policy for Wrap<'_> {
         fn name(&self) -> String {
@@ -821,18 +707,10 @@ pub fn sampled_eval(
 /// score, or (tasks without references) the first reaching a third of the run's best return.
 pub fn medium_point(evals: &[EvalPoint], family: Option<Family>, finished: bool) -> Option<usize> {
     match family.and_then(medium_target_score) {
-        Some(target) => evals
-            .iter()
-            .position(|e| e.score_mean.is_some_and(|s| s >= target)),
+        Some(target) => evals.iter().position(|e| e.score_mean.is_some_and(|s| s >= target)),
         None if finished && !evals.is_empty() => {
-            let best = evals
-                .iter()
-                .map(|e| e.return_mean)
-                .fold(f64::NEG_INFINITY, f64::max);
-            let lo = evals
-                .iter()
-                .map(|e| e.return_mean)
-                .fold(f64::INFINITY, f64::min);
+            let best = evals.iter().map(|e| e.return_mean).fold(f64::NEG_INFINITY, f64::max);
+            let lo = evals.iter().map(|e| e.return_mean).fold(f64::INFINITY, f64::min);
             let thr = lo + (best - lo) / 3.0;
             evals.iter().position(|e| e.return_mean >= thr)
         }
@@ -842,36 +720,18 @@ pub fn medium_point(evals: &[EvalPoint], family: Option<Family>, finished: bool)
 
 fn base_meta(o: &CollectOptions, level: Level, policy_step: u64) -> Vec<(&'static str, Meta)> {
     vec![
-        (
-            "algorithm",
-            Meta::Str(if level == Level::Random {
-                "uniform-random".into()
-            } else {
-                "SAC (darl)".into()
-            }),
-        ),
+        ("algorithm", Meta::Str(if level == Level::Random { "uniform-random".into() } else { "SAC (darl)".into() })),
         ("level", Meta::Str(level.name().into())),
         ("env_id", Meta::Str(o.task.env_id.clone())),
         ("seed", Meta::I64(o.seed as i64)),
         ("training_steps", Meta::I64(policy_step as i64)),
-        (
-            "generator",
-            Meta::Str(format!("darl {}", env!("CARGO_PKG_VERSION"))),
-        ),
+        ("generator", Meta::Str(format!("darl {}", env!("CARGO_PKG_VERSION")))),
     ]
 }
 
 /// Saves a behaviour policy to `data/policies/<env>-<level>/`.
-fn save_policy(
-    o: &CollectOptions,
-    run: &SacRun,
-    level: Level,
-    point: &EvalPoint,
-) -> Result<PathBuf> {
-    let dir = o
-        .data_dir
-        .join("policies")
-        .join(format!("{}-{}", task_slug(&o.task), level.name()));
+fn save_policy(o: &CollectOptions, run: &SacRun, level: Level, point: &EvalPoint) -> Result<PathBuf> {
+    let dir = o.data_dir.join("policies").join(format!("{}-{}", task_slug(&o.task), level.name()));
     std::fs::create_dir_all(&dir)?;
     std::fs::copy(run.snapshot_path(point.step), dir.join("actor.pt"))?;
     std::fs::write(
@@ -888,20 +748,14 @@ fn save_policy(
 pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
     let out = o.out.clone().unwrap_or_else(|| default_out(o, o.level));
     if out.exists() && !o.force {
-        eprintln!(
-            "darl collect: {} exists; reusing it (--force regenerates)",
-            out.display()
-        );
+        eprintln!("darl collect: {} exists; reusing it (--force regenerates)", out.display());
         return Ok(out);
     }
     if o.task.adroit.is_some() {
         bail!("darl collect makes locomotion-style datasets; Adroit's human/cloned data cannot be regenerated by SAC");
     }
     let device = Device::Cpu;
-    if let Some(n) = std::env::var("DARL_THREADS")
-        .ok()
-        .and_then(|v| v.parse::<i32>().ok())
-    {
+    if let Some(n) = std::env::var("DARL_THREADS").ok().and_then(|v| v.parse::<i32>().ok()) {
         tch::set_num_threads(n);
     }
     let probe = make_vec(&o.task, 1)?;
@@ -921,19 +775,8 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
             rows.write(&out, &base_meta(o, Level::Random, 0), family)?;
         }
         Level::Medium | Level::MediumReplay | Level::Expert => {
-            let run_dir =
-                o.data_dir
-                    .join("policies")
-                    .join(format!("{}-sac-s{}", task_slug(&o.task), o.seed));
-            let mut run = SacRun::open(
-                run_dir,
-                spec.obs_dim,
-                spec.act_dim,
-                scale,
-                &o.sac,
-                o.seed,
-                device,
-            )?;
+            let run_dir = o.data_dir.join("policies").join(format!("{}-sac-s{}", task_slug(&o.task), o.seed));
+            let mut run = SacRun::open(run_dir, spec.obs_dim, spec.act_dim, scale, &o.sac, o.seed, device)?;
             let point = if o.level == Level::Expert {
                 run.run(o, o.steps, &|_| false)?;
                 let best = run
@@ -955,11 +798,7 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
                 }
             };
             let p = run.evals[point].clone();
-            let level_for_policy = if o.level == Level::Expert {
-                Level::Expert
-            } else {
-                Level::Medium
-            };
+            let level_for_policy = if o.level == Level::Expert { Level::Expert } else { Level::Medium };
             let pdir = save_policy(o, &run, level_for_policy, &p)?;
             eprintln!(
                 "darl collect: {} policy from env step {} (eval return {:.1}) saved in {}",
@@ -983,26 +822,13 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
                     scale,
                     device,
                 };
-                let rows = rollouts(
-                    env.as_mut(),
-                    &mut beh,
-                    o.size,
-                    o.seed.wrapping_mul(7919) + 17,
-                )?;
+                let rows = rollouts(env.as_mut(), &mut beh, o.size, o.seed.wrapping_mul(7919) + 17)?;
                 let mut meta = base_meta(o, o.level, p.step);
                 let weights: Vec<(String, Vec<f32>)> = crate::nets::named(&actor.vs, "policy")
                     .into_iter()
-                    .map(|(k, t)| {
-                        (
-                            k,
-                            Vec::<f32>::try_from(t.flatten(0, -1)).unwrap_or_default(),
-                        )
-                    })
+                    .map(|(k, t)| (k, Vec::<f32>::try_from(t.flatten(0, -1)).unwrap_or_default()))
                     .collect();
-                let names: Vec<String> = weights
-                    .iter()
-                    .map(|(k, _)| k.replace("policy.", "policy/"))
-                    .collect();
+                let names: Vec<String> = weights.iter().map(|(k, _)| k.replace("policy.", "policy/")).collect();
                 let mut meta: Vec<(&str, Meta)> = meta.drain(..).collect();
                 for ((_, w), name) in weights.into_iter().zip(&names) {
                     meta.push((name.as_str(), Meta::F32(w)));
@@ -1012,12 +838,7 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
         }
         Level::MediumExpert => {
             let sub = |level: Level| -> Result<PathBuf> {
-                let so = CollectOptions {
-                    level,
-                    out: None,
-                    force: false,
-                    ..o.clone()
-                };
+                let so = CollectOptions { level, out: None, force: false, ..o.clone() };
                 collect(&so)
             };
             let (m, e) = (sub(Level::Medium)?, sub(Level::Expert)?);
@@ -1036,11 +857,7 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
 fn dataset_rows(d: &crate::data::Dataset) -> Rows {
     let mut r = Rows::new(d.obs_dim(), d.act_dim());
     r.obs = d.observations.data.clone();
-    r.next_obs = d
-        .next_observations
-        .as_ref()
-        .map(|m| m.data.clone())
-        .unwrap_or_else(|| d.observations.data.clone());
+    r.next_obs = d.next_observations.as_ref().map(|m| m.data.clone()).unwrap_or_else(|| d.observations.data.clone());
     r.actions = d.actions.data.clone();
     r.rewards = d.rewards.clone();
     r.terminals = d.terminals.clone();
@@ -1063,17 +880,7 @@ mod tests {
         let mut r = Rows::new(2, 1);
         for i in 0..5 {
             let o = [i as f32, -(i as f32)];
-            r.push(
-                &o,
-                &[0.5],
-                1.0,
-                &[o[0] + 1.0, o[1]],
-                i == 2,
-                i == 4,
-                &[i as f64, 0.0, 1.0],
-                &[0.5],
-                -0.7,
-            );
+            r.push(&o, &[0.5], 1.0, &[o[0] + 1.0, o[1]], i == 2, i == 4, &[i as f64, 0.0, 1.0], &[0.5], -0.7);
         }
         r
     }
@@ -1097,15 +904,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("darl-collect-rt-{}", std::process::id()));
         let p = dir.join("x.hdf5");
         let r = rows();
-        r.write(
-            &p,
-            &[
-                ("algorithm", Meta::Str("SAC".into())),
-                ("seed", Meta::I64(3)),
-            ],
-            Some(Family::Hopper),
-        )
-        .unwrap();
+        r.write(&p, &[("algorithm", Meta::Str("SAC".into())), ("seed", Meta::I64(3))], Some(Family::Hopper)).unwrap();
         let d = crate::data::load(&p).unwrap();
         assert_eq!(d.observations.data, r.obs);
         assert_eq!(d.next_observations.unwrap().data, r.next_obs);
@@ -1126,25 +925,13 @@ mod tests {
             buffer_len: 0,
             return_mean: r,
             score_mean: s,
+            det_return_mean: r,
         };
-        let evals = vec![
-            ev(100.0, Some(3.0)),
-            ev(1500.0, Some(46.0)),
-            ev(900.0, Some(28.0)),
-        ];
+        let evals = vec![ev(100.0, Some(3.0)), ev(1500.0, Some(46.0)), ev(900.0, Some(28.0))];
         assert_eq!(medium_point(&evals, Some(Family::Hopper), false), Some(1));
         assert_eq!(medium_point(&evals, Some(Family::Walker2d), true), None);
-        let raw = vec![
-            ev(0.0, None),
-            ev(20.0, None),
-            ev(40.0, None),
-            ev(90.0, None),
-        ];
-        assert_eq!(
-            medium_point(&raw, None, false),
-            None,
-            "raw tasks need the finished run"
-        );
+        let raw = vec![ev(0.0, None), ev(20.0, None), ev(40.0, None), ev(90.0, None)];
+        assert_eq!(medium_point(&raw, None, false), None, "raw tasks need the finished run");
         assert_eq!(medium_point(&raw, None, true), Some(2), "first ≥ 0 + 90/3");
     }
 }

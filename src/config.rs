@@ -12,11 +12,7 @@ pub enum ConfigError {
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("{path}: {key}: {message}")]
-    Invalid {
-        path: PathBuf,
-        key: String,
-        message: String,
-    },
+    Invalid { path: PathBuf, key: String, message: String },
     #[error("{path}: cannot read: {message}")]
     Io { path: PathBuf, message: String },
 }
@@ -163,11 +159,7 @@ pub struct TruncationConfig {
 
 impl Default for TruncationConfig {
     fn default() -> Self {
-        TruncationConfig {
-            eta: 10.0,
-            c_min: 10,
-            c_max: 60,
-        }
+        TruncationConfig { eta: 10.0, c_min: 10, c_max: 60 }
     }
 }
 
@@ -229,19 +221,15 @@ pub struct Config {
 
 impl Config {
     pub fn from_yaml(text: &str, path: &Path) -> Result<Config, ConfigError> {
-        let cfg: Config = serde_yaml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let cfg: Config = serde_yaml::from_str(text)
+            .map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
         cfg.validate(path)?;
         Ok(cfg)
     }
 
     pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError::Io { path: path.to_path_buf(), message: e.to_string() })?;
         Self::from_yaml(&text, path)
     }
 
@@ -260,21 +248,14 @@ impl Config {
 
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let bad = |key: &str, message: String| {
-            Err(ConfigError::Invalid {
-                path: path.to_path_buf(),
-                key: key.into(),
-                message,
-            })
+            Err(ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), message })
         };
         let t = &self.train;
         if t.steps == 0 {
             return bad("train.steps", "must be ≥ 1".into());
         }
         if t.batch_size < 1 {
-            return bad(
-                "train.batch_size",
-                format!("must be ≥ 1, got {}", t.batch_size),
-            );
+            return bad("train.batch_size", format!("must be ≥ 1, got {}", t.batch_size));
         }
         for (k, v) in [
             ("train.eval_every", t.eval_every),
@@ -286,23 +267,14 @@ impl Config {
             }
         }
         if t.eval_episodes == 0 || t.eval_envs == 0 {
-            return bad(
-                "train.eval_episodes",
-                "eval_episodes and eval_envs must be ≥ 1".into(),
-            );
+            return bad("train.eval_episodes", "eval_episodes and eval_envs must be ≥ 1".into());
         }
         if !(t.state_norm_eps > 0.0) {
-            return bad(
-                "train.state_norm_eps",
-                format!("must be > 0, got {}", t.state_norm_eps),
-            );
+            return bad("train.state_norm_eps", format!("must be > 0, got {}", t.state_norm_eps));
         }
         let a = &self.actor;
         if a.hidden.is_empty() || a.hidden.iter().any(|&h| h < 1) {
-            return bad(
-                "actor.hidden",
-                format!("needs ≥ 1 positive layer width, got {:?}", a.hidden),
-            );
+            return bad("actor.hidden", format!("needs ≥ 1 positive layer width, got {:?}", a.hidden));
         }
         if !(a.lr > 0.0)
             || !(a.alpha >= 0.0)
@@ -310,29 +282,23 @@ impl Config {
             || !(a.policy_noise >= 0.0)
             || !(a.noise_clip >= 0.0)
         {
-            return bad("actor", "lr > 0, alpha ≥ 0, policy_delay ≥ 1, policy_noise ≥ 0 and noise_clip ≥ 0 are required".into());
+            return bad(
+                "actor",
+                "lr > 0, alpha ≥ 0, policy_delay ≥ 1, policy_noise ≥ 0 and noise_clip ≥ 0 are required".into(),
+            );
         }
         let c = &self.critic;
         if c.hidden.is_empty() || c.hidden.iter().any(|&h| h < 1) {
-            return bad(
-                "critic.hidden",
-                format!("needs ≥ 1 positive layer width, got {:?}", c.hidden),
-            );
+            return bad("critic.hidden", format!("needs ≥ 1 positive layer width, got {:?}", c.hidden));
         }
         if c.n_critics < 1 || c.n_quantiles < 1 {
-            return bad(
-                "critic.n_critics",
-                "n_critics and n_quantiles must be ≥ 1".into(),
-            );
+            return bad("critic.n_critics", "n_critics and n_quantiles must be ≥ 1".into());
         }
         if !(c.lr > 0.0) {
             return bad("critic.lr", format!("must be > 0, got {}", c.lr));
         }
         if !(c.gamma > 0.0 && c.gamma <= 1.0) {
-            return bad(
-                "critic.gamma",
-                format!("must be in (0, 1], got {}", c.gamma),
-            );
+            return bad("critic.gamma", format!("must be in (0, 1], got {}", c.gamma));
         }
         if !(c.tau > 0.0 && c.tau <= 1.0) {
             return bad("critic.tau", format!("must be in (0, 1], got {}", c.tau));
@@ -343,10 +309,7 @@ impl Config {
         if self.algo == Algo::Td3bc && (c.n_quantiles != 1 || c.n_critics < 2) {
             return bad(
                 "critic",
-                format!(
-                    "td3bc needs n_quantiles = 1 and n_critics ≥ 2, got {} × {}",
-                    c.n_critics, c.n_quantiles
-                ),
+                format!("td3bc needs n_quantiles = 1 and n_critics ≥ 2, got {} × {}", c.n_critics, c.n_quantiles),
             );
         }
         let tr = &self.truncation;
@@ -357,27 +320,15 @@ impl Config {
                 return bad("truncation.eta", format!("must be ≥ 0, got {}", tr.eta));
             }
             if tr.c_min < 0 || tr.c_min > tr.c_max {
-                return bad(
-                    "truncation.c_min",
-                    format!("needs 0 ≤ c_min ≤ c_max, got {} and {}", tr.c_min, tr.c_max),
-                );
+                return bad("truncation.c_min", format!("needs 0 ≤ c_min ≤ c_max, got {} and {}", tr.c_min, tr.c_max));
             }
             if tr.c_max >= atoms {
-                return bad(
-                    "truncation.c_max",
-                    format!(
-                        "must be < n_critics·n_quantiles = {atoms}, got {}",
-                        tr.c_max
-                    ),
-                );
+                return bad("truncation.c_max", format!("must be < n_critics·n_quantiles = {atoms}, got {}", tr.c_max));
             }
             if self.algo == Algo::Tqc && tr.c_min != tr.c_max {
                 return bad(
                     "truncation",
-                    format!(
-                        "tqc drops a fixed number of atoms: set c_min = c_max (got {} and {})",
-                        tr.c_min, tr.c_max
-                    ),
+                    format!("tqc drops a fixed number of atoms: set c_min = c_max (got {} and {})", tr.c_min, tr.c_max),
                 );
             }
         }
@@ -385,26 +336,17 @@ impl Config {
         if u.feature_dim != FEATURE_DIM {
             return bad(
                 "uncertainty.feature_dim",
-                format!(
-                    "must equal the KD-tree's compiled dimension {FEATURE_DIM}, got {}",
-                    u.feature_dim
-                ),
+                format!("must equal the KD-tree's compiled dimension {FEATURE_DIM}, got {}", u.feature_dim),
             );
         }
         if u.k == 0 {
             return bad("uncertainty.k", "must be ≥ 1".into());
         }
         if !(u.spectral_bound > 0.0) || u.power_iters == 0 || u.layers == 0 {
-            return bad(
-                "uncertainty",
-                "spectral_bound > 0, power_iters ≥ 1 and layers ≥ 1 are required".into(),
-            );
+            return bad("uncertainty", "spectral_bound > 0, power_iters ≥ 1 and layers ≥ 1 are required".into());
         }
         if !(u.reference_quantile > 0.0 && u.reference_quantile < 1.0) || u.reference_samples < 2 {
-            return bad(
-                "uncertainty.reference_quantile",
-                "must be in (0, 1), with reference_samples ≥ 2".into(),
-            );
+            return bad("uncertainty.reference_quantile", "must be in (0, 1), with reference_samples ≥ 2".into());
         }
         Ok(())
     }
@@ -430,34 +372,17 @@ mod tests {
 
     #[test]
     fn unknown_keys_are_rejected_with_the_valid_ones() {
-        let e = parse("algo: darl\ntask: t\ntruncation: {etaa: 3}\n")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("t.yaml") && e.contains("unknown field `etaa`") && e.contains("`eta`"),
-            "{e}"
-        );
+        let e = parse("algo: darl\ntask: t\ntruncation: {etaa: 3}\n").unwrap_err().to_string();
+        assert!(e.contains("t.yaml") && e.contains("unknown field `etaa`") && e.contains("`eta`"), "{e}");
     }
 
     #[test]
     fn out_of_range_values_name_the_key() {
         for (y, key) in [
-            (
-                "algo: darl\ntask: t\nuncertainty: {k: 0}\n",
-                "uncertainty.k",
-            ),
-            (
-                "algo: darl\ntask: t\ntruncation: {c_max: 125}\n",
-                "truncation.c_max",
-            ),
-            (
-                "algo: darl\ntask: t\ntruncation: {eta: -1}\n",
-                "truncation.eta",
-            ),
-            (
-                "algo: darl\ntask: t\nuncertainty: {feature_dim: 6}\n",
-                "uncertainty.feature_dim",
-            ),
+            ("algo: darl\ntask: t\nuncertainty: {k: 0}\n", "uncertainty.k"),
+            ("algo: darl\ntask: t\ntruncation: {c_max: 125}\n", "truncation.c_max"),
+            ("algo: darl\ntask: t\ntruncation: {eta: -1}\n", "truncation.eta"),
+            ("algo: darl\ntask: t\nuncertainty: {feature_dim: 6}\n", "uncertainty.feature_dim"),
             ("algo: td3bc\ntask: t\n", "critic"),
             ("algo: tqc\ntask: t\n", "truncation"),
         ] {
@@ -468,12 +393,7 @@ mod tests {
 
     #[test]
     fn wrong_types_are_parse_errors() {
-        let e = parse("algo: darl\ntask: t\ntrain: {steps: many}\n")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("train.steps") || e.contains("invalid type"),
-            "{e}"
-        );
+        let e = parse("algo: darl\ntask: t\ntrain: {steps: many}\n").unwrap_err().to_string();
+        assert!(e.contains("train.steps") || e.contains("invalid type"), "{e}");
     }
 }

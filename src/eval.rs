@@ -28,12 +28,7 @@ pub struct RandomPolicy {
 
 impl RandomPolicy {
     pub fn new(spec: &EnvSpec, seed: u64) -> Self {
-        RandomPolicy {
-            low: spec.act_low.clone(),
-            high: spec.act_high.clone(),
-            seed,
-            rngs: HashMap::new(),
-        }
+        RandomPolicy { low: spec.act_low.clone(), high: spec.act_high.clone(), seed, rngs: HashMap::new() }
     }
 }
 
@@ -44,14 +39,8 @@ impl Policy for RandomPolicy {
     fn act(&mut self, _obs: &[f32], episodes: &[usize]) -> anyhow::Result<Vec<f32>> {
         let mut out = Vec::with_capacity(episodes.len() * self.low.len());
         for &ep in episodes {
-            let seed = self
-                .seed
-                .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-                .wrapping_add(ep as u64);
-            let rng = self
-                .rngs
-                .entry(ep)
-                .or_insert_with(|| ChaCha8Rng::seed_from_u64(seed));
+            let seed = self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(ep as u64);
+            let rng = self.rngs.entry(ep).or_insert_with(|| ChaCha8Rng::seed_from_u64(seed));
             for (lo, hi) in self.low.iter().zip(&self.high) {
                 out.push(rng.random_range(*lo..=*hi));
             }
@@ -95,11 +84,7 @@ pub fn evaluate(
     let t0 = Instant::now();
     let spec = env.spec().clone();
     let (n, od, ad) = (env.num_envs(), spec.obs_dim, spec.act_dim);
-    let mut res = EvalResult {
-        returns: vec![0.0; episodes],
-        lengths: vec![0; episodes],
-        ..Default::default()
-    };
+    let mut res = EvalResult { returns: vec![0.0; episodes], lengths: vec![0; episodes], ..Default::default() };
     let mut slot: Vec<Option<usize>> = vec![None; n];
     let mut obs = vec![0.0f32; n * od];
     let mut next_ep = 0;

@@ -26,11 +26,8 @@ impl Mlp {
             .windows(2)
             .enumerate()
             .map(|(i, w)| {
-                let cfg = nn::LinearConfig {
-                    ws_init: torch_default(w[0]),
-                    bs_init: Some(torch_default(w[0])),
-                    bias: true,
-                };
+                let cfg =
+                    nn::LinearConfig { ws_init: torch_default(w[0]), bs_init: Some(torch_default(w[0])), bias: true };
                 nn::linear(&p / format!("l{i}"), w[0], w[1], cfg)
             })
             .collect();
@@ -110,16 +107,7 @@ impl Adam {
         let params = vs.trainable_variables();
         let m = params.iter().map(|p| p.zeros_like()).collect();
         let v = params.iter().map(|p| p.zeros_like()).collect();
-        Adam {
-            lr,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            step: 0,
-            params,
-            m,
-            v,
-        }
+        Adam { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, step: 0, params, m, v }
     }
 
     pub fn zero_grad(&mut self) {
@@ -136,12 +124,7 @@ impl Adam {
         let bc1 = 1.0 - self.beta1.powi(self.step as i32);
         let bc2 = 1.0 - self.beta2.powi(self.step as i32);
         tch::no_grad(|| {
-            for ((p, m), v) in self
-                .params
-                .iter_mut()
-                .zip(self.m.iter_mut())
-                .zip(self.v.iter_mut())
-            {
+            for ((p, m), v) in self.params.iter_mut().zip(self.m.iter_mut()).zip(self.v.iter_mut()) {
                 let g = p.grad();
                 if !g.defined() {
                     continue;
@@ -192,33 +175,19 @@ pub fn polyak(target: &nn::VarStore, source: &nn::VarStore, tau: f64) {
 
 /// Named variables of a store, sorted by name (a stable order for checkpoints).
 pub fn named(vs: &nn::VarStore, prefix: &str) -> Vec<(String, Tensor)> {
-    let mut v: Vec<(String, Tensor)> = vs
-        .variables()
-        .into_iter()
-        .map(|(k, t)| (format!("{prefix}.{k}"), t))
-        .collect();
+    let mut v: Vec<(String, Tensor)> = vs.variables().into_iter().map(|(k, t)| (format!("{prefix}.{k}"), t)).collect();
     v.sort_by(|a, b| a.0.cmp(&b.0));
     v
 }
 
 /// Copies `prefix.*` tensors of a checkpoint into a store.
-pub fn load_named(
-    vs: &nn::VarStore,
-    prefix: &str,
-    t: &BTreeMap<String, Tensor>,
-) -> Result<(), String> {
+pub fn load_named(vs: &nn::VarStore, prefix: &str, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
     tch::no_grad(|| {
         for (k, mut v) in vs.variables() {
             let key = format!("{prefix}.{k}");
-            let src = t
-                .get(&key)
-                .ok_or_else(|| format!("checkpoint lacks {key}"))?;
+            let src = t.get(&key).ok_or_else(|| format!("checkpoint lacks {key}"))?;
             if src.size() != v.size() {
-                return Err(format!(
-                    "{key}: shape {:?} in checkpoint, {:?} in the model",
-                    src.size(),
-                    v.size()
-                ));
+                return Err(format!("{key}: shape {:?} in checkpoint, {:?} in the model", src.size(), v.size()));
             }
             v.copy_(src);
         }
@@ -228,10 +197,7 @@ pub fn load_named(
 
 /// A float tensor from a slice, shaped `[rows, cols]`, on `device`.
 pub fn tensor2(data: &[f32], rows: usize, cols: usize, device: Device) -> Tensor {
-    Tensor::from_slice(data)
-        .reshape([rows as i64, cols as i64])
-        .to_kind(Kind::Float)
-        .to_device(device)
+    Tensor::from_slice(data).reshape([rows as i64, cols as i64]).to_kind(Kind::Float).to_device(device)
 }
 
 #[cfg(test)]
@@ -264,19 +230,14 @@ mod tests {
         //         for _ in range(3): opt.zero_grad(); (p**2).sum().backward(); opt.step()
         //         print(p.tolist())  ->  [0.7015863060951233, -1.7006233930587769]
         let vs = nn::VarStore::new(Device::Cpu);
-        let p = vs
-            .root()
-            .var_copy("p", &Tensor::from_slice(&[1.0f32, -2.0]));
+        let p = vs.root().var_copy("p", &Tensor::from_slice(&[1.0f32, -2.0]));
         let mut opt = Adam::new(&vs, 0.1);
         for _ in 0..3 {
             let loss = (&p * &p).sum(Kind::Float);
             opt.backward_step(&loss);
         }
         let got: Vec<f32> = Vec::<f32>::try_from(&p).unwrap();
-        assert!(
-            (got[0] - 0.701_586_3).abs() < 1e-6 && (got[1] + 1.700_623_4).abs() < 1e-6,
-            "{got:?}"
-        );
+        assert!((got[0] - 0.701_586_3).abs() < 1e-6 && (got[1] + 1.700_623_4).abs() < 1e-6, "{got:?}");
     }
 
     #[test]

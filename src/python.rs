@@ -12,25 +12,11 @@ pub const REQUIRED_MODULES: &[&str] = &["numpy", "h5py", "gymnasium", "mujoco"];
 #[derive(Debug, Clone, thiserror::Error)]
 pub enum PyEnvError {
     #[error("Python environment {venv} not found (interpreter {interpreter}); run `make setup` in {root}")]
-    NoVenv {
-        venv: String,
-        interpreter: String,
-        root: String,
-    },
+    NoVenv { venv: String, interpreter: String, root: String },
     #[error("Python module '{module}' cannot be imported by {interpreter} ({detail}); run `make setup` in {root}")]
-    MissingModule {
-        module: String,
-        interpreter: String,
-        detail: String,
-        root: String,
-    },
+    MissingModule { module: String, interpreter: String, detail: String, root: String },
     #[error("embedded Python is {runtime} but {interpreter} is Python {built}; run `make setup` in {root}")]
-    VersionMismatch {
-        runtime: String,
-        built: String,
-        interpreter: String,
-        root: String,
-    },
+    VersionMismatch { runtime: String, built: String, interpreter: String, root: String },
     #[error("{0}")]
     Python(String),
 }
@@ -90,11 +76,7 @@ fn init() -> Result<(), PyEnvError> {
     let root = p.root.display().to_string();
     let interpreter = p.interpreter.display().to_string();
     if !p.site_packages.is_dir() {
-        return Err(PyEnvError::NoVenv {
-            venv: p.venv.display().to_string(),
-            interpreter,
-            root,
-        });
+        return Err(PyEnvError::NoVenv { venv: p.venv.display().to_string(), interpreter, root });
     }
     // Without a home, an embedded interpreter looks for `python3` on PATH to find its standard
     // library and may pick the system one (/usr/lib/python3.x) next to our libpython: its C
@@ -110,12 +92,8 @@ fn init() -> Result<(), PyEnvError> {
         std::env::set_var("MUJOCO_GL", "egl");
     }
     Python::attach(|py| -> Result<(), PyEnvError> {
-        let sys = py
-            .import("sys")
-            .map_err(|e| PyEnvError::Python(format_err(py, &e)))?;
-        let vi = sys
-            .getattr("version_info")
-            .and_then(|v| v.extract::<(u32, u32, u32, String, u32)>());
+        let sys = py.import("sys").map_err(|e| PyEnvError::Python(format_err(py, &e)))?;
+        let vi = sys.getattr("version_info").and_then(|v| v.extract::<(u32, u32, u32, String, u32)>());
         if let Ok((maj, min, ..)) = vi {
             let runtime = format!("{maj}.{min}");
             let built = env!("DARL_BUILD_PYVERSION");
@@ -176,11 +154,7 @@ pub fn glue<'py>(py: Python<'py>, name: &str) -> Result<Bound<'py, PyModule>, Py
 
 /// "ExceptionType: message" on one line, plus the innermost Python frame when there is one.
 pub fn format_err(py: Python<'_>, e: &PyErr) -> String {
-    let ty = e
-        .get_type(py)
-        .name()
-        .map(|n| n.to_string())
-        .unwrap_or_else(|_| "Exception".to_string());
+    let ty = e.get_type(py).name().map(|n| n.to_string()).unwrap_or_else(|_| "Exception".to_string());
     let msg = e.value(py).to_string();
     let mut out = format!("{ty}: {msg}");
     if let Some(tb) = e.traceback(py) {
@@ -205,11 +179,7 @@ pub fn format_err(py: Python<'_>, e: &PyErr) -> String {
     // The exception's own cause (`raise ... from e`) often holds the real reason.
     if let Ok(cause) = e.value(py).getattr("__cause__") {
         if !cause.is_none() {
-            let cty = cause
-                .get_type()
-                .name()
-                .map(|n| n.to_string())
-                .unwrap_or_default();
+            let cty = cause.get_type().name().map(|n| n.to_string()).unwrap_or_default();
             out.push_str(&format!("; caused by {cty}: {cause}"));
         }
     }

@@ -21,8 +21,8 @@ pub fn find_runs(dir: &Path) -> Result<Vec<(PathBuf, EvalSummary)>> {
                 stack.push(p);
             } else if p.file_name().is_some_and(|n| n == "eval.json") {
                 let text = std::fs::read_to_string(&p)?;
-                let s: EvalSummary = serde_json::from_str(&text)
-                    .with_context(|| format!("{}: not a darl eval.json", p.display()))?;
+                let s: EvalSummary =
+                    serde_json::from_str(&text).with_context(|| format!("{}: not a darl eval.json", p.display()))?;
                 out.push((p, s));
             }
         }
@@ -52,10 +52,7 @@ pub struct Table {
 pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
     let mut groups: BTreeMap<(String, String), Vec<&EvalSummary>> = BTreeMap::new();
     for (_, s) in runs {
-        groups
-            .entry((s.task.clone(), s.algo.clone()))
-            .or_default()
-            .push(s);
+        groups.entry((s.task.clone(), s.algo.clone())).or_default().push(s);
     }
     let mut algos: Vec<String> = groups.keys().map(|(_, a)| a.clone()).collect();
     algos.sort_by_key(|a| algo_order(a));
@@ -75,215 +72,55 @@ pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
         let (bm, bs) = mean_std(&best);
         rows.entry(task).or_default().insert(
             algo,
-            Cell {
-                last_mean: lm,
-                last_std: ls,
-                best_mean: bm,
-                best_std: bs,
-                seeds: v.len(),
-                normalized,
-            },
+            Cell { last_mean: lm, last_std: ls, best_mean: bm, best_std: bs, seeds: v.len(), normalized },
         );
     }
     Table { algos, rows }
 }
 
 fn algo_order(a: &str) -> usize {
-    ["bc", "td3bc", "tqc", "n-darl", "darl"]
-        .iter()
-        .position(|x| *x == a)
-        .unwrap_or(99)
+    ["bc", "td3bc", "tqc", "n-darl", "darl"].iter().position(|x| *x == a).unwrap_or(99)
 }
 
 /// The paper's published numbers: (column, value) per task of Table 3 and Table 4.
 pub fn paper_row(task: &str) -> Option<(&'static str, Vec<(&'static str, &'static str)>)> {
-    let base = task
-        .trim_end_matches("-v2")
-        .trim_end_matches("-v1")
-        .trim_end_matches("-gen");
+    let base = task.trim_end_matches("-v2").trim_end_matches("-v1").trim_end_matches("-gen");
     let t3 = ["BEAR", "BRAC", "UWAC", "TD3BC", "CQL", "IQL", "DARL"];
     let t4 = ["BC", "BEAR", "CQL", "DARL"];
     let row: (&str, &[&str]) = match base {
-        "halfcheetah-random" => (
-            "3",
-            &[
-                "12.6±1.0",
-                "24.3±0.7",
-                "2.3±0.0",
-                "11.7±1.3",
-                "31.3±3.5",
-                "-",
-                "32.4±2.2",
-            ],
-        ),
-        "halfcheetah-medium" => (
-            "3",
-            &[
-                "42.8±0.1",
-                "51.9±0.3",
-                "43.7±0.4",
-                "48.8±0.2",
-                "46.9±0.4",
-                "47.4±0.2",
-                "69.8±3.8",
-            ],
-        ),
-        "halfcheetah-expert" => (
-            "3",
-            &[
-                "92.6±0.6",
-                "39.0±13.8",
-                "94.7±1.1",
-                "93.4±4.2",
-                "97.3±1.1",
-                "-",
-                "98.9±4.0",
-            ],
-        ),
-        "halfcheetah-medium-expert" => (
-            "3",
-            &[
-                "45.7±4.2",
-                "52.3±0.1",
-                "47.0±6.0",
-                "87.3±1.8",
-                "95.0±1.4",
-                "86.7±5.3",
-                "95.7±3.6",
-            ],
-        ),
-        "halfcheetah-medium-replay" => (
-            "3",
-            &[
-                "39.4±0.8",
-                "48.6±0.4",
-                "38.9±1.1",
-                "44.8±0.3",
-                "45.3±0.3",
-                "44.2±1.2",
-                "59.6±3.3",
-            ],
-        ),
-        "hopper-random" => (
-            "3",
-            &[
-                "3.6±3.6",
-                "8.1±0.6",
-                "2.6±0.3",
-                "8.3±0.4",
-                "5.3±0.6",
-                "-",
-                "32.3±2.9",
-            ],
-        ),
-        "hopper-medium" => (
-            "3",
-            &[
-                "55.3±3.2",
-                "77.8±6.1",
-                "52.6±4.0",
-                "58.5±0.7",
-                "61.9±6.4",
-                "66.2±5.7",
-                "63.7±2.6",
-            ],
-        ),
-        "hopper-expert" => (
-            "3",
-            &[
-                "39.4±20.5",
-                "78.1±52.3",
-                "111.0±0.8",
-                "110.1±0.1",
-                "106.5±9.1",
-                "-",
-                "108±1.3",
-            ],
-        ),
-        "hopper-medium-expert" => (
-            "3",
-            &[
-                "66.2±8.5",
-                "81.3±8.0",
-                "54.8±3.2",
-                "99.5±5.1",
-                "96.9±15.1",
-                "91.5±14.3",
-                "110.6±0.7",
-            ],
-        ),
-        "hopper-medium-replay" => (
-            "3",
-            &[
-                "57.7±16.5",
-                "62.7±30.4",
-                "31.1±14.8",
-                "60.3±13.7",
-                "86.3±7.3",
-                "94.7±8.6",
-                "96.7±6.9",
-            ],
-        ),
-        "walker2d-random" => (
-            "3",
-            &[
-                "4.3±1.2",
-                "1.3±1.4",
-                "1.5±0.3",
-                "0.8±0.5",
-                "5.4±1.7",
-                "-",
-                "21.7±2.7",
-            ],
-        ),
-        "walker2d-medium" => (
-            "3",
-            &[
-                "59.8±40.0",
-                "59.7±39.9",
-                "66.0±9.0",
-                "84.2±0.2",
-                "79.5±3.2",
-                "78.3±8.7",
-                "84.5±0.2",
-            ],
-        ),
-        "walker2d-expert" => (
-            "3",
-            &[
-                "110.1±0.6",
-                "55.2±62.2",
-                "108.4±0.5",
-                "110.9±0.2",
-                "109.3±0.1",
-                "-",
-                "111.2±0.4",
-            ],
-        ),
-        "walker2d-medium-expert" => (
-            "3",
-            &[
-                "107.0±2.9",
-                "9.3±18.9",
-                "85.7±14.0",
-                "110.4±0.2",
-                "109.1±0.2",
-                "109.6±1.0",
-                "110±0.6",
-            ],
-        ),
-        "walker2d-medium-replay" => (
-            "3",
-            &[
-                "12.2±4.7",
-                "40.1±47.9",
-                "27.1±9.6",
-                "73.7±7.4",
-                "76.8±10.0",
-                "73.8±7.1",
-                "99.4±4.1",
-            ],
-        ),
+        "halfcheetah-random" => ("3", &["12.6±1.0", "24.3±0.7", "2.3±0.0", "11.7±1.3", "31.3±3.5", "-", "32.4±2.2"]),
+        "halfcheetah-medium" => {
+            ("3", &["42.8±0.1", "51.9±0.3", "43.7±0.4", "48.8±0.2", "46.9±0.4", "47.4±0.2", "69.8±3.8"])
+        }
+        "halfcheetah-expert" => ("3", &["92.6±0.6", "39.0±13.8", "94.7±1.1", "93.4±4.2", "97.3±1.1", "-", "98.9±4.0"]),
+        "halfcheetah-medium-expert" => {
+            ("3", &["45.7±4.2", "52.3±0.1", "47.0±6.0", "87.3±1.8", "95.0±1.4", "86.7±5.3", "95.7±3.6"])
+        }
+        "halfcheetah-medium-replay" => {
+            ("3", &["39.4±0.8", "48.6±0.4", "38.9±1.1", "44.8±0.3", "45.3±0.3", "44.2±1.2", "59.6±3.3"])
+        }
+        "hopper-random" => ("3", &["3.6±3.6", "8.1±0.6", "2.6±0.3", "8.3±0.4", "5.3±0.6", "-", "32.3±2.9"]),
+        "hopper-medium" => ("3", &["55.3±3.2", "77.8±6.1", "52.6±4.0", "58.5±0.7", "61.9±6.4", "66.2±5.7", "63.7±2.6"]),
+        "hopper-expert" => ("3", &["39.4±20.5", "78.1±52.3", "111.0±0.8", "110.1±0.1", "106.5±9.1", "-", "108±1.3"]),
+        "hopper-medium-expert" => {
+            ("3", &["66.2±8.5", "81.3±8.0", "54.8±3.2", "99.5±5.1", "96.9±15.1", "91.5±14.3", "110.6±0.7"])
+        }
+        "hopper-medium-replay" => {
+            ("3", &["57.7±16.5", "62.7±30.4", "31.1±14.8", "60.3±13.7", "86.3±7.3", "94.7±8.6", "96.7±6.9"])
+        }
+        "walker2d-random" => ("3", &["4.3±1.2", "1.3±1.4", "1.5±0.3", "0.8±0.5", "5.4±1.7", "-", "21.7±2.7"]),
+        "walker2d-medium" => {
+            ("3", &["59.8±40.0", "59.7±39.9", "66.0±9.0", "84.2±0.2", "79.5±3.2", "78.3±8.7", "84.5±0.2"])
+        }
+        "walker2d-expert" => {
+            ("3", &["110.1±0.6", "55.2±62.2", "108.4±0.5", "110.9±0.2", "109.3±0.1", "-", "111.2±0.4"])
+        }
+        "walker2d-medium-expert" => {
+            ("3", &["107.0±2.9", "9.3±18.9", "85.7±14.0", "110.4±0.2", "109.1±0.2", "109.6±1.0", "110±0.6"])
+        }
+        "walker2d-medium-replay" => {
+            ("3", &["12.2±4.7", "40.1±47.9", "27.1±9.6", "73.7±7.4", "76.8±10.0", "73.8±7.1", "99.4±4.1"])
+        }
         "pen-human" => ("4", &["25.8", "-1.0", "55.8", "70.4±8.2"]),
         "hammer-human" => ("4", &["3.1", "0.3", "2.1", "3.2±1.1"]),
         "door-human" => ("4", &["2.8", "-0.3", "9.1", "2.3±0.3"]),
@@ -295,10 +132,7 @@ pub fn paper_row(task: &str) -> Option<(&'static str, Vec<(&'static str, &'stati
         _ => return None,
     };
     let cols: &[&'static str] = if row.0 == "3" { &t3 } else { &t4 };
-    Some((
-        if row.0 == "3" { "Table 3" } else { "Table 4" },
-        cols.iter().copied().zip(row.1.iter().copied()).collect(),
-    ))
+    Some((if row.0 == "3" { "Table 3" } else { "Table 4" }, cols.iter().copied().zip(row.1.iter().copied()).collect()))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -327,15 +161,9 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
         vec![]
     };
     let fmt_cell = |c: &Cell, bold: bool, latex: bool| {
-        let core = format!(
-            "{:.1} ± {:.1} / {:.1} ± {:.1} (n={})",
-            c.last_mean, c.last_std, c.best_mean, c.best_std, c.seeds
-        );
-        let core = if latex {
-            core.replace('±', "$\\pm$")
-        } else {
-            core
-        };
+        let core =
+            format!("{:.1} ± {:.1} / {:.1} ± {:.1} (n={})", c.last_mean, c.last_std, c.best_mean, c.best_std, c.seeds);
+        let core = if latex { core.replace('±', "$\\pm$") } else { core };
         match (bold, latex) {
             (true, false) => format!("**{core}**"),
             (true, true) => format!("\\textbf{{{core}}}"),
@@ -354,10 +182,7 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
             out.push_str(&format!("|{}\n", " --- |".repeat(header.len())));
         }
         TableFormat::Latex => {
-            out.push_str(&format!(
-                "\\begin{{tabular}}{{l{}}}\n\\hline\n",
-                "c".repeat(header.len() - 1)
-            ));
+            out.push_str(&format!("\\begin{{tabular}}{{l{}}}\n\\hline\n", "c".repeat(header.len() - 1)));
             out.push_str(&format!("{} \\\\\n\\hline\n", header.join(" & ")));
         }
         TableFormat::Csv => {
@@ -372,18 +197,9 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
         }
     }
     for (task, cells) in &t.rows {
-        let best = cells
-            .values()
-            .map(|c| c.last_mean)
-            .fold(f64::NEG_INFINITY, f64::max);
+        let best = cells.values().map(|c| c.last_mean).fold(f64::NEG_INFINITY, f64::max);
         let pub_row = paper_row(task).map(|(_, v)| v).unwrap_or_default();
-        let pub_val = |c: &str| {
-            pub_row
-                .iter()
-                .find(|(k, _)| *k == c)
-                .map(|(_, v)| *v)
-                .unwrap_or("-")
-        };
+        let pub_val = |c: &str| pub_row.iter().find(|(k, _)| *k == c).map(|(_, v)| *v).unwrap_or("-");
         match format {
             TableFormat::Csv => {
                 let mut f = vec![task.clone()];
@@ -403,11 +219,7 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
             }
             _ => {
                 let latex = format == TableFormat::Latex;
-                let mut f = vec![if latex {
-                    task.replace('_', "\\_")
-                } else {
-                    task.clone()
-                }];
+                let mut f = vec![if latex { task.replace('_', "\\_") } else { task.clone() }];
                 for a in &t.algos {
                     f.push(match cells.get(a) {
                         Some(c) => fmt_cell(c, c.last_mean == best && cells.len() > 1, latex),
@@ -454,7 +266,9 @@ fn font_available() -> bool {
                 }
             }
         }
-        eprintln!("darl: no TrueType font found (e.g. apt-get install fonts-dejavu-core); plots are drawn without text");
+        eprintln!(
+            "darl: no TrueType font found (e.g. apt-get install fonts-dejavu-core); plots are drawn without text"
+        );
         false
     })
 }
@@ -466,12 +280,7 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
     let text = font_available();
     let mut by_task: BTreeMap<String, BTreeMap<String, Vec<&EvalSummary>>> = BTreeMap::new();
     for (_, s) in runs {
-        by_task
-            .entry(s.task.clone())
-            .or_default()
-            .entry(s.algo.clone())
-            .or_default()
-            .push(s);
+        by_task.entry(s.task.clone()).or_default().entry(s.algo.clone()).or_default().push(s);
     }
     let palette = [
         RGBColor(31, 119, 180),
@@ -490,10 +299,7 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
             for s in v {
                 for e in &s.evals {
                     normalized &= e.score_mean.is_some();
-                    steps
-                        .entry(e.step)
-                        .or_default()
-                        .push(e.score_mean.unwrap_or(e.return_mean));
+                    steps.entry(e.step).or_default().push(e.score_mean.unwrap_or(e.return_mean));
                 }
             }
             let pts = steps.into_iter().map(|(k, xs)| {
@@ -522,18 +328,12 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
             let mut b = ChartBuilder::on(&root);
             b.margin(15);
             if text {
-                b.caption(task, ("sans-serif", 24))
-                    .x_label_area_size(40)
-                    .y_label_area_size(55);
+                b.caption(task, ("sans-serif", 24)).x_label_area_size(40).y_label_area_size(55);
             }
             let mut chart = b.build_cartesian_2d(0.0..x1, (y0 - pad)..(y1 + pad))?;
             let mut mesh = chart.configure_mesh();
             if text {
-                mesh.x_desc("gradient steps").y_desc(if normalized {
-                    "normalised score"
-                } else {
-                    "return"
-                });
+                mesh.x_desc("gradient steps").y_desc(if normalized { "normalised score" } else { "return" });
             } else {
                 mesh.disable_x_axis().disable_y_axis();
             }
@@ -543,15 +343,12 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
                 let mut band: Vec<(f64, f64)> = pts.iter().map(|(x, m, s)| (*x, m + s)).collect();
                 band.extend(pts.iter().rev().map(|(x, m, s)| (*x, m - s)));
                 chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18))))?;
-                let line = chart.draw_series(LineSeries::new(
-                    pts.iter().map(|(x, m, _)| (*x, *m)),
-                    c.stroke_width(2),
-                ))?;
+                let line =
+                    chart.draw_series(LineSeries::new(pts.iter().map(|(x, m, _)| (*x, *m)), c.stroke_width(2)))?;
                 if text {
                     let n = algos.get(algo).map_or(0, |v| v.len());
-                    line.label(format!("{algo} (n={n})")).legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
+                    line.label(format!("{algo} (n={n})"))
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
                 }
             }
             if text {
@@ -576,16 +373,8 @@ mod tests {
 
     fn run(task: &str, algo: &str, seed: u64, last10: f64, best: f64) -> (PathBuf, EvalSummary) {
         let evals = vec![
-            EvalRecord {
-                step: 10,
-                return_mean: 1.0,
-                score_mean: Some(last10 - 1.0),
-            },
-            EvalRecord {
-                step: 20,
-                return_mean: 2.0,
-                score_mean: Some(last10 + 1.0),
-            },
+            EvalRecord { step: 10, return_mean: 1.0, score_mean: Some(last10 - 1.0) },
+            EvalRecord { step: 20, return_mean: 2.0, score_mean: Some(last10 + 1.0) },
         ];
         (
             PathBuf::from(format!("{task}/{algo}/{seed}/eval.json")),
@@ -632,10 +421,7 @@ mod tests {
         let md = render(&build_table(&runs()), TableFormat::Md, true);
         assert!(md.contains("**62.0 ± 2.0 / 72.0 ± 2.0 (n=2)**"), "{md}");
         assert!(md.contains("| 50.0 ± 0.0 / 55.0 ± 0.0 (n=1) |"), "{md}");
-        assert!(
-            md.contains("DARL (paper)") && md.contains("63.7±2.6"),
-            "{md}"
-        );
+        assert!(md.contains("DARL (paper)") && md.contains("63.7±2.6"), "{md}");
     }
 
     #[test]
@@ -643,10 +429,7 @@ mod tests {
         let tex = render(&build_table(&runs()), TableFormat::Latex, false);
         assert_eq!(tex.matches("\\begin{tabular}").count(), 1);
         assert_eq!(tex.matches("\\end{tabular}").count(), 1);
-        let body: Vec<&str> = tex
-            .lines()
-            .filter(|l| l.ends_with("\\\\") && !l.starts_with("task"))
-            .collect();
+        let body: Vec<&str> = tex.lines().filter(|l| l.ends_with("\\\\") && !l.starts_with("task")).collect();
         assert_eq!(body.len(), 2, "{tex}");
         let cols = tex.lines().nth(0).unwrap().matches('c').count() + 1; // l + c…
         for l in &body {

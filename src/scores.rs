@@ -92,12 +92,7 @@ pub fn summarize(returns: &[f64], family: Option<Family>) -> ScoreSummary {
         }
         None => (None, None),
     };
-    ScoreSummary {
-        return_mean,
-        return_std,
-        score_mean,
-        score_std,
-    }
+    ScoreSummary { return_mean, return_std, score_mean, score_std }
 }
 
 #[cfg(test)]

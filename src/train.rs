@@ -50,10 +50,7 @@ impl StateNorm {
     pub fn fit(t: &Transitions, enabled: bool, eps: f64) -> Self {
         let (n, d) = (t.obs.rows, t.obs.dim);
         if !enabled || n == 0 {
-            return StateNorm {
-                mean: vec![0.0; d],
-                std: vec![1.0; d],
-            };
+            return StateNorm { mean: vec![0.0; d], std: vec![1.0; d] };
         }
         let mut mean = vec![0.0f64; d];
         for r in 0..n {
@@ -70,19 +67,14 @@ impl StateNorm {
         }
         StateNorm {
             mean: mean.iter().map(|m| *m as f32).collect(),
-            std: var
-                .iter()
-                .map(|v| ((v / n as f64).sqrt() + eps) as f32)
-                .collect(),
+            std: var.iter().map(|v| ((v / n as f64).sqrt() + eps) as f32).collect(),
         }
     }
 
     pub fn tensors(&self, device: Device) -> (Tensor, Tensor) {
         let d = self.mean.len() as i64;
         (
-            Tensor::from_slice(&self.mean)
-                .view([1, d])
-                .to_device(device),
+            Tensor::from_slice(&self.mean).view([1, d]).to_device(device),
             Tensor::from_slice(&self.std).view([1, d]).to_device(device),
         )
     }
@@ -125,13 +117,7 @@ pub struct EvalSummary {
 }
 
 impl EvalSummary {
-    fn from_evals(
-        cfg: &Config,
-        dataset: &str,
-        evals: &[EvalRecord],
-        wall_s: f64,
-        steps_done: u64,
-    ) -> Self {
+    fn from_evals(cfg: &Config, dataset: &str, evals: &[EvalRecord], wall_s: f64, steps_done: u64) -> Self {
         let rets: Vec<f64> = evals.iter().map(|e| e.return_mean).collect();
         let scores: Option<Vec<f64>> = evals.iter().map(|e| e.score_mean).collect();
         let last10 = |v: &[f64]| scores::mean_std(&v[v.len().saturating_sub(10)..]).0;
@@ -146,16 +132,8 @@ impl EvalSummary {
             last10_score: scores.as_ref().filter(|s| !s.is_empty()).map(|s| last10(s)),
             best_score: scores.as_ref().filter(|s| !s.is_empty()).map(|s| best(s)),
             final_return: rets.last().copied().unwrap_or(f64::NAN),
-            last10_return: if rets.is_empty() {
-                f64::NAN
-            } else {
-                last10(&rets)
-            },
-            best_return: if rets.is_empty() {
-                f64::NAN
-            } else {
-                best(&rets)
-            },
+            last10_return: if rets.is_empty() { f64::NAN } else { last10(&rets) },
+            best_return: if rets.is_empty() { f64::NAN } else { best(&rets) },
             evals: evals.to_vec(),
             wall_s,
             steps_per_s: steps_done as f64 / wall_s.max(1e-9),
@@ -177,8 +155,7 @@ impl DeviceData {
     fn new(t: &Transitions, norm: &StateNorm, device: Device) -> Self {
         let (mean, std) = norm.tensors(device);
         let obs = (crate::nets::tensor2(&t.obs.data, t.len(), t.obs.dim, device) - &mean) / &std;
-        let next_obs =
-            (crate::nets::tensor2(&t.next_obs.data, t.len(), t.obs.dim, device) - &mean) / &std;
+        let next_obs = (crate::nets::tensor2(&t.next_obs.data, t.len(), t.obs.dim, device) - &mean) / &std;
         DeviceData {
             obs,
             next_obs,
@@ -193,12 +170,8 @@ impl DeviceData {
     /// both come from it, so a run is a function of the seed alone).
     fn sample(&self, rng: &mut ChaCha8Rng, batch: i64, act_dim: i64) -> Batch {
         let device = self.obs.device();
-        let idx: Vec<i64> = (0..batch)
-            .map(|_| rng.random_range(0..self.n as i64))
-            .collect();
-        let noise: Vec<f32> = (0..batch * act_dim)
-            .map(|_| rng.sample(StandardNormal))
-            .collect();
+        let idx: Vec<i64> = (0..batch).map(|_| rng.random_range(0..self.n as i64)).collect();
+        let noise: Vec<f32> = (0..batch * act_dim).map(|_| rng.sample(StandardNormal)).collect();
         let idx = Tensor::from_slice(&idx).to_device(device);
         Batch {
             obs: self.obs.index_select(0, &idx),
@@ -206,9 +179,7 @@ impl DeviceData {
             reward: self.reward.index_select(0, &idx),
             next_obs: self.next_obs.index_select(0, &idx),
             terminal: self.terminal.index_select(0, &idx),
-            noise: Tensor::from_slice(&noise)
-                .view([batch, act_dim])
-                .to_device(device),
+            noise: Tensor::from_slice(&noise).view([batch, act_dim]).to_device(device),
         }
     }
 }
@@ -238,10 +209,7 @@ fn fmt(x: f64) -> String {
 
 fn metrics_line(step: u64, s: &UpdateStats, eval: Option<&EvalRecord>) -> String {
     let (er, es) = match eval {
-        Some(e) => (
-            fmt(e.return_mean),
-            e.score_mean.map(fmt).unwrap_or_default(),
-        ),
+        Some(e) => (fmt(e.return_mean), e.score_mean.map(fmt).unwrap_or_default()),
         None => (String::new(), String::new()),
     };
     format!(
@@ -267,14 +235,8 @@ pub fn save_checkpoint(run_dir: &Path, agent: &dyn Agent, st: &CheckpointState) 
     }
     std::fs::create_dir_all(&tmp)?;
     let tensors = agent.state();
-    Tensor::save_multi(
-        &tensors
-            .iter()
-            .map(|(k, t)| (k.as_str(), t))
-            .collect::<Vec<_>>(),
-        tmp.join("model.pt"),
-    )
-    .context("saving model.pt")?;
+    Tensor::save_multi(&tensors.iter().map(|(k, t)| (k.as_str(), t)).collect::<Vec<_>>(), tmp.join("model.pt"))
+        .context("saving model.pt")?;
     std::fs::write(tmp.join("state.json"), serde_json::to_string_pretty(st)?)?;
     let old = run_dir.join("checkpoint.old");
     if fin.exists() {
@@ -292,17 +254,14 @@ pub fn save_checkpoint(run_dir: &Path, agent: &dyn Agent, st: &CheckpointState) 
 
 pub fn load_checkpoint_tensors(dir: &Path) -> Result<BTreeMap<String, Tensor>> {
     let p = dir.join("model.pt");
-    let v = Tensor::load_multi(&p)
-        .with_context(|| format!("{}: cannot load checkpoint tensors", p.display()))?;
+    let v = Tensor::load_multi(&p).with_context(|| format!("{}: cannot load checkpoint tensors", p.display()))?;
     Ok(v.into_iter().collect())
 }
 
 pub fn load_checkpoint_state(dir: &Path) -> Result<CheckpointState> {
     let p = dir.join("state.json");
-    let text =
-        std::fs::read_to_string(&p).with_context(|| format!("{}: cannot read", p.display()))?;
-    serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a darl checkpoint state", p.display()))
+    let text = std::fs::read_to_string(&p).with_context(|| format!("{}: cannot read", p.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not a darl checkpoint state", p.display()))
 }
 
 /// Trains one run and writes its directory. Returns the evaluation summary.
@@ -310,14 +269,9 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
     let t0 = Instant::now();
     let spec = inp.env.spec().clone();
     inp.dataset.check_dims(spec.obs_dim, spec.act_dim)?;
-    let tr = inp
-        .dataset
-        .transitions(cfg.train.time_limits, spec.max_episode_steps)?;
+    let tr = inp.dataset.transitions(cfg.train.time_limits, spec.max_episode_steps)?;
     if tr.is_empty() {
-        bail!(
-            "{}: no transitions left after the time-limit rule",
-            inp.dataset.path.display()
-        );
+        bail!("{}: no transitions left after the time-limit rule", inp.dataset.path.display());
     }
     if cfg.train.threads > 0 {
         tch::set_num_threads(cfg.train.threads as i32);
@@ -328,8 +282,8 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
     let data = DeviceData::new(&tr, &norm, device);
     let (od, ad) = (spec.obs_dim as i64, spec.act_dim as i64);
     let max_action = spec.act_high.iter().fold(0.0f32, |m, v| m.max(v.abs())) as f64;
-    let mut agent = agents::build(cfg, od, ad, max_action, &data.obs, &data.actions, device)
-        .map_err(anyhow::Error::msg)?;
+    let mut agent =
+        agents::build(cfg, od, ad, max_action, &data.obs, &data.actions, device).map_err(anyhow::Error::msg)?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
 
     std::fs::create_dir_all(&inp.run_dir)
@@ -341,11 +295,7 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
 
     let (mean_t, std_t) = norm.tensors(device);
     let mut evals: Vec<EvalRecord> = Vec::new();
-    let pb = if inp.progress {
-        ProgressBar::new(cfg.train.steps)
-    } else {
-        ProgressBar::hidden()
-    };
+    let pb = if inp.progress { ProgressBar::new(cfg.train.steps) } else { ProgressBar::hidden() };
     pb.set_style(
         ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {per_sec} ETA {eta} {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -377,18 +327,9 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
                 obs_dim: spec.obs_dim,
                 label: cfg.algo.name().into(),
             };
-            let r = evaluate(
-                inp.env,
-                &mut policy,
-                cfg.train.eval_episodes,
-                cfg.seed + 100,
-            )?;
+            let r = evaluate(inp.env, &mut policy, cfg.train.eval_episodes, cfg.seed + 100)?;
             let s = scores::summarize(&r.returns, inp.family);
-            let rec = EvalRecord {
-                step,
-                return_mean: s.return_mean,
-                score_mean: s.score_mean,
-            };
+            let rec = EvalRecord { step, return_mean: s.return_mean, score_mean: s.score_mean };
             pb.set_message(match rec.score_mean {
                 Some(sc) => format!("eval score {sc:.1} (return {:.0})", rec.return_mean),
                 None => format!("eval return {:.1}", rec.return_mean),
@@ -403,40 +344,35 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
                 ("critic loss", s.critic_loss)
             };
             if !watched.1.is_finite() || s.q_mean.is_infinite() {
-                bail!("training diverged at step {step}: {} is {}; the last checkpoint in {} is intact", watched.0, watched.1, inp.run_dir.display());
+                bail!(
+                    "training diverged at step {step}: {} is {}; the last checkpoint in {} is intact",
+                    watched.0,
+                    watched.1,
+                    inp.run_dir.display()
+                );
             }
             metrics.write_all(metrics_line(step, s, eval_rec.as_ref()).as_bytes())?;
             metrics.flush()?;
         }
         if step % cfg.train.checkpoint_every == 0 || step == cfg.train.steps {
-            save_checkpoint(
-                &inp.run_dir,
-                agent.as_ref(),
-                &ckpt_state(step, &rng, &evals),
-            )?;
+            save_checkpoint(&inp.run_dir, agent.as_ref(), &ckpt_state(step, &rng, &evals))?;
         }
         pb.inc(1);
     }
     pb.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
-    let summary = EvalSummary::from_evals(
-        cfg,
-        &inp.dataset.path.display().to_string(),
-        &evals,
-        wall,
-        cfg.train.steps,
-    );
-    std::fs::write(
-        inp.run_dir.join("eval.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
+    let summary = EvalSummary::from_evals(cfg, &inp.dataset.path.display().to_string(), &evals, wall, cfg.train.steps);
+    std::fs::write(inp.run_dir.join("eval.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }
 
 /// Default run directory: `results/runs/<algo>-<task>-s<seed>/` under the project root.
 pub fn default_run_dir(cfg: &Config) -> PathBuf {
     let task = cfg.task.replace('/', "_");
-    PathBuf::from(env!("DARL_BUILD_ROOT"))
-        .join("results/runs")
-        .join(format!("{}-{}-s{}", cfg.algo.name(), task, cfg.seed))
+    PathBuf::from(env!("DARL_BUILD_ROOT")).join("results/runs").join(format!(
+        "{}-{}-s{}",
+        cfg.algo.name(),
+        task,
+        cfg.seed
+    ))
 }

@@ -43,10 +43,7 @@ impl Agent for Bc {
     }
 
     fn state(&self) -> Vec<(String, Tensor)> {
-        collect_state(
-            &[("actor", &self.actor.vs)],
-            &[("actor_opt", &self.actor_opt)],
-        )
+        collect_state(&[("actor", &self.actor.vs)], &[("actor_opt", &self.actor_opt)])
     }
 
     fn load_state(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), String> {

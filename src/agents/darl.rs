@@ -6,8 +6,7 @@ use std::collections::BTreeMap;
 use tch::{Device, Kind, Tensor};
 
 use super::losses::{
-    drop_counts, quantile_huber_loss, quantile_huber_surrogate, quantile_midpoints,
-    td3bc_actor_loss, truncated_target,
+    drop_counts, quantile_huber_loss, quantile_huber_surrogate, quantile_midpoints, td3bc_actor_loss, truncated_target,
 };
 use super::{collect_state, percentile, Actor, Agent, Batch, UpdateStats};
 use crate::config::{Algo, Config};
@@ -45,24 +44,12 @@ impl Darl {
         let actor_target = actor.duplicate(obs_dim, act_dim, &a.hidden);
         let actor_opt = Adam::new(&actor.vs, a.lr);
         let critic_vs = nn::VarStore::new(device);
-        let critic = Ensemble::new(
-            critic_vs.root() / "critic",
-            c.n_critics,
-            obs_dim + act_dim,
-            &c.hidden,
-            c.n_quantiles,
-        );
+        let critic =
+            Ensemble::new(critic_vs.root() / "critic", c.n_critics, obs_dim + act_dim, &c.hidden, c.n_quantiles);
         let mut critic_target_vs = nn::VarStore::new(device);
-        let critic_target = Ensemble::new(
-            critic_target_vs.root() / "critic",
-            c.n_critics,
-            obs_dim + act_dim,
-            &c.hidden,
-            c.n_quantiles,
-        );
-        critic_target_vs
-            .copy(&critic_vs)
-            .expect("same architecture");
+        let critic_target =
+            Ensemble::new(critic_target_vs.root() / "critic", c.n_critics, obs_dim + act_dim, &c.hidden, c.n_quantiles);
+        critic_target_vs.copy(&critic_vs).expect("same architecture");
         let critic_opt = Adam::new(&critic_vs, c.lr);
         Darl {
             cfg: cfg.clone(),
@@ -105,36 +92,25 @@ impl Agent for Darl {
                 (Algo::Darl, Some(u)) => drop_counts(u, self.cfg.truncation.eta, c_min, c_max),
                 _ => Tensor::full([b], c_min, (Kind::Int64, batch.obs.device())),
             };
-            let next_atoms = self
-                .critic_target
-                .forward(&Tensor::cat(&[&batch.next_obs, &next_a], 1)); // [batch, N_C, N_A]
-            let (target, mask) = truncated_target(
-                &next_atoms,
-                &drop,
-                &batch.reward,
-                &batch.terminal,
-                c.gamma,
-                c_min,
-            );
+            let next_atoms = self.critic_target.forward(&Tensor::cat(&[&batch.next_obs, &next_a], 1)); // [batch, N_C, N_A]
+            let (target, mask) = truncated_target(&next_atoms, &drop, &batch.reward, &batch.terminal, c.gamma, c_min);
             (target, mask, u_raw, u_cal, drop)
         });
-        let pred = self
-            .critic
-            .forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, N_C, N_A]
-                                                                      // Eq. 4's gradient in closed form (same gradient as the pairwise loss; see losses.rs).
+        let pred = self.critic.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, N_C, N_A]
+                                                                                        // Eq. 4's gradient in closed form (same gradient as the pairwise loss; see losses.rs).
         let surrogate = quantile_huber_surrogate(&pred, &target, &mask, &self.taus, c.kappa);
         self.critic_opt.backward_step(&surrogate);
-        let critic_loss =
-            || tch::no_grad(|| quantile_huber_loss(&pred, &target, &mask, &self.taus, c.kappa));
+        let critic_loss = || tch::no_grad(|| quantile_huber_loss(&pred, &target, &mask, &self.taus, c.kappa));
 
         // --- Actor loss (Eq. 1), delayed; then the target update ---
         if step % a.policy_delay == 0 {
             self.critic_vs.freeze();
             let pi = self.actor.forward(&batch.obs);
-            let q = self
-                .critic
-                .forward(&Tensor::cat(&[&batch.obs, &pi], 1))
-                .mean_dim([1i64, 2].as_slice(), false, Kind::Float); // [batch]
+            let q = self.critic.forward(&Tensor::cat(&[&batch.obs, &pi], 1)).mean_dim(
+                [1i64, 2].as_slice(),
+                false,
+                Kind::Float,
+            ); // [batch]
             let (actor_loss, lambda) = td3bc_actor_loss(&q, &pi, &batch.actions, a.alpha);
             self.actor_opt.backward_step(&actor_loss);
             self.critic_vs.unfreeze();
@@ -147,19 +123,10 @@ impl Agent for Darl {
         }
         let mut s = UpdateStats {
             critic_loss: critic_loss().double_value(&[]),
-            actor_loss: self
-                .last_actor
-                .as_ref()
-                .map_or(f64::NAN, |(l, _)| l.double_value(&[])),
+            actor_loss: self.last_actor.as_ref().map_or(f64::NAN, |(l, _)| l.double_value(&[])),
             q_mean: pred.mean(Kind::Float).double_value(&[]),
-            lambda: self
-                .last_actor
-                .as_ref()
-                .map_or(f64::NAN, |(_, l)| l.double_value(&[])),
-            drop_mean: drop
-                .to_kind(Kind::Float)
-                .mean(Kind::Float)
-                .double_value(&[]),
+            lambda: self.last_actor.as_ref().map_or(f64::NAN, |(_, l)| l.double_value(&[])),
+            drop_mean: drop.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]),
             ..Default::default()
         };
         if let (Some(raw), Some(cal)) = (&u_raw, &u_cal) {
@@ -188,10 +155,7 @@ impl Agent for Darl {
                 ("critic", &self.critic_vs),
                 ("critic_target", &self.critic_target_vs),
             ],
-            &[
-                ("actor_opt", &self.actor_opt),
-                ("critic_opt", &self.critic_opt),
-            ],
+            &[("actor_opt", &self.actor_opt), ("critic_opt", &self.critic_opt)],
         )
     }
 

@@ -12,10 +12,7 @@ pub fn quantile_midpoints(n_quantiles: i64, device: tch::Device) -> Tensor {
 
 /// Number of atoms to drop per sample: f(U) = clip(round(η·U), C_min, C_max), `[batch]` Int64.
 pub fn drop_counts(u: &Tensor, eta: f64, c_min: i64, c_max: i64) -> Tensor {
-    (u * eta)
-        .round()
-        .clamp(c_min as f64, c_max as f64)
-        .to_kind(Kind::Int64)
+    (u * eta).round().clamp(c_min as f64, c_max as f64).to_kind(Kind::Int64)
 }
 
 /// The adaptive truncated target. Pools the `N_C·N_A` target atoms of each sample, sorts them
@@ -29,9 +26,7 @@ pub fn truncated_target(
     gamma: f64,
     c_min: i64,
 ) -> (Tensor, Tensor) {
-    let (b, nc, na) = next_atoms
-        .size3()
-        .expect("next_atoms is [batch, n_critics, n_quantiles]");
+    let (b, nc, na) = next_atoms.size3().expect("next_atoms is [batch, n_critics, n_quantiles]");
     debug_assert_eq!(drop.size(), vec![b]);
     debug_assert_eq!(reward.size(), vec![b]);
     debug_assert_eq!(terminal.size(), vec![b]);
@@ -50,16 +45,8 @@ pub fn truncated_target(
 /// Eq. 4 with the Huber loss (κ): for each sample, (1 / (N'·N_A)) Σ_j Σ_i ρ^κ_{τ_j}(y_i − θ_j),
 /// over its own N' kept atoms; averaged over samples and critics.
 /// `pred` `[batch, N_C, N_A]`, `target`/`mask` `[batch, m]`, `taus` `[N_A]`.
-pub fn quantile_huber_loss(
-    pred: &Tensor,
-    target: &Tensor,
-    mask: &Tensor,
-    taus: &Tensor,
-    kappa: f64,
-) -> Tensor {
-    let (b, _nc, na) = pred
-        .size3()
-        .expect("pred is [batch, n_critics, n_quantiles]");
+pub fn quantile_huber_loss(pred: &Tensor, target: &Tensor, mask: &Tensor, taus: &Tensor, kappa: f64) -> Tensor {
+    let (b, _nc, na) = pred.size3().expect("pred is [batch, n_critics, n_quantiles]");
     let (bt, m) = target.size2().expect("target is [batch, m]");
     debug_assert_eq!(b, bt);
     debug_assert_eq!(mask.size(), vec![b, m]);
@@ -69,14 +56,8 @@ pub fn quantile_huber_loss(
     let lin = (&abs - 0.5 * kappa) * kappa;
     let huber = quad.where_self(&abs.le(kappa), &lin) / kappa;
     let weight = (taus.view([1, 1, na, 1]) - delta.lt(0.0).to_kind(Kind::Float)).abs();
-    let per_atom = (weight * huber * mask.view([b, 1, 1, m])).sum_dim_intlist(
-        [-1i64].as_slice(),
-        false,
-        Kind::Float,
-    );
-    let n_kept = mask
-        .sum_dim_intlist([-1i64].as_slice(), false, Kind::Float)
-        .view([b, 1, 1]);
+    let per_atom = (weight * huber * mask.view([b, 1, 1, m])).sum_dim_intlist([-1i64].as_slice(), false, Kind::Float);
+    let n_kept = mask.sum_dim_intlist([-1i64].as_slice(), false, Kind::Float).view([b, 1, 1]);
     (per_atom / n_kept).mean(Kind::Float)
 }
 
@@ -88,22 +69,12 @@ pub fn quantile_huber_loss(
 /// result matches the pairwise form to ~1e-7.
 /// `pred` `[batch, N_C, N_A]`; `target` `[batch, m]` sorted ascending per row; `mask` as in
 /// `truncated_target` (the kept atoms are a prefix of each row).
-pub fn quantile_huber_grad(
-    pred: &Tensor,
-    target: &Tensor,
-    mask: &Tensor,
-    taus: &Tensor,
-    kappa: f64,
-) -> Tensor {
-    let (b, nc, na) = pred
-        .size3()
-        .expect("pred is [batch, n_critics, n_quantiles]");
+pub fn quantile_huber_grad(pred: &Tensor, target: &Tensor, mask: &Tensor, taus: &Tensor, kappa: f64) -> Tensor {
+    let (b, nc, na) = pred.size3().expect("pred is [batch, n_critics, n_quantiles]");
     let f64k = (Kind::Double, pred.device());
     let y = target.to_kind(Kind::Double);
     let theta = pred.to_kind(Kind::Double).reshape([b, nc * na]); // [batch, K]
-    let n = mask
-        .sum_dim_intlist([-1i64].as_slice(), false, Kind::Double)
-        .view([b, 1]); // N' per sample
+    let n = mask.sum_dim_intlist([-1i64].as_slice(), false, Kind::Double).view([b, 1]); // N' per sample
     let n_i = n.to_kind(Kind::Int64);
     let prefix = Tensor::cat(&[Tensor::zeros([b, 1], f64k), y.cumsum(1, Kind::Double)], 1); // [batch, m+1]
     let count_below = |v: &Tensor| -> Tensor {
@@ -115,35 +86,19 @@ pub fn quantile_huber_grad(
     let p2 = count_below(&theta);
     let p3 = count_below(&(&theta + kappa));
     let s = |p: &Tensor| prefix.gather(1, p, false);
-    let tau = taus
-        .to_kind(Kind::Double)
-        .view([1, 1, na])
-        .expand([b, nc, na], false)
-        .reshape([b, nc * na]);
-    let (p1f, p2f, p3f) = (
-        p1.to_kind(Kind::Double),
-        p2.to_kind(Kind::Double),
-        p3.to_kind(Kind::Double),
-    );
+    let tau = taus.to_kind(Kind::Double).view([1, 1, na]).expand([b, nc, na], false).reshape([b, nc * na]);
+    let (p1f, p2f, p3f) = (p1.to_kind(Kind::Double), p2.to_kind(Kind::Double), p3.to_kind(Kind::Double));
     let low = -(&tau.neg() + 1.0) * &p1f; // u < −κ: −(1 − τ) each
     let mid_low = (&tau.neg() + 1.0) / kappa * (s(&p2) - s(&p1) - &theta * (&p2f - &p1f)); // −κ ≤ u < 0
     let mid_high = &tau / kappa * (s(&p3) - s(&p2) - &theta * (&p3f - &p2f)); // 0 ≤ u < κ
     let high = &tau * (&n - &p3f); // u ≥ κ: τ each
     let dsum = -(low + mid_low + mid_high + high) / &n; // d/dθ of (1/N') Σ_i ρ(y_i − θ)
-    (dsum / (b * nc * na) as f64)
-        .to_kind(pred.kind())
-        .view([b, nc, na])
+    (dsum / (b * nc * na) as f64).to_kind(pred.kind()).view([b, nc, na])
 }
 
 /// The fast form of [`quantile_huber_loss`] for training: a surrogate whose gradient w.r.t.
 /// `pred` equals the pairwise loss's (`(pred · g.detach()).sum()`); its value is not the loss.
-pub fn quantile_huber_surrogate(
-    pred: &Tensor,
-    target: &Tensor,
-    mask: &Tensor,
-    taus: &Tensor,
-    kappa: f64,
-) -> Tensor {
+pub fn quantile_huber_surrogate(pred: &Tensor, target: &Tensor, mask: &Tensor, taus: &Tensor, kappa: f64) -> Tensor {
     let g = tch::no_grad(|| quantile_huber_grad(pred, target, mask, taus, kappa));
     (pred * g).sum(Kind::Float)
 }
@@ -165,9 +120,7 @@ pub fn bc_loss(pi: &Tensor, actions: &Tensor) -> Tensor {
 pub fn twin_mse_loss(q: &Tensor, y: &Tensor) -> Tensor {
     let (b, nc, _) = q.size3().expect("q is [batch, n_critics, 1]");
     let diff = q.view([b, nc]) - y.view([b, 1]);
-    diff.square()
-        .mean_dim([0i64].as_slice(), false, Kind::Float)
-        .sum(Kind::Float)
+    diff.square().mean_dim([0i64].as_slice(), false, Kind::Float).sum(Kind::Float)
 }
 
 /// TD3's target: r + γ(1 − terminal)·min_c Q'_c, `[batch]`. `q_next` `[batch, n_critics, 1]`.
@@ -193,12 +146,7 @@ mod tests {
         //   keep = [4, 2]; taus = (arange(3)+.5)/3
         //   tot = Σ_b Σ_c Σ_j (1/keep[b]) Σ_{i<keep[b]} |τ_j − 1{u<0}|·huber(u),  u = target[b,i] − pred[b,c,j]
         //   print(tot / 12)  ->  0.30140626430511475
-        let pred = t(
-            &[
-                0.0, 0.5, 1.0, 0.2, 0.4, 2.5, -1.0, 0.0, 1.0, 3.0, -0.5, 0.25,
-            ],
-            &[2, 2, 3],
-        );
+        let pred = t(&[0.0, 0.5, 1.0, 0.2, 0.4, 2.5, -1.0, 0.0, 1.0, 3.0, -0.5, 0.25], &[2, 2, 3]);
         let target = t(&[0.1, 0.3, 1.7, 2.2, -0.3, 0.9, 5.0, 7.0], &[2, 4]);
         let mask = t(&[1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0], &[2, 4]);
         let taus = quantile_midpoints(3, Device::Cpu);
@@ -217,8 +165,7 @@ mod tests {
         let terminal = Tensor::randint(2, [b], (Kind::Float, Device::Cpu));
         let (y, mask) = truncated_target(&atoms, &drop, &reward, &terminal, 0.99, c_min);
         assert_eq!(y.size(), vec![b, total - c_min]);
-        let pred = (Tensor::randn([b, nc, na], (Kind::Float, Device::Cpu)) * 3.0 + 20.0)
-            .set_requires_grad(true);
+        let pred = (Tensor::randn([b, nc, na], (Kind::Float, Device::Cpu)) * 3.0 + 20.0).set_requires_grad(true);
         let taus = quantile_midpoints(na, Device::Cpu);
         for kappa in [1.0, 0.5] {
             let loss = quantile_huber_loss(&pred, &y, &mask, &taus, kappa);
@@ -226,10 +173,7 @@ mod tests {
             let g_fast = quantile_huber_grad(&pred.detach(), &y, &mask, &taus, kappa);
             let err = (&g_ref - &g_fast).abs().max().double_value(&[]);
             let scale = g_ref.abs().max().double_value(&[]);
-            assert!(
-                err <= 1e-5 * scale.max(1e-3),
-                "κ={kappa}: max err {err} (scale {scale})"
-            );
+            assert!(err <= 1e-5 * scale.max(1e-3), "κ={kappa}: max err {err} (scale {scale})");
             let sur = quantile_huber_surrogate(&pred, &y, &mask, &taus, kappa);
             let g_sur = Tensor::run_backward(&[&sur], &[&pred], false, false).remove(0);
             assert!((&g_sur - &g_fast).abs().max().double_value(&[]) < 1e-9);
@@ -240,10 +184,7 @@ mod tests {
     fn truncated_target_drops_per_sample() {
         // python: atoms.reshape(2, 6).sort(-1) -> [[0,1,2,3,4,5], [-1,.5,1,1,2,9]]
         //         r[0] + .9*(1-0)*sorted[0] -> [1.0, 1.9, 2.8, 3.7, 4.6, 5.5]
-        let atoms = t(
-            &[5.0, 1.0, 3.0, 2.0, 4.0, 0.0, 1.0, 1.0, 2.0, 9.0, -1.0, 0.5],
-            &[2, 2, 3],
-        );
+        let atoms = t(&[5.0, 1.0, 3.0, 2.0, 4.0, 0.0, 1.0, 1.0, 2.0, 9.0, -1.0, 0.5], &[2, 2, 3]);
         let reward = t(&[1.0, -1.0], &[2]);
         let terminal = t(&[0.0, 1.0], &[2]);
         let drop = Tensor::from_slice(&[1i64, 3]);
@@ -255,14 +196,8 @@ mod tests {
         }
         // Terminal sample: the target is the reward alone.
         assert_eq!(Vec::<f32>::try_from(y.get(1)).unwrap(), vec![-1.0; 5]);
-        assert_eq!(
-            Vec::<f32>::try_from(mask.get(0)).unwrap(),
-            vec![1.0, 1.0, 1.0, 1.0, 1.0]
-        );
-        assert_eq!(
-            Vec::<f32>::try_from(mask.get(1)).unwrap(),
-            vec![1.0, 1.0, 1.0, 0.0, 0.0]
-        );
+        assert_eq!(Vec::<f32>::try_from(mask.get(0)).unwrap(), vec![1.0, 1.0, 1.0, 1.0, 1.0]);
+        assert_eq!(Vec::<f32>::try_from(mask.get(1)).unwrap(), vec![1.0, 1.0, 1.0, 0.0, 0.0]);
     }
 
     #[test]

@@ -60,20 +60,10 @@ pub struct Actor {
 }
 
 impl Actor {
-    pub fn new(
-        obs_dim: i64,
-        act_dim: i64,
-        hidden: &[i64],
-        max_action: f64,
-        device: Device,
-    ) -> Self {
+    pub fn new(obs_dim: i64, act_dim: i64, hidden: &[i64], max_action: f64, device: Device) -> Self {
         let vs = nn::VarStore::new(device);
         let net = Mlp::new(vs.root() / "actor", obs_dim, hidden, act_dim);
-        Actor {
-            vs,
-            net,
-            max_action,
-        }
+        Actor { vs, net, max_action }
     }
 
     /// A copy with the same weights (target network).
@@ -102,18 +92,11 @@ pub fn build(
     Ok(match cfg.algo {
         Algo::Darl | Algo::NDarl | Algo::Tqc => {
             let unc = if cfg.algo == Algo::Darl {
-                Some(DistanceUncertainty::fit(
-                    states,
-                    actions,
-                    &cfg.uncertainty,
-                    cfg.seed,
-                )?)
+                Some(DistanceUncertainty::fit(states, actions, &cfg.uncertainty, cfg.seed)?)
             } else {
                 None
             };
-            Box::new(darl::Darl::new(
-                cfg, obs_dim, act_dim, max_action, unc, device,
-            ))
+            Box::new(darl::Darl::new(cfg, obs_dim, act_dim, max_action, unc, device))
         }
         Algo::Td3bc => Box::new(td3bc::Td3Bc::new(cfg, obs_dim, act_dim, max_action, device)),
         Algo::Bc => Box::new(bc::Bc::new(cfg, obs_dim, act_dim, max_action, device)),
@@ -132,10 +115,7 @@ pub(crate) fn percentile(t: &Tensor, q: f64) -> f64 {
 }
 
 /// Collects the state of stores and optimisers under stable names.
-pub(crate) fn collect_state(
-    stores: &[(&str, &nn::VarStore)],
-    opts: &[(&str, &nets::Adam)],
-) -> Vec<(String, Tensor)> {
+pub(crate) fn collect_state(stores: &[(&str, &nn::VarStore)], opts: &[(&str, &nets::Adam)]) -> Vec<(String, Tensor)> {
     let mut out = Vec::new();
     for (p, vs) in stores {
         out.extend(nets::named(vs, p));

@@ -68,22 +68,14 @@ impl GaussianActor {
     pub fn new(obs_dim: i64, act_dim: i64, cfg: &SacConfig, device: Device) -> Self {
         let vs = nn::VarStore::new(device);
         let net = Mlp::new(vs.root() / "actor", obs_dim, &cfg.hidden, 2 * act_dim);
-        GaussianActor {
-            vs,
-            net,
-            act_dim,
-            log_std_min: cfg.log_std_min,
-            log_std_max: cfg.log_std_max,
-        }
+        GaussianActor { vs, net, act_dim, log_std_min: cfg.log_std_min, log_std_max: cfg.log_std_max }
     }
 
     /// (mean, log_std), each `[batch, act_dim]`.
     pub fn dist(&self, obs: &Tensor) -> (Tensor, Tensor) {
         let out = self.net.forward(obs);
         let mean = out.narrow(1, 0, self.act_dim);
-        let log_std = out
-            .narrow(1, self.act_dim, self.act_dim)
-            .clamp(self.log_std_min, self.log_std_max);
+        let log_std = out.narrow(1, self.act_dim, self.act_dim).clamp(self.log_std_min, self.log_std_max);
         (mean, log_std)
     }
 
@@ -104,8 +96,11 @@ impl GaussianActor {
 pub fn tanh_gaussian(mean: &Tensor, log_std: &Tensor, eps: &Tensor) -> (Tensor, Tensor) {
     let u = mean + log_std.exp() * eps;
     let dims = [1i64];
-    let log_normal = (eps.square() * -0.5 - log_std - 0.5 * (2.0 * std::f64::consts::PI).ln())
-        .sum_dim_intlist(dims.as_slice(), false, Kind::Float);
+    let log_normal = (eps.square() * -0.5 - log_std - 0.5 * (2.0 * std::f64::consts::PI).ln()).sum_dim_intlist(
+        dims.as_slice(),
+        false,
+        Kind::Float,
+    );
     // log(1 − tanh(u)²) = 2·(log 2 − u − softplus(−2u)), stable for large |u|.
     let correction = ((-&u * 2.0).softplus().neg() - &u + std::f64::consts::LN_2) * 2.0;
     let log_prob = log_normal - correction.sum_dim_intlist(dims.as_slice(), false, Kind::Float);
@@ -152,30 +147,13 @@ impl Sac {
         let actor = GaussianActor::new(obs_dim, act_dim, cfg, device);
         let actor_opt = Adam::new(&actor.vs, cfg.lr);
         let critic_vs = nn::VarStore::new(device);
-        let critic = Ensemble::new(
-            critic_vs.root() / "critic",
-            2,
-            obs_dim + act_dim,
-            &cfg.hidden,
-            1,
-        );
+        let critic = Ensemble::new(critic_vs.root() / "critic", 2, obs_dim + act_dim, &cfg.hidden, 1);
         let mut critic_target_vs = nn::VarStore::new(device);
-        let critic_target = Ensemble::new(
-            critic_target_vs.root() / "critic",
-            2,
-            obs_dim + act_dim,
-            &cfg.hidden,
-            1,
-        );
-        critic_target_vs
-            .copy(&critic_vs)
-            .expect("same architecture");
+        let critic_target = Ensemble::new(critic_target_vs.root() / "critic", 2, obs_dim + act_dim, &cfg.hidden, 1);
+        critic_target_vs.copy(&critic_vs).expect("same architecture");
         let critic_opt = Adam::new(&critic_vs, cfg.lr);
         let alpha_vs = nn::VarStore::new(device);
-        let log_alpha = alpha_vs.root().var_copy(
-            "log_alpha",
-            &Tensor::from_slice(&[cfg.init_alpha.ln() as f32]),
-        );
+        let log_alpha = alpha_vs.root().var_copy("log_alpha", &Tensor::from_slice(&[cfg.init_alpha.ln() as f32]));
         let alpha_opt = Adam::new(&alpha_vs, cfg.lr);
         Sac {
             cfg: cfg.clone(),
@@ -198,10 +176,8 @@ impl Sac {
         // --- Critic: soft clipped double-Q target ---
         let y = tch::no_grad(|| {
             let (next_a, next_logp) = self.actor.sample(&b.next_obs, &b.eps_next);
-            let q_next = self
-                .critic_target
-                .forward(&Tensor::cat(&[&b.next_obs, &next_a], 1)); // [batch, 2, 1]
-                                                                    // Soft value: min_c Q'_c − α log π, folded into the reward term of the twin target.
+            let q_next = self.critic_target.forward(&Tensor::cat(&[&b.next_obs, &next_a], 1)); // [batch, 2, 1]
+                                                                                               // Soft value: min_c Q'_c − α log π, folded into the reward term of the twin target.
             let soft = &alpha * &next_logp * -(self.cfg.gamma) * (b.terminal.neg() + 1.0);
             twin_min_target(&q_next, &b.reward, &b.terminal, self.cfg.gamma) + soft
         });
@@ -236,11 +212,7 @@ impl Sac {
                 ("critic_target", &self.critic_target_vs),
                 ("alpha", &self.alpha_vs),
             ],
-            &[
-                ("actor_opt", &self.actor_opt),
-                ("critic_opt", &self.critic_opt),
-                ("alpha_opt", &self.alpha_opt),
-            ],
+            &[("actor_opt", &self.actor_opt), ("critic_opt", &self.critic_opt), ("alpha_opt", &self.alpha_opt)],
         )
     }
 
@@ -272,10 +244,7 @@ mod tests {
         let (a, lp) = tanh_gaussian(&mean, &log_std, &eps);
         let lp = lp.double_value(&[0]);
         let a = Vec::<f32>::try_from(a.flatten(0, 1)).unwrap();
-        assert!(
-            (a[0] - 0.619_733).abs() < 1e-6 && (a[1] + 0.904_852_4).abs() < 1e-6,
-            "{a:?}"
-        );
+        assert!((a[0] - 0.619_733).abs() < 1e-6 && (a[1] + 0.904_852_4).abs() < 1e-6, "{a:?}");
         assert!((lp - 0.189_664_36).abs() < 1e-5, "{lp}");
     }
 

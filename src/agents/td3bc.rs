@@ -31,24 +31,11 @@ impl Td3Bc {
         let actor_target = actor.duplicate(obs_dim, act_dim, &a.hidden);
         let actor_opt = Adam::new(&actor.vs, a.lr);
         let critic_vs = nn::VarStore::new(device);
-        let critic = Ensemble::new(
-            critic_vs.root() / "critic",
-            c.n_critics,
-            obs_dim + act_dim,
-            &c.hidden,
-            1,
-        );
+        let critic = Ensemble::new(critic_vs.root() / "critic", c.n_critics, obs_dim + act_dim, &c.hidden, 1);
         let mut critic_target_vs = nn::VarStore::new(device);
-        let critic_target = Ensemble::new(
-            critic_target_vs.root() / "critic",
-            c.n_critics,
-            obs_dim + act_dim,
-            &c.hidden,
-            1,
-        );
-        critic_target_vs
-            .copy(&critic_vs)
-            .expect("same architecture");
+        let critic_target =
+            Ensemble::new(critic_target_vs.root() / "critic", c.n_critics, obs_dim + act_dim, &c.hidden, 1);
+        critic_target_vs.copy(&critic_vs).expect("same architecture");
         let critic_opt = Adam::new(&critic_vs, c.lr);
         Td3Bc {
             cfg: cfg.clone(),
@@ -73,14 +60,10 @@ impl Agent for Td3Bc {
             let noise = (&batch.noise * a.policy_noise).clamp(-a.noise_clip, a.noise_clip);
             let max_a = self.actor.max_action;
             let next_a = (self.actor_target.forward(&batch.next_obs) + noise).clamp(-max_a, max_a);
-            let q_next = self
-                .critic_target
-                .forward(&Tensor::cat(&[&batch.next_obs, &next_a], 1));
+            let q_next = self.critic_target.forward(&Tensor::cat(&[&batch.next_obs, &next_a], 1));
             twin_min_target(&q_next, &batch.reward, &batch.terminal, c.gamma)
         });
-        let q = self
-            .critic
-            .forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, n_critics, 1]
+        let q = self.critic.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, n_critics, 1]
         let critic_loss = twin_mse_loss(&q, &y);
         self.critic_opt.backward_step(&critic_loss);
 
@@ -88,11 +71,7 @@ impl Agent for Td3Bc {
         if step % a.policy_delay == 0 {
             self.critic_vs.freeze();
             let pi = self.actor.forward(&batch.obs);
-            let q1 = self
-                .critic
-                .forward(&Tensor::cat(&[&batch.obs, &pi], 1))
-                .select(1, 0)
-                .squeeze_dim(-1); // [batch]
+            let q1 = self.critic.forward(&Tensor::cat(&[&batch.obs, &pi], 1)).select(1, 0).squeeze_dim(-1); // [batch]
             let (actor_loss, lambda) = td3bc_actor_loss(&q1, &pi, &batch.actions, a.alpha);
             self.actor_opt.backward_step(&actor_loss);
             self.critic_vs.unfreeze();
@@ -102,15 +81,9 @@ impl Agent for Td3Bc {
         }
         log.then(|| UpdateStats {
             critic_loss: critic_loss.double_value(&[]),
-            actor_loss: self
-                .last_actor
-                .as_ref()
-                .map_or(f64::NAN, |(l, _)| l.double_value(&[])),
+            actor_loss: self.last_actor.as_ref().map_or(f64::NAN, |(l, _)| l.double_value(&[])),
             q_mean: q.mean(Kind::Float).double_value(&[]),
-            lambda: self
-                .last_actor
-                .as_ref()
-                .map_or(f64::NAN, |(_, l)| l.double_value(&[])),
+            lambda: self.last_actor.as_ref().map_or(f64::NAN, |(_, l)| l.double_value(&[])),
             u_mean: f64::NAN,
             u_p50: f64::NAN,
             u_p95: f64::NAN,
@@ -131,10 +104,7 @@ impl Agent for Td3Bc {
                 ("critic", &self.critic_vs),
                 ("critic_target", &self.critic_target_vs),
             ],
-            &[
-                ("actor_opt", &self.actor_opt),
-                ("critic_opt", &self.critic_opt),
-            ],
+            &[("actor_opt", &self.actor_opt), ("critic_opt", &self.critic_opt)],
         )
     }
 

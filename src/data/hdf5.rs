@@ -37,8 +37,7 @@ pub fn resolve_path(spec: &str) -> Result<PathBuf, DataError> {
     }
     // D4RL's own file names: hopper-medium-replay-v2 -> hopper_medium_replay-v2.hdf5
     let d4rl_name = spec.split_once('-').and_then(|(env, rest)| {
-        rest.rsplit_once('-')
-            .map(|(ds, v)| format!("{env}_{}-{v}.hdf5", ds.replace('-', "_")))
+        rest.rsplit_once('-').map(|(ds, v)| format!("{env}_{}-{v}.hdf5", ds.replace('-', "_")))
     });
     for d in &d4rl_dirs {
         for name in d4rl_name.iter().cloned().chain([format!("{spec}.hdf5")]) {
@@ -63,10 +62,7 @@ pub fn resolve_path(spec: &str) -> Result<PathBuf, DataError> {
         }
         tried.push(c.display().to_string());
     }
-    Err(DataError::NotFound {
-        spec: spec.to_string(),
-        tried: tried.join(", "),
-    })
+    Err(DataError::NotFound { spec: spec.to_string(), tried: tried.join(", ") })
 }
 
 /// Maps a Python exception from py/darl_io.py to an error naming the file and the key.
@@ -81,10 +77,7 @@ fn io_err(py: Python<'_>, path: &Path, e: PyErr) -> DataError {
 }
 
 /// Reads one array of the returned dict; `None` when absent or Python `None`.
-fn get_array<'py>(
-    d: &Bound<'py, PyDict>,
-    key: &str,
-) -> PyResult<Option<(Vec<usize>, Bound<'py, PyAny>)>> {
+fn get_array<'py>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Option<(Vec<usize>, Bound<'py, PyAny>)>> {
     match d.get_item(key)? {
         Some(v) if !v.is_none() => {
             let shape = v.getattr("shape")?.extract::<Vec<usize>>()?;
@@ -94,75 +87,40 @@ fn get_array<'py>(
     }
 }
 
-fn matrix(
-    path: &Path,
-    key: &str,
-    shape: &[usize],
-    v: &Bound<'_, PyAny>,
-) -> Result<Matrix, DataError> {
+fn matrix(path: &Path, key: &str, shape: &[usize], v: &Bound<'_, PyAny>) -> Result<Matrix, DataError> {
     let (rows, dim) = match shape {
         [r, d] => (*r, *d),
         [r] => (*r, 1),
-        _ => {
-            return Err(DataError::key(
-                path,
-                key,
-                format!("has shape {shape:?}, expected (N, dim)"),
-            ))
-        }
+        _ => return Err(DataError::key(path, key, format!("has shape {shape:?}, expected (N, dim)"))),
     };
-    let arr: PyReadonlyArrayDyn<f32> = v
-        .extract()
-        .map_err(|e| DataError::key(path, key, format!("not a float32 array: {e}")))?;
+    let arr: PyReadonlyArrayDyn<f32> =
+        v.extract().map_err(|e| DataError::key(path, key, format!("not a float32 array: {e}")))?;
     let data: Vec<f32> = arr.as_array().iter().copied().collect();
     if let Some(i) = data.iter().position(|x| !x.is_finite()) {
         return Err(DataError::key(
             path,
             key,
-            format!(
-                "has a non-finite value ({}) at row {}",
-                data[i],
-                i / dim.max(1)
-            ),
+            format!("has a non-finite value ({}) at row {}", data[i], i / dim.max(1)),
         ));
     }
     Ok(Matrix { rows, dim, data })
 }
 
-fn vector(
-    path: &Path,
-    key: &str,
-    shape: &[usize],
-    v: &Bound<'_, PyAny>,
-) -> Result<Vec<f32>, DataError> {
+fn vector(path: &Path, key: &str, shape: &[usize], v: &Bound<'_, PyAny>) -> Result<Vec<f32>, DataError> {
     match shape {
         [_] | [_, 1] => Ok(matrix(path, key, shape, v)?.data),
-        _ => Err(DataError::key(
-            path,
-            key,
-            format!("has shape {shape:?}, expected (N,) or (N, 1)"),
-        )),
+        _ => Err(DataError::key(path, key, format!("has shape {shape:?}, expected (N,) or (N, 1)"))),
     }
 }
 
-fn flags(
-    path: &Path,
-    key: &str,
-    shape: &[usize],
-    v: &Bound<'_, PyAny>,
-) -> Result<Vec<bool>, DataError> {
+fn flags(path: &Path, key: &str, shape: &[usize], v: &Bound<'_, PyAny>) -> Result<Vec<bool>, DataError> {
     match shape {
         [_] | [_, 1] => {
-            let arr: PyReadonlyArrayDyn<bool> = v
-                .extract()
-                .map_err(|e| DataError::key(path, key, format!("not a flag array: {e}")))?;
+            let arr: PyReadonlyArrayDyn<bool> =
+                v.extract().map_err(|e| DataError::key(path, key, format!("not a flag array: {e}")))?;
             Ok(arr.as_array().iter().copied().collect())
         }
-        _ => Err(DataError::key(
-            path,
-            key,
-            format!("has shape {shape:?}, expected (N,) or (N, 1)"),
-        )),
+        _ => Err(DataError::key(path, key, format!("has shape {shape:?}, expected (N,) or (N, 1)"))),
     }
 }
 
@@ -174,17 +132,11 @@ pub fn load(path: &Path) -> Result<Dataset, DataError> {
     }
     Python::attach(|py| {
         let m = python::glue(py, "darl_io")?;
-        let raw = m
-            .call_method1("read", (path.display().to_string(),))
-            .map_err(|e| io_err(py, path, e))?;
-        let d = raw
-            .cast::<PyDict>()
-            .map_err(|e| DataError::key(path, "<file>", e.to_string()))?;
+        let raw = m.call_method1("read", (path.display().to_string(),)).map_err(|e| io_err(py, path, e))?;
+        let d = raw.cast::<PyDict>().map_err(|e| DataError::key(path, "<file>", e.to_string()))?;
         let pyerr = |e: PyErr| DataError::key(path, "<file>", format_err(py, &e));
         let need = |key: &str| -> Result<(Vec<usize>, Bound<'_, PyAny>), DataError> {
-            get_array(d, key)
-                .map_err(pyerr)?
-                .ok_or_else(|| DataError::key(path, key, "missing key"))
+            get_array(d, key).map_err(pyerr)?.ok_or_else(|| DataError::key(path, key, "missing key"))
         };
         let (s, v) = need("observations")?;
         let observations = matrix(path, "observations", &s, &v)?;
@@ -214,21 +166,14 @@ pub fn load(path: &Path) -> Result<Dataset, DataError> {
             ("rewards", Some(rewards.len())),
             ("terminals", Some(terminals.len())),
             ("timeouts", timeouts.as_ref().map(|t| t.len())),
-            (
-                "next_observations",
-                next_observations.as_ref().map(|m| m.rows),
-            ),
+            ("next_observations", next_observations.as_ref().map(|m| m.rows)),
             ("infos/qpos", qpos.as_ref().map(|m| m.rows)),
             ("infos/qvel", qvel.as_ref().map(|m| m.rows)),
         ];
         for (key, len) in lens {
             if let Some(len) = len {
                 if len != n {
-                    return Err(DataError::key(
-                        path,
-                        key,
-                        format!("has {len} rows, but observations has {n}"),
-                    ));
+                    return Err(DataError::key(path, key, format!("has {len} rows, but observations has {n}")));
                 }
             }
         }
@@ -244,28 +189,13 @@ pub fn load(path: &Path) -> Result<Dataset, DataError> {
         if n == 0 {
             return Err(DataError::key(path, "observations", "is empty"));
         }
-        let format = match d
-            .get_item("format")
-            .ok()
-            .flatten()
-            .and_then(|f| f.extract::<String>().ok())
-            .as_deref()
-        {
+        let format = match d.get_item("format").ok().flatten().and_then(|f| f.extract::<String>().ok()).as_deref() {
             Some("minari") => Format::Minari,
             _ => Format::D4rl,
         };
-        let dtype = d
-            .get_item("dtype")
-            .ok()
-            .flatten()
-            .and_then(|f| f.extract::<String>().ok())
-            .unwrap_or_default();
-        let metadata: BTreeMap<String, String> = d
-            .get_item("metadata")
-            .ok()
-            .flatten()
-            .and_then(|m| m.extract().ok())
-            .unwrap_or_default();
+        let dtype = d.get_item("dtype").ok().flatten().and_then(|f| f.extract::<String>().ok()).unwrap_or_default();
+        let metadata: BTreeMap<String, String> =
+            d.get_item("metadata").ok().flatten().and_then(|m| m.extract().ok()).unwrap_or_default();
         let has_timeouts = timeouts.is_some();
         Ok(Dataset {
             path: path.to_path_buf(),
@@ -302,11 +232,7 @@ pub enum Meta {
 }
 
 /// Writes a D4RL-layout file atomically (temp file beside it, fsync, rename).
-pub fn write_d4rl(
-    path: &Path,
-    columns: &[(&str, Column<'_>)],
-    metadata: &[(&str, Meta)],
-) -> Result<(), DataError> {
+pub fn write_d4rl(path: &Path, columns: &[(&str, Column<'_>)], metadata: &[(&str, Meta)]) -> Result<(), DataError> {
     python::ensure()?;
     Python::attach(|py| {
         let err = |e: PyErr| DataError::key(path, "<write>", format_err(py, &e));
@@ -315,17 +241,11 @@ pub fn write_d4rl(
         for (name, col) in columns {
             match col {
                 Column::F32(mat) => {
-                    let a = PyArray1::from_slice(py, &mat.data)
-                        .reshape([mat.rows, mat.dim])
-                        .map_err(err)?;
+                    let a = PyArray1::from_slice(py, &mat.data).reshape([mat.rows, mat.dim]).map_err(err)?;
                     arrays.set_item(*name, a).map_err(err)?;
                 }
-                Column::F32Vec(v) => arrays
-                    .set_item(*name, PyArray1::from_slice(py, v))
-                    .map_err(err)?,
-                Column::Flags(v) => arrays
-                    .set_item(*name, PyArray1::from_slice(py, v))
-                    .map_err(err)?,
+                Column::F32Vec(v) => arrays.set_item(*name, PyArray1::from_slice(py, v)).map_err(err)?,
+                Column::Flags(v) => arrays.set_item(*name, PyArray1::from_slice(py, v)).map_err(err)?,
             }
         }
         let meta = PyDict::new(py);
@@ -334,13 +254,10 @@ pub fn write_d4rl(
                 Meta::Str(s) => meta.set_item(*name, s).map_err(err)?,
                 Meta::F64(x) => meta.set_item(*name, x).map_err(err)?,
                 Meta::I64(x) => meta.set_item(*name, x).map_err(err)?,
-                Meta::F32(x) => meta
-                    .set_item(*name, PyArray1::from_slice(py, x))
-                    .map_err(err)?,
+                Meta::F32(x) => meta.set_item(*name, PyArray1::from_slice(py, x)).map_err(err)?,
             }
         }
-        m.call_method1("write_d4rl", (path.display().to_string(), arrays, meta))
-            .map_err(err)?;
+        m.call_method1("write_d4rl", (path.display().to_string(), arrays, meta)).map_err(err)?;
         Ok(())
     })
 }
@@ -353,21 +270,9 @@ mod tests {
     fn write_then_load_round_trips_and_leaves_no_temp_file() {
         let dir = std::env::temp_dir().join(format!("darl-hdf5-rt-{}", std::process::id()));
         let path = dir.join("rt.hdf5");
-        let obs = Matrix {
-            rows: 4,
-            dim: 3,
-            data: (0..12).map(|i| i as f32 * 0.5).collect(),
-        };
-        let next = Matrix {
-            rows: 4,
-            dim: 3,
-            data: (0..12).map(|i| i as f32 + 0.25).collect(),
-        };
-        let act = Matrix {
-            rows: 4,
-            dim: 2,
-            data: vec![0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7, -0.8],
-        };
+        let obs = Matrix { rows: 4, dim: 3, data: (0..12).map(|i| i as f32 * 0.5).collect() };
+        let next = Matrix { rows: 4, dim: 3, data: (0..12).map(|i| i as f32 + 0.25).collect() };
+        let act = Matrix { rows: 4, dim: 2, data: vec![0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7, -0.8] };
         let rew = [1.0f32, 2.0, 3.0, 4.0];
         let term = [false, true, false, false];
         let tout = [false, false, false, true];
@@ -381,11 +286,7 @@ mod tests {
                 ("terminals", Column::Flags(&term)),
                 ("timeouts", Column::Flags(&tout)),
             ],
-            &[
-                ("algorithm", Meta::Str("test".into())),
-                ("seed", Meta::I64(7)),
-                ("score", Meta::F64(1.5)),
-            ],
+            &[("algorithm", Meta::Str("test".into())), ("seed", Meta::I64(7)), ("score", Meta::F64(1.5))],
         )
         .unwrap();
         let d = load(&path).unwrap();
@@ -395,10 +296,7 @@ mod tests {
         assert_eq!(d.rewards, rew);
         assert_eq!(d.terminals, term);
         assert_eq!(d.timeouts, tout);
-        assert_eq!(
-            d.metadata.get("algorithm").map(String::as_str),
-            Some("test")
-        );
+        assert_eq!(d.metadata.get("algorithm").map(String::as_str), Some("test"));
         assert_eq!(d.metadata.get("seed").map(String::as_str), Some("7"));
         let leftovers: Vec<_> = std::fs::read_dir(&dir)
             .unwrap()

@@ -14,22 +14,14 @@ pub enum DataError {
     #[error(transparent)]
     Python(#[from] PyEnvError),
     #[error("{path}: {key}: {message}")]
-    Key {
-        path: PathBuf,
-        key: String,
-        message: String,
-    },
+    Key { path: PathBuf, key: String, message: String },
     #[error("dataset '{spec}' not found (looked at: {tried})")]
     NotFound { spec: String, tried: String },
 }
 
 impl DataError {
     pub fn key(path: &Path, key: &str, message: impl Into<String>) -> Self {
-        DataError::Key {
-            path: path.to_path_buf(),
-            key: key.to_string(),
-            message: message.into(),
-        }
+        DataError::Key { path: path.to_path_buf(), key: key.to_string(), message: message.into() }
     }
 }
 
@@ -135,12 +127,7 @@ impl Dataset {
         for i in 0..self.rows() {
             ret += self.rewards[i] as f64;
             if self.terminals[i] || self.timeouts[i] || i + 1 == self.rows() {
-                out.push(Episode {
-                    start,
-                    len: i + 1 - start,
-                    ret,
-                    terminal: self.terminals[i],
-                });
+                out.push(Episode { start, len: i + 1 - start, ret, terminal: self.terminals[i] });
                 start = i + 1;
                 ret = 0.0;
             }
@@ -150,11 +137,7 @@ impl Dataset {
 
     /// Builds transitions. `max_episode_steps` is used only when the file has no `timeouts`
     /// key (D4RL then infers the time limit from the episode step counter).
-    pub fn transitions(
-        &self,
-        mode: TimeLimits,
-        max_episode_steps: usize,
-    ) -> Result<Transitions, DataError> {
+    pub fn transitions(&self, mode: TimeLimits, max_episode_steps: usize) -> Result<Transitions, DataError> {
         let (od, ad) = (self.obs_dim(), self.act_dim());
         let n = self.rows();
         let mut obs = Vec::with_capacity(n * od);
@@ -173,11 +156,7 @@ impl Dataset {
             TimeLimits::Drop if self.format == Format::Minari => {
                 // Minari stores the true next observation: only time-limit rows are dropped.
                 let nx = self.next_observations.as_ref().ok_or_else(|| {
-                    DataError::key(
-                        &self.path,
-                        "observations",
-                        "Minari episodes need T+1 observations",
-                    )
+                    DataError::key(&self.path, "observations", "Minari episodes need T+1 observations")
                 })?;
                 for i in (0..n).filter(|&i| !self.timeouts[i]) {
                     push(i, nx.row(i));
@@ -186,11 +165,8 @@ impl Dataset {
             TimeLimits::Drop => {
                 let mut episode_step = 0usize;
                 for i in 0..n.saturating_sub(1) {
-                    let final_step = if self.has_timeouts {
-                        self.timeouts[i]
-                    } else {
-                        episode_step + 1 == max_episode_steps
-                    };
+                    let final_step =
+                        if self.has_timeouts { self.timeouts[i] } else { episode_step + 1 == max_episode_steps };
                     if final_step {
                         episode_step = 0;
                         continue;
@@ -219,22 +195,10 @@ impl Dataset {
         }
         let m = rew.len();
         Ok(Transitions {
-            obs: Matrix {
-                rows: m,
-                dim: od,
-                data: obs,
-            },
-            actions: Matrix {
-                rows: m,
-                dim: ad,
-                data: act,
-            },
+            obs: Matrix { rows: m, dim: od, data: obs },
+            actions: Matrix { rows: m, dim: ad, data: act },
             rewards: rew,
-            next_obs: Matrix {
-                rows: m,
-                dim: od,
-                data: next,
-            },
+            next_obs: Matrix { rows: m, dim: od, data: next },
             terminals: term,
         })
     }
@@ -245,20 +209,14 @@ impl Dataset {
             return Err(DataError::key(
                 &self.path,
                 "observations",
-                format!(
-                    "has dim {}, but the task's environment has obs_dim {obs_dim}",
-                    self.obs_dim()
-                ),
+                format!("has dim {}, but the task's environment has obs_dim {obs_dim}", self.obs_dim()),
             ));
         }
         if self.act_dim() != act_dim {
             return Err(DataError::key(
                 &self.path,
                 "actions",
-                format!(
-                    "has dim {}, but the task's environment has act_dim {act_dim}",
-                    self.act_dim()
-                ),
+                format!("has dim {}, but the task's environment has act_dim {act_dim}", self.act_dim()),
             ));
         }
         Ok(())
@@ -279,25 +237,13 @@ mod tests {
             path: PathBuf::from("mem.hdf5"),
             format: Format::D4rl,
             dtype: "float32".into(),
-            observations: Matrix {
-                rows: n,
-                dim: 1,
-                data: obs,
-            },
-            actions: Matrix {
-                rows: n,
-                dim: 1,
-                data: (0..n).map(|i| -(i as f32)).collect(),
-            },
+            observations: Matrix { rows: n, dim: 1, data: obs },
+            actions: Matrix { rows: n, dim: 1, data: (0..n).map(|i| -(i as f32)).collect() },
             rewards: (0..n).map(|i| i as f32 * 10.0).collect(),
             terminals: vec![false, false, true, false, false, false, false],
             timeouts: vec![false, false, false, false, false, true, false],
             has_timeouts: true,
-            next_observations: Some(Matrix {
-                rows: n,
-                dim: 1,
-                data: next,
-            }),
+            next_observations: Some(Matrix { rows: n, dim: 1, data: next }),
             qpos: None,
             qvel: None,
             metadata: BTreeMap::new(),
@@ -328,14 +274,8 @@ mod tests {
     fn bootstrap_without_next_obs_is_an_error() {
         let mut d = small();
         d.next_observations = None;
-        let e = d
-            .transitions(TimeLimits::Bootstrap, 1000)
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("next_observations") && e.contains("mem.hdf5"),
-            "{e}"
-        );
+        let e = d.transitions(TimeLimits::Bootstrap, 1000).unwrap_err().to_string();
+        assert!(e.contains("next_observations") && e.contains("mem.hdf5"), "{e}");
     }
 
     #[test]
@@ -361,9 +301,6 @@ mod tests {
     #[test]
     fn dim_mismatch_names_the_key() {
         let e = small().check_dims(11, 1).unwrap_err().to_string();
-        assert!(
-            e.contains("observations") && e.contains("obs_dim 11"),
-            "{e}"
-        );
+        assert!(e.contains("observations") && e.contains("obs_dim 11"), "{e}");
     }
 }

@@ -28,15 +28,8 @@ impl FakeEnv {
             act_high: vec![1.0; act_dim],
             max_episode_steps,
         };
-        let goal = (0..obs_dim)
-            .map(|i| if i % 2 == 0 { 0.5 } else { -0.5 })
-            .collect();
-        FakeEnv {
-            spec,
-            x: vec![0.0; obs_dim],
-            goal,
-            t: 0,
-        }
+        let goal = (0..obs_dim).map(|i| if i % 2 == 0 { 0.5 } else { -0.5 }).collect();
+        FakeEnv { spec, x: vec![0.0; obs_dim], goal, t: 0 }
     }
 
     /// The action's effect on coordinate i: actions are spread cyclically over the state.
@@ -73,20 +66,10 @@ impl Env for FakeEnv {
             self.x[i] += 0.1 * self.drive(i, &a);
         }
         self.t += 1;
-        let d2: f32 = self
-            .x
-            .iter()
-            .zip(&self.goal)
-            .map(|(x, g)| (x - g) * (x - g))
-            .sum();
+        let d2: f32 = self.x.iter().zip(&self.goal).map(|(x, g)| (x - g) * (x - g)).sum();
         let terminated = self.x.iter().any(|v| v.abs() > 2.0);
         let truncated = !terminated && self.t >= self.spec.max_episode_steps;
-        Ok(Step {
-            obs: self.x.clone(),
-            reward: (1.0 - d2) as f64,
-            terminated,
-            truncated,
-        })
+        Ok(Step { obs: self.x.clone(), reward: (1.0 - d2) as f64, terminated, truncated })
     }
 }
 
@@ -130,9 +113,6 @@ mod tests {
     fn wrong_action_length_is_an_error() {
         let mut e = FakeEnv::new(2, 1, 5);
         e.reset(0).unwrap();
-        assert!(matches!(
-            e.step(&[0.0, 1.0]),
-            Err(EnvError::ActionShape { .. })
-        ));
+        assert!(matches!(e.step(&[0.0, 1.0]), Err(EnvError::ActionShape { .. })));
     }
 }

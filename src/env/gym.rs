@@ -63,33 +63,19 @@ impl GymVecEnv {
                 max_episode_steps: if steps > 0 { steps as usize } else { 1000 },
             };
             let kwargs = pyo3::types::PyDict::new(py);
-            kwargs
-                .set_item("max_episode_steps", task.max_episode_steps)
-                .map_err(|e| make_err(py, e))?;
-            kwargs
-                .set_item("adroit", task.adroit)
-                .map_err(|e| make_err(py, e))?;
-            kwargs
-                .set_item("render_mode", render_mode)
-                .map_err(|e| make_err(py, e))?;
+            kwargs.set_item("max_episode_steps", task.max_episode_steps).map_err(|e| make_err(py, e))?;
+            kwargs.set_item("adroit", task.adroit).map_err(|e| make_err(py, e))?;
+            kwargs.set_item("render_mode", render_mode).map_err(|e| make_err(py, e))?;
             let batch = m
                 .getattr("Batch")
                 .and_then(|c| c.call((task.env_id.as_str(), n), Some(&kwargs)))
                 .map_err(|e| make_err(py, e))?;
-            Ok(GymVecEnv {
-                batch: batch.unbind(),
-                spec,
-                n,
-            })
+            Ok(GymVecEnv { batch: batch.unbind(), spec, n })
         })
     }
 
     fn call_err(&self, py: Python<'_>, call: &'static str, e: PyErr) -> EnvError {
-        EnvError::Step {
-            env_id: self.spec.env_id.clone(),
-            call,
-            detail: format_err(py, &e),
-        }
+        EnvError::Step { env_id: self.spec.env_id.clone(), call, detail: format_err(py, &e) }
     }
 
     /// One rgb frame of env 0 (`[h, w, 3]` bytes) for videos; needs `render_mode="rgb_array"`.
@@ -102,9 +88,7 @@ impl GymVecEnv {
                 .and_then(|e| e.get_item(0))
                 .and_then(|e| e.call_method0("render"))
                 .map_err(|e| self.call_err(py, "render", e))?;
-            let arr: numpy::PyReadonlyArray3<u8> = frame
-                .extract()
-                .map_err(|e| self.call_err(py, "render", e))?;
+            let arr: numpy::PyReadonlyArray3<u8> = frame.extract().map_err(|e| self.call_err(py, "render", e))?;
             let shape = arr.shape().to_vec();
             Ok((shape[0], shape[1], arr.as_array().iter().copied().collect()))
         })
@@ -127,8 +111,7 @@ impl VecEnv for GymVecEnv {
                 .bind(py)
                 .call_method1("reset_one", (i, seed as i64))
                 .map_err(|e| self.call_err(py, "reset", e))?;
-            let obs: PyReadonlyArray1<f32> =
-                obs.extract().map_err(|e| self.call_err(py, "reset", e))?;
+            let obs: PyReadonlyArray1<f32> = obs.extract().map_err(|e| self.call_err(py, "reset", e))?;
             Ok(obs.as_array().to_vec())
         })
     }
@@ -136,24 +119,13 @@ impl VecEnv for GymVecEnv {
     fn step(&mut self, actions: &[f32], active: &[bool]) -> Result<VecStep, EnvError> {
         let (n, ad) = (self.n, self.spec.act_dim);
         if actions.len() != n * ad {
-            return Err(EnvError::ActionShape {
-                got: actions.len(),
-                expected: n * ad,
-                n,
-                act_dim: ad,
-            });
+            return Err(EnvError::ActionShape { got: actions.len(), expected: n * ad, n, act_dim: ad });
         }
         Python::attach(|py| {
             let err = |e| self.call_err(py, "step", e);
-            let a = PyArray1::from_slice(py, actions)
-                .reshape([n, ad])
-                .map_err(err)?;
+            let a = PyArray1::from_slice(py, actions).reshape([n, ad]).map_err(err)?;
             let m = PyArray1::from_slice(py, active);
-            let out = self
-                .batch
-                .bind(py)
-                .call_method1("step", (a, m))
-                .map_err(err)?;
+            let out = self.batch.bind(py).call_method1("step", (a, m)).map_err(err)?;
             let (obs, rew, term, trunc): (
                 PyReadonlyArray2<f32>,
                 PyReadonlyArray1<f64>,
@@ -179,8 +151,7 @@ impl GymVecEnv {
         Python::attach(|py| {
             let err = |e| self.call_err(py, "states", e);
             let out = self.batch.bind(py).call_method0("states").map_err(err)?;
-            let (qp, qv): (numpy::PyReadonlyArray2<f64>, numpy::PyReadonlyArray2<f64>) =
-                out.extract().map_err(err)?;
+            let (qp, qv): (numpy::PyReadonlyArray2<f64>, numpy::PyReadonlyArray2<f64>) = out.extract().map_err(err)?;
             Ok(SimState {
                 nq: qp.shape()[1],
                 nv: qv.shape()[1],
@@ -217,11 +188,6 @@ impl Env for GymEnv {
     }
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
         let s = VecEnv::step(&mut self.0, action, &[true])?;
-        Ok(Step {
-            obs: s.obs,
-            reward: s.rewards[0],
-            terminated: s.terminated[0],
-            truncated: s.truncated[0],
-        })
+        Ok(Step { obs: s.obs, reward: s.rewards[0], terminated: s.terminated[0], truncated: s.truncated[0] })
     }
 }

@@ -15,9 +15,7 @@ use crate::python::PyEnvError;
 pub fn make_vec(task: &Task, n: usize) -> Result<Box<dyn VecEnv>, EnvError> {
     if task.env_id == FakeEnv::ENV_ID {
         let steps = task.max_episode_steps.unwrap_or(FakeEnv::DEFAULT_STEPS);
-        let envs = (0..n)
-            .map(|_| FakeEnv::new(FakeEnv::OBS_DIM, FakeEnv::ACT_DIM, steps))
-            .collect();
+        let envs = (0..n).map(|_| FakeEnv::new(FakeEnv::OBS_DIM, FakeEnv::ACT_DIM, steps)).collect();
         return Ok(Box::new(EnvList::new(envs)));
     }
     Ok(Box::new(GymVecEnv::new(task, n)?))
@@ -27,23 +25,16 @@ pub fn make_vec(task: &Task, n: usize) -> Result<Box<dyn VecEnv>, EnvError> {
 pub enum EnvError {
     #[error(transparent)]
     Python(#[from] PyEnvError),
-    #[error("unknown task '{name}': known tasks are {known}; any gymnasium id with Box spaces (e.g. Swimmer-v4) works too")]
+    #[error(
+        "unknown task '{name}': known tasks are {known}; any gymnasium id with Box spaces (e.g. Swimmer-v4) works too"
+    )]
     UnknownTask { name: String, known: String },
     #[error("environment '{env_id}' {detail}")]
     Make { env_id: String, detail: String },
     #[error("environment '{env_id}' raised in {call}: {detail}")]
-    Step {
-        env_id: String,
-        call: &'static str,
-        detail: String,
-    },
+    Step { env_id: String, call: &'static str, detail: String },
     #[error("action batch has {got} values, expected {expected} ({n} envs × act_dim {act_dim})")]
-    ActionShape {
-        got: usize,
-        expected: usize,
-        n: usize,
-        act_dim: usize,
-    },
+    ActionShape { got: usize, expected: usize, n: usize, act_dim: usize },
 }
 
 /// Static facts about an environment.
@@ -144,12 +135,7 @@ impl<E: Env> VecEnv for EnvList<E> {
     fn step(&mut self, actions: &[f32], active: &[bool]) -> Result<VecStep, EnvError> {
         let (n, od, ad) = (self.envs.len(), self.spec.obs_dim, self.spec.act_dim);
         if actions.len() != n * ad {
-            return Err(EnvError::ActionShape {
-                got: actions.len(),
-                expected: n * ad,
-                n,
-                act_dim: ad,
-            });
+            return Err(EnvError::ActionShape { got: actions.len(), expected: n * ad, n, act_dim: ad });
         }
         let mut out = VecStep {
             obs: vec![0.0; n * od],

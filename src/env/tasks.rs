@@ -18,14 +18,8 @@ pub struct Task {
     pub adroit: Option<&'static str>,
 }
 
-pub const LOCOMOTION_DATASETS: [&str; 6] = [
-    "random",
-    "medium",
-    "expert",
-    "medium-replay",
-    "medium-expert",
-    "full-replay",
-];
+pub const LOCOMOTION_DATASETS: [&str; 6] =
+    ["random", "medium", "expert", "medium-replay", "medium-expert", "full-replay"];
 pub const ADROIT_DATASETS: [&str; 3] = ["human", "cloned", "expert"];
 
 fn locomotion_env(f: Family) -> &'static str {
@@ -41,10 +35,7 @@ fn locomotion_env(f: Family) -> &'static str {
 }
 
 fn is_adroit(f: Family) -> bool {
-    matches!(
-        f,
-        Family::Pen | Family::Hammer | Family::Door | Family::Relocate
-    )
+    matches!(f, Family::Pen | Family::Hammer | Family::Door | Family::Relocate)
 }
 
 /// A list of known task names for error messages.
@@ -53,14 +44,8 @@ pub fn known_tasks() -> String {
         .iter()
         .map(|e| format!("{e}-{{{}}}-v2", LOCOMOTION_DATASETS.join(",")))
         .collect::<Vec<_>>();
-    let adroit = format!(
-        "{{pen,hammer,door,relocate}}-{{{}}}-v1",
-        ADROIT_DATASETS.join(",")
-    );
-    format!(
-        "{}, {adroit}, bare family names (hopper, pen, …), and generated `<env>-<level>-gen-v2`",
-        loco.join(", ")
-    )
+    let adroit = format!("{{pen,hammer,door,relocate}}-{{{}}}-v1", ADROIT_DATASETS.join(","));
+    format!("{}, {adroit}, bare family names (hopper, pen, …), and generated `<env>-<level>-gen-v2`", loco.join(", "))
 }
 
 /// Resolves a darl task name without consulting gymnasium. Returns `Ok(None)` when the name
@@ -156,10 +141,7 @@ pub fn resolve(name: &str, registered: impl Fn(&str) -> bool) -> Result<Task, En
             adroit: None,
         });
     }
-    Err(EnvError::UnknownTask {
-        name: name.to_string(),
-        known: known_tasks(),
-    })
+    Err(EnvError::UnknownTask { name: name.to_string(), known: known_tasks() })
 }
 
 #[cfg(test)]
@@ -188,10 +170,7 @@ mod tests {
 
     #[test]
     fn never_walker_v5() {
-        assert_eq!(
-            resolve("walker2d-expert-v2", none).unwrap().env_id,
-            "Walker2d-v4"
-        );
+        assert_eq!(resolve("walker2d-expert-v2", none).unwrap().env_id, "Walker2d-v4");
     }
 
     #[test]
@@ -200,11 +179,7 @@ mod tests {
         assert_eq!(pen.env_id, "AdroitHandPen-v1");
         assert_eq!(pen.max_episode_steps, Some(100));
         for n in ["hammer-cloned-v1", "door-human-v1", "relocate-expert-v1"] {
-            assert_eq!(
-                resolve(n, none).unwrap().max_episode_steps,
-                Some(200),
-                "{n}"
-            );
+            assert_eq!(resolve(n, none).unwrap().max_episode_steps, Some(200), "{n}");
         }
     }
 
@@ -223,17 +198,9 @@ mod tests {
 
     #[test]
     fn unknown_names_list_known_ones() {
-        for n in [
-            "hopper-medium-v1",
-            "ant-medium-v2",
-            "nonsense",
-            "pen-medium-v1",
-        ] {
+        for n in ["hopper-medium-v1", "ant-medium-v2", "nonsense", "pen-medium-v1"] {
             let e = resolve(n, none).unwrap_err().to_string();
-            assert!(
-                e.contains("unknown task") && e.contains("hopper-{"),
-                "{n}: {e}"
-            );
+            assert!(e.contains("unknown task") && e.contains("hopper-{"), "{n}: {e}");
         }
     }
 }

@@ -18,9 +18,7 @@ pub struct FeatureNet {
 }
 
 fn gaussian(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
-    (0..n)
-        .map(|_| rng.sample::<f32, _>(StandardNormal))
-        .collect()
+    (0..n).map(|_| rng.sample::<f32, _>(StandardNormal)).collect()
 }
 
 /// Largest singular value of `w` by `iters` power iterations from a seeded start.
@@ -41,40 +39,22 @@ pub fn power_iteration(w: &Tensor, iters: usize, rng: &mut ChaCha8Rng) -> f64 {
 }
 
 impl FeatureNet {
-    pub fn new(
-        d_in: i64,
-        l_h: i64,
-        depth: usize,
-        u: f64,
-        power_iters: usize,
-        seed: u64,
-        device: Device,
-    ) -> Self {
+    pub fn new(d_in: i64, l_h: i64, depth: usize, u: f64, power_iters: usize, seed: u64, device: Device) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (rows, cols) = (d_in.max(l_h), d_in.min(l_h));
-        let g =
-            Tensor::from_slice(&gaussian(&mut rng, (rows * cols) as usize)).reshape([rows, cols]);
+        let g = Tensor::from_slice(&gaussian(&mut rng, (rows * cols) as usize)).reshape([rows, cols]);
         let (q, _) = Tensor::linalg_qr(&g, "reduced"); // [rows, cols], orthonormal columns
         let proj = if d_in >= l_h { q } else { q.tr().contiguous() }; // [d_in, l_h]
         let mut layers = Vec::with_capacity(depth);
         for _ in 0..depth {
-            let w = Tensor::from_slice(&gaussian(&mut rng, (l_h * l_h) as usize))
-                .reshape([l_h, l_h])
-                / (l_h as f64).sqrt();
+            let w =
+                Tensor::from_slice(&gaussian(&mut rng, (l_h * l_h) as usize)).reshape([l_h, l_h]) / (l_h as f64).sqrt();
             let sigma = power_iteration(&w, power_iters, &mut rng);
             let w = if sigma > u { w * (u / sigma) } else { w };
             let b: Vec<f32> = (0..l_h).map(|_| rng.random_range(-1.0f32..1.0)).collect();
-            layers.push((
-                w.to_device(device),
-                Tensor::from_slice(&b).to_device(device),
-            ));
+            layers.push((w.to_device(device), Tensor::from_slice(&b).to_device(device)));
         }
-        FeatureNet {
-            proj: proj.to_kind(Kind::Float).to_device(device),
-            layers,
-            d_in,
-            l_h,
-        }
+        FeatureNet { proj: proj.to_kind(Kind::Float).to_device(device), layers, d_in, l_h }
     }
 
     /// `x` `[batch, d_in]` → `[batch, l_H]`.
@@ -109,18 +89,9 @@ mod tests {
     fn spectral_norm_is_bounded_by_u() {
         let net = FeatureNet::new(14, 8, 3, 0.9, 50, 1, Device::Cpu);
         for (w, _) in &net.layers {
-            let s = w
-                .tr()
-                .matmul(w)
-                .linalg_eigvalsh("L")
-                .max()
-                .double_value(&[])
-                .sqrt();
+            let s = w.tr().matmul(w).linalg_eigvalsh("L").max().double_value(&[]).sqrt();
             assert!(s <= 0.9 * (1.0 + 1e-4), "σ = {s}");
-            assert!(
-                s > 0.5,
-                "normalisation should bind for N(0, 1/l) weights: σ = {s}"
-            );
+            assert!(s > 0.5, "normalisation should bind for N(0, 1/l) weights: σ = {s}");
         }
     }
 
@@ -139,8 +110,7 @@ mod tests {
         tch::manual_seed(0);
         let a = Tensor::randn([500, 8], (Kind::Float, Device::Cpu));
         let b = &a + Tensor::randn([500, 8], (Kind::Float, Device::Cpu)) * 0.3;
-        let num =
-            (net.residual(&a) - net.residual(&b)).norm_scalaropt_dim(2, [1i64].as_slice(), false);
+        let num = (net.residual(&a) - net.residual(&b)).norm_scalaropt_dim(2, [1i64].as_slice(), false);
         let den = (&a - &b).norm_scalaropt_dim(2, [1i64].as_slice(), false);
         let r = num / den;
         let (lo, hi) = (r.min().double_value(&[]), r.max().double_value(&[]));
@@ -150,9 +120,8 @@ mod tests {
         let net2 = FeatureNet::new(3, 8, depth, u, 50, 4, Device::Cpu);
         let x = Tensor::randn([300, 3], (Kind::Float, Device::Cpu));
         let y = Tensor::randn([300, 3], (Kind::Float, Device::Cpu));
-        let r2 =
-            (net2.forward(&x) - net2.forward(&y)).norm_scalaropt_dim(2, [1i64].as_slice(), false)
-                / (&x - &y).norm_scalaropt_dim(2, [1i64].as_slice(), false);
+        let r2 = (net2.forward(&x) - net2.forward(&y)).norm_scalaropt_dim(2, [1i64].as_slice(), false)
+            / (&x - &y).norm_scalaropt_dim(2, [1i64].as_slice(), false);
         assert!(r2.min().double_value(&[]) >= (1.0 - u).powi(2) - 1e-5);
         assert!(r2.max().double_value(&[]) <= (1.0 + u).powi(2) + 1e-5);
     }

@@ -18,18 +18,11 @@ pub struct KnnIndex {
 impl KnnIndex {
     pub fn build(points: &[Point], k: usize) -> Result<Self, String> {
         if points.len() <= k {
-            return Err(format!(
-                "k-NN index needs more than k = {k} points, got {}",
-                points.len()
-            ));
+            return Err(format!("k-NN index needs more than k = {k} points, got {}", points.len()));
         }
-        let tree = ImmutableKdTree::new_from_slice(points)
-            .map_err(|e| format!("KD-tree construction failed: {e:?}"))?;
-        Ok(KnnIndex {
-            tree,
-            m: points.len(),
-            k,
-        })
+        let tree =
+            ImmutableKdTree::new_from_slice(points).map_err(|e| format!("KD-tree construction failed: {e:?}"))?;
+        Ok(KnnIndex { tree, m: points.len(), k })
     }
 
     /// Euclidean distance from each query to its `nth`-nearest dataset point (1-based).
@@ -37,15 +30,9 @@ impl KnnIndex {
         let Some(n) = NonZeroUsize::new(nth) else {
             return vec![0.0; queries.len()];
         };
-        let res = self
-            .tree
-            .query_batch(queries)
-            .nearest_n::<SquaredEuclidean<f32>>(n)
-            .execute();
+        let res = self.tree.query_batch(queries).nearest_n::<SquaredEuclidean<f32>>(n).execute();
         // SquaredEuclidean returns squared distances.
-        (0..queries.len())
-            .map(|i| res[i][nth - 1].distance.max(0.0).sqrt())
-            .collect()
+        (0..queries.len()).map(|i| res[i][nth - 1].distance.max(0.0).sqrt()).collect()
     }
 
     /// R_k: distance to the k-th nearest neighbour, for points not in the dataset.
@@ -66,10 +53,8 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn brute_kth(points: &[Point], q: &Point, k: usize) -> f32 {
-        let mut d: Vec<f32> = points
-            .iter()
-            .map(|p| p.iter().zip(q).map(|(a, b)| (a - b) * (a - b)).sum::<f32>())
-            .collect();
+        let mut d: Vec<f32> =
+            points.iter().map(|p| p.iter().zip(q).map(|(a, b)| (a - b) * (a - b)).sum::<f32>()).collect();
         d.sort_by(|a, b| a.partial_cmp(b).unwrap());
         d[k - 1].sqrt()
     }
@@ -77,21 +62,14 @@ mod tests {
     #[test]
     fn kth_neighbour_matches_brute_force() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let pts: Vec<Point> = (0..3000)
-            .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
-            .collect();
-        let qs: Vec<Point> = (0..200)
-            .map(|_| std::array::from_fn(|_| rng.random_range(-1.5..1.5)))
-            .collect();
+        let pts: Vec<Point> = (0..3000).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0))).collect();
+        let qs: Vec<Point> = (0..200).map(|_| std::array::from_fn(|_| rng.random_range(-1.5..1.5))).collect();
         for k in [1usize, 3, 10] {
             let idx = KnnIndex::build(&pts, k).unwrap();
             let got = idx.kth_distance(&qs);
             for (q, g) in qs.iter().zip(&got) {
                 let want = brute_kth(&pts, q, k);
-                assert!(
-                    (g - want).abs() <= 1e-5 * want.max(1.0),
-                    "k={k}: {g} vs {want}"
-                );
+                assert!((g - want).abs() <= 1e-5 * want.max(1.0), "k={k}: {g} vs {want}");
             }
             // Leave-one-out on dataset points = the (k+1)-th neighbour, i.e. skip itself.
             let loo = idx.kth_distance_loo(&pts[..50]);

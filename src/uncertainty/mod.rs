@@ -28,40 +28,23 @@ pub struct DistanceUncertainty {
 fn to_points(f: &Tensor) -> Vec<Point> {
     let f = f.to_device(Device::Cpu).to_kind(Kind::Float).contiguous();
     let flat = Vec::<f32>::try_from(f.flatten(0, 1)).unwrap_or_default();
-    flat.chunks_exact(FEATURE_DIM)
-        .map(|c| std::array::from_fn(|j| c[j]))
-        .collect()
+    flat.chunks_exact(FEATURE_DIM).map(|c| std::array::from_fn(|j| c[j])).collect()
 }
 
 impl DistanceUncertainty {
     /// Fits on dataset pairs: `states` (normalised) `[m, obs_dim]`, `actions` `[m, act_dim]`.
-    pub fn fit(
-        states: &Tensor,
-        actions: &Tensor,
-        cfg: &UncertaintyConfig,
-        seed: u64,
-    ) -> Result<Self, String> {
+    pub fn fit(states: &Tensor, actions: &Tensor, cfg: &UncertaintyConfig, seed: u64) -> Result<Self, String> {
         let d_in = states.size()[1] + actions.size()[1];
         let device = states.device();
-        let net = FeatureNet::new(
-            d_in,
-            FEATURE_DIM as i64,
-            cfg.layers,
-            cfg.spectral_bound,
-            cfg.power_iters,
-            seed,
-            device,
-        );
+        let net =
+            FeatureNet::new(d_in, FEATURE_DIM as i64, cfg.layers, cfg.spectral_bound, cfg.power_iters, seed, device);
         let m = states.size()[0];
         let mut points = Vec::with_capacity(m as usize);
         let chunk = 65_536;
         let mut start = 0;
         while start < m {
             let len = chunk.min(m - start);
-            let x = Tensor::cat(
-                &[states.narrow(0, start, len), actions.narrow(0, start, len)],
-                1,
-            );
+            let x = Tensor::cat(&[states.narrow(0, start, len), actions.narrow(0, start, len)], 1);
             points.extend(to_points(&net.forward(&x)));
             start += len;
         }
@@ -69,21 +52,13 @@ impl DistanceUncertainty {
         // Reference scale: leave-one-out R_k of a seeded sample of dataset points.
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
         let n_ref = cfg.reference_samples.min(points.len());
-        let picks: Vec<Point> = sample(&mut rng, points.len(), n_ref)
-            .iter()
-            .map(|i| points[i])
-            .collect();
+        let picks: Vec<Point> = sample(&mut rng, points.len(), n_ref).iter().map(|i| points[i]).collect();
         let mut r = index.kth_distance_loo(&picks);
         r.sort_by(|a, b| a.total_cmp(b));
         let q = ((r.len() - 1) as f64 * cfg.reference_quantile).round() as usize;
         let r_ref = (r[q] as f64).max(MIN_DISTANCE);
         let l_h = FEATURE_DIM as f64;
-        Ok(DistanceUncertainty {
-            net,
-            index,
-            u_ref: l_h * r_ref.ln(),
-            l_h,
-        })
+        Ok(DistanceUncertainty { net, index, u_ref: l_h * r_ref.ln(), l_h })
     }
 
     /// R_k for a batch of (s, a): `[batch]` on the input's device. The only host round trip
@@ -96,10 +71,7 @@ impl DistanceUncertainty {
 
     /// Eq. 3: U(ŷ) = l_H · log R_k(ŷ), `[batch]`.
     pub fn raw(&self, states: &Tensor, actions: &Tensor) -> Tensor {
-        self.kth_distance(states, actions)
-            .clamp_min(MIN_DISTANCE)
-            .log()
-            * self.l_h
+        self.kth_distance(states, actions).clamp_min(MIN_DISTANCE).log() * self.l_h
     }
 
     /// The scale-free uncertainty that the drop function sees: max(0, (U − U_ref) / l_H) =
@@ -110,9 +82,7 @@ impl DistanceUncertainty {
 
     /// Eq. 2: the set-level estimate (1/n) Σ_i l_H log R_k(y_i) for samples y_i ~ μ.
     pub fn set_level(&self, states: &Tensor, actions: &Tensor) -> f64 {
-        self.raw(states, actions)
-            .mean(Kind::Float)
-            .double_value(&[])
+        self.raw(states, actions).mean(Kind::Float).double_value(&[])
     }
 }
 
@@ -129,10 +99,7 @@ mod tests {
         let u = DistanceUncertainty::fit(&s, &a, &cfg, 1).unwrap();
         let near = u.raw(&s.narrow(0, 0, 200), &(a.narrow(0, 0, 200) + 0.01));
         let far = u.raw(&s.narrow(0, 0, 200), &(a.narrow(0, 0, 200) + 1.0));
-        let (n, f) = (
-            near.mean(Kind::Float).double_value(&[]),
-            far.mean(Kind::Float).double_value(&[]),
-        );
+        let (n, f) = (near.mean(Kind::Float).double_value(&[]), far.mean(Kind::Float).double_value(&[]));
         assert!(f > n + 1.0, "far {f} near {n}");
         // Calibrated: in-distribution ≈ 0, far clearly positive.
         let cn = u.calibrate(&near).mean(Kind::Float).double_value(&[]);

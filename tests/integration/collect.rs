@@ -10,40 +10,18 @@ const TASK: &str = "darl/PointMass-v0";
 fn random_hopper_dataset_passes_the_state_check_and_loads_like_d4rl() {
     let dir = scratch("collect-hopper");
     let out = dir.join("hopper-random.hdf5").display().to_string();
-    let r = darl(&[
-        "collect", "--task", "hopper", "--level", "random", "--size", "3000", "--out", &out,
-    ]);
+    let r = darl(&["collect", "--task", "hopper", "--level", "random", "--size", "3000", "--out", &out]);
     assert_eq!(r.code, 0, "{}", r.stderr);
-    let c = darl(&[
-        "dataset",
-        "check",
-        &out,
-        "--task",
-        "hopper-random-v2",
-        "--json",
-    ]);
+    let c = darl(&["dataset", "check", &out, "--task", "hopper-random-v2", "--json"]);
     assert_eq!(c.code, 0, "{}", c.stderr);
     assert_eq!(c.json()["pass"], true);
-    let v = darl(&[
-        "dataset",
-        "info",
-        &out,
-        "--task",
-        "hopper-random-v2",
-        "--json",
-    ])
-    .json();
+    let v = darl(&["dataset", "info", &out, "--task", "hopper-random-v2", "--json"]).json();
     assert_eq!(v["rows"], 3000);
     assert_eq!(v["has_qpos_qvel"], true);
     let s = v["score_mean"].as_f64().unwrap();
-    assert!(
-        (-2.0..=5.0).contains(&s),
-        "random hopper score {s} outside D4RL's band"
-    );
+    assert!((-2.0..=5.0).contains(&s), "random hopper score {s} outside D4RL's band");
     // A finished file is reused, never regenerated silently.
-    let again = darl(&[
-        "collect", "--task", "hopper", "--level", "random", "--size", "10", "--out", &out,
-    ]);
+    let again = darl(&["collect", "--task", "hopper", "--level", "random", "--size", "10", "--out", &out]);
     assert!(again.stderr.contains("reusing"), "{}", again.stderr);
     assert!(again.stdout.contains("3000 rows"), "{}", again.stdout);
 }
@@ -78,21 +56,11 @@ fn sac_run_resumes_where_it_stopped() {
     b.extend_from_slice(&common);
     let r = darl(&b);
     assert_eq!(r.code, 0, "{}", r.stderr);
-    assert!(
-        r.stderr.contains("resuming SAC run") && r.stderr.contains("at env step 300"),
-        "{}",
-        r.stderr
-    );
+    assert!(r.stderr.contains("resuming SAC run") && r.stderr.contains("at env step 300"), "{}", r.stderr);
     assert!(r.stderr.contains("stopped at env step 500"), "{}", r.stderr);
-    let curve = std::fs::read_to_string(format!(
-        "{data}/policies/darl_pointmass-v0-sac-s0/curve.csv"
-    ))
-    .unwrap();
+    let curve = std::fs::read_to_string(format!("{data}/policies/darl_pointmass-v0-sac-s0/curve.csv")).unwrap();
     assert_eq!(curve.lines().count(), 1 + 5, "{curve}");
-    assert!(std::path::Path::new(&format!(
-        "{data}/policies/darl_pointmass-v0-expert/actor.pt"
-    ))
-    .exists());
+    assert!(std::path::Path::new(&format!("{data}/policies/darl_pointmass-v0-expert/actor.pt")).exists());
 }
 
 #[test]
@@ -107,19 +75,7 @@ fn a_killed_write_leaves_no_file_under_the_final_name() {
     );
     let st = Command::new(PYTHON).arg("-c").arg(&code).status().unwrap();
     assert!(!st.success(), "the writer was supposed to die");
-    assert!(
-        !fin.exists(),
-        "a half-written file appeared under the final name"
-    );
-    let leftovers: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .map(|e| e.file_name())
-        .collect();
-    assert!(
-        leftovers
-            .iter()
-            .all(|n| n.to_string_lossy().contains(".tmp-")),
-        "{leftovers:?}"
-    );
+    assert!(!fin.exists(), "a half-written file appeared under the final name");
+    let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).map(|e| e.file_name()).collect();
+    assert!(leftovers.iter().all(|n| n.to_string_lossy().contains(".tmp-")), "{leftovers:?}");
 }

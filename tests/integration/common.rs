@@ -22,16 +22,8 @@ pub fn fixtures() -> &'static Path {
     DIR.get_or_init(|| {
         let d = scratch("fixtures");
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/make_datasets.py");
-        let out = Command::new(PYTHON)
-            .arg(&script)
-            .arg(&d)
-            .output()
-            .expect("run fixture script");
-        assert!(
-            out.status.success(),
-            "fixture script failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let out = Command::new(PYTHON).arg(&script).arg(&d).output().expect("run fixture script");
+        assert!(out.status.success(), "fixture script failed: {}", String::from_utf8_lossy(&out.stderr));
         d
     })
 }
@@ -44,12 +36,8 @@ pub struct Run {
 
 impl Run {
     pub fn json(&self) -> serde_json::Value {
-        serde_json::from_str(&self.stdout).unwrap_or_else(|e| {
-            panic!(
-                "stdout is not JSON ({e}): {}\nstderr: {}",
-                self.stdout, self.stderr
-            )
-        })
+        serde_json::from_str(&self.stdout)
+            .unwrap_or_else(|e| panic!("stdout is not JSON ({e}): {}\nstderr: {}", self.stdout, self.stderr))
     }
 }
 
@@ -62,14 +50,7 @@ pub fn darl_env(args: &[&str], env: &[(&str, &str)]) -> Run {
     let cwd = scratch("cwd");
     let mut c = Command::new(bin());
     c.args(args).current_dir(&cwd);
-    for v in [
-        "VIRTUAL_ENV",
-        "PYO3_PYTHON",
-        "LIBTORCH_USE_PYTORCH",
-        "PYTHONPATH",
-        "PYTHONHOME",
-        "LD_LIBRARY_PATH",
-    ] {
+    for v in ["VIRTUAL_ENV", "PYO3_PYTHON", "LIBTORCH_USE_PYTORCH", "PYTHONPATH", "PYTHONHOME", "LD_LIBRARY_PATH"] {
         c.env_remove(v);
     }
     c.env("PATH", "/usr/bin:/bin");

@@ -59,48 +59,23 @@ fn bad(name: &str, expect: &[&str]) {
     assert_eq!(r.code, 1, "{name}: exit {} stderr {}", r.code, r.stderr);
     assert!(!r.stderr.contains("panicked"), "{name}: {}", r.stderr);
     for e in expect {
-        assert!(
-            r.stderr.contains(e),
-            "{name}: expected '{e}' in: {}",
-            r.stderr
-        );
+        assert!(r.stderr.contains(e), "{name}: expected '{e}' in: {}", r.stderr);
     }
 }
 
 #[test]
 fn bad_inputs_name_the_file_and_key() {
-    bad(
-        "missing_key.hdf5",
-        &["missing_key.hdf5", "actions: missing key"],
-    );
-    bad(
-        "len_mismatch.hdf5",
-        &["rewards: has 6 rows, but observations has 7"],
-    );
-    bad(
-        "nan.hdf5",
-        &["observations: has a non-finite value (NaN) at row 3"],
-    );
-    bad(
-        "inf.hdf5",
-        &["rewards: has a non-finite value (inf) at row 4"],
-    );
+    bad("missing_key.hdf5", &["missing_key.hdf5", "actions: missing key"]);
+    bad("len_mismatch.hdf5", &["rewards: has 6 rows, but observations has 7"]);
+    bad("nan.hdf5", &["observations: has a non-finite value (NaN) at row 3"]);
+    bad("inf.hdf5", &["rewards: has a non-finite value (inf) at row 4"]);
     bad("wrong_dtype.hdf5", &["observations: has dtype |S1"]);
     bad("int_obs.hdf5", &["observations: has dtype int64"]);
     bad("bad_shape.hdf5", &["rewards: has shape [7, 2]"]);
     bad("truncated.hdf5", &["truncated.hdf5"]);
-    bad(
-        "corrupt.hdf5",
-        &["corrupt.hdf5: <file>: not a readable HDF5 file"],
-    );
-    bad(
-        "empty.hdf5",
-        &["empty.hdf5: <file>: not a readable HDF5 file"],
-    );
-    bad(
-        "does_not_exist.hdf5",
-        &["dataset '", "does_not_exist.hdf5' not found"],
-    );
+    bad("corrupt.hdf5", &["corrupt.hdf5: <file>: not a readable HDF5 file"]);
+    bad("empty.hdf5", &["empty.hdf5: <file>: not a readable HDF5 file"]);
+    bad("does_not_exist.hdf5", &["dataset '", "does_not_exist.hdf5' not found"]);
 }
 
 #[test]
@@ -108,45 +83,23 @@ fn dims_must_match_the_task() {
     let p = fixture("good.hdf5");
     let r = darl(&["dataset", "info", p.as_str(), "--task", "hopper-medium-v2"]);
     assert_eq!(r.code, 1);
-    assert!(
-        r.stderr
-            .contains("observations: has dim 2, but the task's environment has obs_dim 11"),
-        "{}",
-        r.stderr
-    );
+    assert!(r.stderr.contains("observations: has dim 2, but the task's environment has obs_dim 11"), "{}", r.stderr);
 }
 
 #[test]
 fn task_scores_the_returns() {
     let p = fixture("hopper_states.hdf5");
-    let r = darl(&[
-        "dataset",
-        "info",
-        p.as_str(),
-        "--task",
-        "hopper-medium-v2",
-        "--json",
-    ]);
+    let r = darl(&["dataset", "info", p.as_str(), "--task", "hopper-medium-v2", "--json"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let v = r.json();
-    let (m, s) = (
-        v["return_mean"].as_f64().unwrap(),
-        v["score_mean"].as_f64().unwrap(),
-    );
+    let (m, s) = (v["return_mean"].as_f64().unwrap(), v["score_mean"].as_f64().unwrap());
     assert!((s - 100.0 * (m + 20.272305) / (3234.3 + 20.272305)).abs() < 1e-9);
 }
 
 #[test]
 fn state_replay_check_passes_on_real_states_and_fails_on_tampered() {
     let p = fixture("hopper_states.hdf5");
-    let r = darl(&[
-        "dataset",
-        "check",
-        p.as_str(),
-        "--task",
-        "hopper-medium-v2",
-        "--json",
-    ]);
+    let r = darl(&["dataset", "check", p.as_str(), "--task", "hopper-medium-v2", "--json"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let v = r.json();
     assert_eq!(v["rows_checked"], 120);
@@ -156,11 +109,7 @@ fn state_replay_check_passes_on_real_states_and_fails_on_tampered() {
     let t = fixture("hopper_tampered.hdf5");
     let r = darl(&["dataset", "check", t.as_str(), "--task", "hopper-medium-v2"]);
     assert_eq!(r.code, 1);
-    assert!(
-        r.stderr.contains("state replay reproduced only 0.00 %"),
-        "{}",
-        r.stderr
-    );
+    assert!(r.stderr.contains("state replay reproduced only 0.00 %"), "{}", r.stderr);
     let g = fixture("good.hdf5");
     let r = darl(&["dataset", "check", g.as_str(), "--task", "Swimmer-v4"]);
     assert_eq!(r.code, 1);

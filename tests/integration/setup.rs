@@ -8,18 +8,9 @@ fn info_runs_from_another_directory_with_nothing_exported() {
     assert_eq!(r.code, 0, "stderr: {}", r.stderr);
     let v = r.json();
     assert_eq!(v["python_ok"], true);
-    assert!(
-        v["libtorch"].as_str().unwrap_or("").starts_with("2.13.0"),
-        "{v}"
-    );
-    assert_eq!(
-        v["libtorch_cuda_linked"], true,
-        "the PyPI wheel's libtorch_cuda must stay linked"
-    );
-    assert!(v["interpreter"]
-        .as_str()
-        .unwrap_or("")
-        .ends_with(".venv/bin/python"));
+    assert!(v["libtorch"].as_str().unwrap_or("").starts_with("2.13.0"), "{v}");
+    assert_eq!(v["libtorch_cuda_linked"], true, "the PyPI wheel's libtorch_cuda must stay linked");
+    assert!(v["interpreter"].as_str().unwrap_or("").ends_with(".venv/bin/python"));
 }
 
 #[test]
@@ -31,23 +22,12 @@ fn version_names_libtorch() {
 
 #[test]
 fn missing_venv_is_one_clear_line() {
-    let r = darl_env(
-        &["eval", "--task", "hopper-random-v2", "--episodes", "1"],
-        &[("DARL_VENV", "/nonexistent/venv")],
-    );
+    let r = darl_env(&["eval", "--task", "hopper-random-v2", "--episodes", "1"], &[("DARL_VENV", "/nonexistent/venv")]);
     assert_eq!(r.code, 1);
     let lines: Vec<&str> = r.stderr.lines().collect();
     assert_eq!(lines.len(), 1, "{}", r.stderr);
-    assert!(
-        lines[0].contains("/nonexistent/venv") && lines[0].contains("make setup"),
-        "{}",
-        r.stderr
-    );
-    assert!(
-        lines[0].contains("interpreter /nonexistent/venv/bin/python"),
-        "{}",
-        r.stderr
-    );
+    assert!(lines[0].contains("/nonexistent/venv") && lines[0].contains("make setup"), "{}", r.stderr);
+    assert!(lines[0].contains("interpreter /nonexistent/venv/bin/python"), "{}", r.stderr);
 }
 
 #[test]
@@ -59,10 +39,8 @@ fn missing_package_names_module_interpreter_and_fix() {
         .expect("site-packages inside the venv")
         .to_path_buf();
     std::fs::create_dir_all(venv.join(&site)).unwrap();
-    let r = darl_env(
-        &["eval", "--task", "hopper-random-v2", "--episodes", "1"],
-        &[("DARL_VENV", venv.to_str().unwrap())],
-    );
+    let r =
+        darl_env(&["eval", "--task", "hopper-random-v2", "--episodes", "1"], &[("DARL_VENV", venv.to_str().unwrap())]);
     assert_eq!(r.code, 1, "{}", r.stderr);
     let lines: Vec<&str> = r.stderr.lines().collect();
     assert_eq!(lines.len(), 1, "{}", r.stderr);

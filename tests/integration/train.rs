@@ -12,10 +12,7 @@ fn point_mass_dataset() -> &'static str {
     P.get_or_init(|| {
         let out = scratch("pm").join("pm-random.hdf5");
         let o = out.display().to_string();
-        let r = darl(&[
-            "collect", "--task", TASK, "--level", "random", "--size", "3000", "--seed", "1",
-            "--out", &o,
-        ]);
+        let r = darl(&["collect", "--task", TASK, "--level", "random", "--size", "3000", "--seed", "1", "--out", &o]);
         assert_eq!(r.code, 0, "{}", r.stderr);
         assert!(r.stdout.contains("3000 rows"), "{}", r.stdout);
         o
@@ -44,16 +41,7 @@ fn config(algo: &str) -> String {
 fn train(algo: &str, out: &str, extra: &[&str]) -> Run {
     let cfg = config(algo);
     let ds = point_mass_dataset();
-    let mut args = vec![
-        "train",
-        "--config",
-        cfg.as_str(),
-        "--dataset",
-        ds,
-        "--out",
-        out,
-        "--json",
-    ];
+    let mut args = vec!["train", "--config", cfg.as_str(), "--dataset", ds, "--out", out, "--json"];
     args.extend_from_slice(extra);
     darl(&args)
 }
@@ -67,34 +55,14 @@ fn every_algorithm_trains_and_writes_a_complete_run_dir() {
         let v = r.json();
         assert_eq!(v["algo"], algo);
         assert_eq!(v["steps"], 120);
-        assert_eq!(
-            v["evals"].as_array().unwrap().len(),
-            2,
-            "{algo}: evaluations at 60 and 120"
-        );
-        assert!(
-            v["final_score"].is_null(),
-            "the point mass has no D4RL reference"
-        );
-        for f in [
-            "config.yaml",
-            "metrics.csv",
-            "eval.json",
-            "checkpoint/model.pt",
-            "checkpoint/state.json",
-        ] {
-            assert!(
-                std::path::Path::new(&out).join(f).exists(),
-                "{algo}: missing {f}"
-            );
+        assert_eq!(v["evals"].as_array().unwrap().len(), 2, "{algo}: evaluations at 60 and 120");
+        assert!(v["final_score"].is_null(), "the point mass has no D4RL reference");
+        for f in ["config.yaml", "metrics.csv", "eval.json", "checkpoint/model.pt", "checkpoint/state.json"] {
+            assert!(std::path::Path::new(&out).join(f).exists(), "{algo}: missing {f}");
         }
         let csv = std::fs::read_to_string(format!("{out}/metrics.csv")).unwrap();
         let lines: Vec<&str> = csv.lines().collect();
-        assert!(
-            lines[0].starts_with("step,critic_loss,actor_loss,q_mean"),
-            "{}",
-            lines[0]
-        );
+        assert!(lines[0].starts_with("step,critic_loss,actor_loss,q_mean"), "{}", lines[0]);
         assert_eq!(lines.len(), 1 + 6, "{algo}: rows at 20, 40, …, 120");
         if algo == "darl" {
             // U columns and the number of dropped atoms are filled for darl only.
@@ -135,24 +103,8 @@ fn bad_train_inputs_fail_cleanly() {
         assert!(r.stderr.contains("CUDA is not usable"), "{}", r.stderr);
     }
     let p = scratch("bad").join("unknown.yaml");
-    std::fs::write(
-        &p,
-        "algo: darl\ntask: darl/PointMass-v0\ntruncation: {etaa: 1}\n",
-    )
-    .unwrap();
-    let r = darl(&[
-        "train",
-        "--config",
-        p.to_str().unwrap(),
-        "--dataset",
-        point_mass_dataset(),
-        "--out",
-        &out,
-    ]);
+    std::fs::write(&p, "algo: darl\ntask: darl/PointMass-v0\ntruncation: {etaa: 1}\n").unwrap();
+    let r = darl(&["train", "--config", p.to_str().unwrap(), "--dataset", point_mass_dataset(), "--out", &out]);
     assert_eq!(r.code, 1);
-    assert!(
-        r.stderr.contains("unknown field `etaa`") && r.stderr.contains("unknown.yaml"),
-        "{}",
-        r.stderr
-    );
+    assert!(r.stderr.contains("unknown field `etaa`") && r.stderr.contains("unknown.yaml"), "{}", r.stderr);
 }
