@@ -1,0 +1,382 @@
+//! A resumable SAC run (`data/policies/<env>-sac-s<seed>/`): env interaction, replay buffer,
+//! periodic evaluation with policy snapshots, checkpoints, the learning curve.
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+use tch::{Device, Tensor};
+
+use super::rows::{deterministic_eval, sampled_eval, Behaviour, Rows, SacBehaviour, Uniform};
+use super::CollectOptions;
+use crate::agents::sac::{Sac, SacBatch, SacConfig};
+use crate::env::make_vec;
+use crate::scores;
+
+/// One evaluation point of the SAC run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalPoint {
+    pub step: u64,
+    pub buffer_len: usize,
+    /// With sampled actions (how the data are collected).
+    pub return_mean: f64,
+    pub score_mean: Option<f64>,
+    /// With the mean action tanh(μ) (how SAC is usually reported).
+    #[serde(default)]
+    pub det_return_mean: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct SacRunState {
+    step: u64,
+    episodes: u64,
+    grad_steps: u64,
+    rng_seed: [u8; 32],
+    rng_word_pos: String,
+    evals: Vec<EvalPoint>,
+    sac: SacConfig,
+}
+
+/// A resumable SAC run in `data/policies/<env>-sac-s<seed>/`.
+pub struct SacRun {
+    pub dir: PathBuf,
+    pub sac: Sac,
+    pub buffer: Rows,
+    pub evals: Vec<EvalPoint>,
+    step: u64,
+    episodes: u64,
+    grad_steps: u64,
+    rng: ChaCha8Rng,
+    obs_dim: usize,
+    act_dim: usize,
+    scale: f32,
+    device: Device,
+}
+
+fn rows_tensors(r: &Rows) -> Vec<(String, Tensor)> {
+    let f = |v: &Vec<f32>| Tensor::from_slice(v);
+    let b = |v: &Vec<bool>| Tensor::from_slice(&v.iter().map(|&x| x as u8).collect::<Vec<u8>>());
+    vec![
+        ("buf.obs".into(), f(&r.obs)),
+        ("buf.next_obs".into(), f(&r.next_obs)),
+        ("buf.actions".into(), f(&r.actions)),
+        ("buf.rewards".into(), f(&r.rewards)),
+        ("buf.terminals".into(), b(&r.terminals)),
+        ("buf.timeouts".into(), b(&r.timeouts)),
+        ("buf.qpos".into(), f(&r.qpos)),
+        ("buf.qvel".into(), f(&r.qvel)),
+        ("buf.log_probs".into(), f(&r.log_probs)),
+        ("buf.dims".into(), Tensor::from_slice(&[r.obs_dim as i64, r.act_dim as i64, r.nq as i64, r.nv as i64])),
+    ]
+}
+
+fn rows_from(t: &std::collections::BTreeMap<String, Tensor>) -> Result<Rows> {
+    let g = |k: &str| t.get(k).with_context(|| format!("SAC checkpoint lacks {k}"));
+    let f = |k: &str| -> Result<Vec<f32>> { Ok(Vec::<f32>::try_from(g(k)?)?) };
+    let b = |k: &str| -> Result<Vec<bool>> { Ok(Vec::<u8>::try_from(g(k)?)?.into_iter().map(|x| x != 0).collect()) };
+    let dims = Vec::<i64>::try_from(g("buf.dims")?)?;
+    Ok(Rows {
+        obs_dim: dims[0] as usize,
+        act_dim: dims[1] as usize,
+        nq: dims[2] as usize,
+        nv: dims[3] as usize,
+        obs: f("buf.obs")?,
+        next_obs: f("buf.next_obs")?,
+        actions: f("buf.actions")?,
+        rewards: f("buf.rewards")?,
+        terminals: b("buf.terminals")?,
+        timeouts: b("buf.timeouts")?,
+        qpos: f("buf.qpos")?,
+        qvel: f("buf.qvel")?,
+        log_probs: f("buf.log_probs")?,
+    })
+}
+
+impl SacRun {
+    pub fn open(
+        dir: PathBuf,
+        obs_dim: usize,
+        act_dim: usize,
+        scale: f32,
+        cfg: &SacConfig,
+        seed: u64,
+        device: Device,
+    ) -> Result<Self> {
+        tch::manual_seed(seed as i64);
+        let mut sac = Sac::new(obs_dim as i64, act_dim as i64, cfg, device);
+        let ck = dir.join("checkpoint");
+        if ck.join("state.json").exists() {
+            let st: SacRunState = serde_json::from_str(&std::fs::read_to_string(ck.join("state.json"))?)
+                .with_context(|| format!("{}: not a SAC run state", ck.display()))?;
+            let t: std::collections::BTreeMap<String, Tensor> =
+                Tensor::load_multi(ck.join("model.pt"))?.into_iter().collect();
+            sac.load_state(&t).map_err(anyhow::Error::msg)?;
+            let mut buffer = rows_from(&t)?;
+            // The episode in flight when the run stopped is cut: mark the boundary explicitly.
+            if let (Some(te), Some(to)) = (buffer.terminals.last().copied(), buffer.timeouts.last_mut()) {
+                if !te {
+                    *to = true;
+                }
+            }
+            let mut rng = ChaCha8Rng::from_seed(st.rng_seed);
+            rng.set_word_pos(st.rng_word_pos.parse().unwrap_or(0));
+            eprintln!("darl collect: resuming SAC run {} at env step {}", dir.display(), st.step);
+            return Ok(SacRun {
+                dir,
+                sac,
+                buffer,
+                evals: st.evals,
+                step: st.step,
+                episodes: st.episodes,
+                grad_steps: st.grad_steps,
+                rng,
+                obs_dim,
+                act_dim,
+                scale,
+                device,
+            });
+        }
+        Ok(SacRun {
+            dir,
+            sac,
+            buffer: Rows::new(obs_dim, act_dim),
+            evals: Vec::new(),
+            step: 0,
+            episodes: 0,
+            grad_steps: 0,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            obs_dim,
+            act_dim,
+            scale,
+            device,
+        })
+    }
+
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+
+    fn save(&self) -> Result<()> {
+        let tmp = self.dir.join("checkpoint.tmp");
+        let fin = self.dir.join("checkpoint");
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp)?;
+        }
+        std::fs::create_dir_all(&tmp)?;
+        let mut tensors = self.sac.state();
+        tensors.extend(rows_tensors(&self.buffer));
+        Tensor::save_multi(&tensors.iter().map(|(k, t)| (k.as_str(), t)).collect::<Vec<_>>(), tmp.join("model.pt"))?;
+        let st = SacRunState {
+            step: self.step,
+            episodes: self.episodes,
+            grad_steps: self.grad_steps,
+            rng_seed: self.rng.get_seed(),
+            rng_word_pos: self.rng.get_word_pos().to_string(),
+            evals: self.evals.clone(),
+            sac: self.sac.cfg.clone(),
+        };
+        std::fs::write(tmp.join("state.json"), serde_json::to_string_pretty(&st)?)?;
+        if fin.exists() {
+            std::fs::remove_dir_all(&fin)?;
+        }
+        std::fs::rename(&tmp, &fin)?;
+        Ok(())
+    }
+
+    pub fn snapshot_path(&self, step: u64) -> PathBuf {
+        self.dir.join("snapshots").join(format!("actor-{step:08}.pt"))
+    }
+
+    /// Loads an evaluated snapshot's actor.
+    pub fn snapshot_actor(&self, step: u64, cfg: &SacConfig) -> Result<crate::agents::sac::GaussianActor> {
+        let a = crate::agents::sac::GaussianActor::new(self.obs_dim as i64, self.act_dim as i64, cfg, self.device);
+        let t: std::collections::BTreeMap<String, Tensor> =
+            Tensor::load_multi(self.snapshot_path(step))?.into_iter().collect();
+        crate::nets::load_named(&a.vs, "actor", &t).map_err(anyhow::Error::msg)?;
+        Ok(a)
+    }
+
+    /// Trains until `stop(evals)` says so or `budget` env steps are done.
+    pub fn run(&mut self, o: &CollectOptions, budget: u64, stop: &dyn Fn(&[EvalPoint]) -> bool) -> Result<()> {
+        if stop(&self.evals) || self.step >= budget {
+            return Ok(());
+        }
+        std::fs::create_dir_all(self.dir.join("snapshots"))?;
+        let mut env = make_vec(&o.task, 1)?;
+        let mut eval_env = make_vec(&o.task, o.eval_episodes.clamp(1, 10))?;
+        let spec = env.spec().clone();
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let mut obs = env.reset_one(0, o.seed.wrapping_mul(1_000_003) + self.episodes)?;
+        let pb = if o.progress { ProgressBar::new(budget) } else { ProgressBar::hidden() };
+        pb.set_style(
+            ProgressStyle::with_template("SAC {prefix} [{bar:25}] {pos}/{len} env steps, ETA {eta} {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        pb.set_prefix(o.task.env_id.clone());
+        pb.set_position(self.step);
+        let t0 = Instant::now();
+        let (step0, grad0) = (self.step, self.grad_steps);
+        let mut uniform = Uniform {
+            low: spec.act_low.clone(),
+            high: spec.act_high.clone(),
+            rng: ChaCha8Rng::seed_from_u64(o.seed ^ 0xA11),
+        };
+        let cfg = self.sac.cfg.clone();
+        let mut last_msg = String::new();
+        while self.step < budget {
+            let st = env.states()?;
+            let (mut a, lp) = if (self.step as usize) < cfg.warmup_steps {
+                uniform.act(&obs, 1)
+            } else {
+                let mut beh = SacBehaviour {
+                    actor: &self.sac.actor,
+                    rng: self.rng.clone(),
+                    act_dim: ad,
+                    obs_dim: od,
+                    scale: self.scale,
+                    device: self.device,
+                };
+                let r = beh.act(&obs, 1);
+                self.rng = beh.rng;
+                r
+            };
+            spec.clip_actions(&mut a);
+            let s = env.step(&a, &[true])?;
+            let (qp, qv) = match &st {
+                Some(st) => (st.qpos.clone(), st.qvel.clone()),
+                None => (vec![], vec![]),
+            };
+            self.buffer.push(
+                &obs,
+                &a,
+                s.rewards[0],
+                &s.obs,
+                s.terminated[0],
+                s.truncated[0] && !s.terminated[0],
+                &qp,
+                &qv,
+                lp[0],
+            );
+            obs = s.obs.clone();
+            self.step += 1;
+            if s.terminated[0] || s.truncated[0] {
+                self.episodes += 1;
+                obs = env.reset_one(0, o.seed.wrapping_mul(1_000_003) + self.episodes)?;
+            }
+            if self.step as usize >= cfg.warmup_steps {
+                let b = self.sample_batch(cfg.batch_size);
+                if let Some(st) =
+                    self.sac.update(&b, std::env::var_os("DARL_SAC_DEBUG").is_some() && self.step % 500 == 0)
+                {
+                    eprintln!("SAC debug step {}: {st:?}", self.step);
+                }
+                self.grad_steps += 1;
+            }
+            if self.step % o.eval_every == 0 || self.step == budget {
+                let mut beh = SacBehaviour {
+                    actor: &self.sac.actor,
+                    rng: ChaCha8Rng::seed_from_u64(o.seed + self.step),
+                    act_dim: ad,
+                    obs_dim: od,
+                    scale: self.scale,
+                    device: self.device,
+                };
+                let r = sampled_eval(eval_env.as_mut(), &mut beh, o.eval_episodes, o.seed + 100 + self.step)?;
+                let s = scores::summarize(&r, o.task.family);
+                let det = deterministic_eval(
+                    eval_env.as_mut(),
+                    &self.sac.actor,
+                    self.scale,
+                    o.eval_episodes,
+                    o.seed + 100 + self.step,
+                    self.device,
+                )?;
+                let det_mean = scores::mean_std(&det).0;
+                self.evals.push(EvalPoint {
+                    step: self.step,
+                    buffer_len: self.buffer.len(),
+                    return_mean: s.return_mean,
+                    score_mean: s.score_mean,
+                    det_return_mean: det_mean,
+                });
+                Tensor::save_multi(
+                    &crate::nets::named(&self.sac.actor.vs, "actor")
+                        .iter()
+                        .map(|(k, t)| (k.as_str(), t))
+                        .collect::<Vec<_>>(),
+                    self.snapshot_path(self.step),
+                )?;
+                let dt = t0.elapsed().as_secs_f64().max(1e-9);
+                last_msg = format!(
+                    "{:.0} env/s {:.0} grad/s | eval return {:.0}{} (mean action: {:.0})",
+                    (self.step - step0) as f64 / dt,
+                    (self.grad_steps - grad0) as f64 / dt,
+                    s.return_mean,
+                    s.score_mean.map(|x| format!(" score {x:.1}")).unwrap_or_default(),
+                    det_mean
+                );
+                pb.set_message(last_msg.clone());
+                if !o.progress {
+                    eprintln!("SAC {} step {}: {last_msg}", o.task.env_id, self.step);
+                }
+                if stop(&self.evals) {
+                    break;
+                }
+            }
+            if self.step % o.checkpoint_every == 0 {
+                self.save()?;
+            }
+            pb.set_position(self.step);
+        }
+        self.save()?;
+        let mut curve = String::from("env_step,grad_steps_at_eval,eval_return,eval_score\n");
+        for e in &self.evals {
+            let warm = self.sac.cfg.warmup_steps as u64;
+            curve.push_str(&format!(
+                "{},{},{},{}\n",
+                e.step,
+                e.step.saturating_sub(warm),
+                e.return_mean,
+                e.score_mean.map(|s| s.to_string()).unwrap_or_default()
+            ));
+        }
+        std::fs::write(self.dir.join("curve.csv"), curve)?;
+        pb.finish_and_clear();
+        eprintln!("SAC {}: stopped at env step {} ({last_msg})", o.task.env_id, self.step);
+        Ok(())
+    }
+
+    fn sample_batch(&mut self, batch: i64) -> SacBatch {
+        let (od, ad, n) = (self.obs_dim, self.act_dim, self.buffer.len());
+        let b = batch as usize;
+        let mut obs = Vec::with_capacity(b * od);
+        let mut next = Vec::with_capacity(b * od);
+        let mut act = Vec::with_capacity(b * ad);
+        let mut rew = Vec::with_capacity(b);
+        let mut term = Vec::with_capacity(b);
+        for _ in 0..b {
+            let i = self.rng.random_range(0..n);
+            obs.extend_from_slice(&self.buffer.obs[i * od..(i + 1) * od]);
+            next.extend_from_slice(&self.buffer.next_obs[i * od..(i + 1) * od]);
+            // SAC acts in [−1, 1]; the buffer holds env actions.
+            act.extend(self.buffer.actions[i * ad..(i + 1) * ad].iter().map(|a| a / self.scale));
+            rew.push(self.buffer.rewards[i]);
+            term.push(if self.buffer.terminals[i] { 1.0f32 } else { 0.0 });
+        }
+        let eps: Vec<f32> = (0..2 * b * ad).map(|_| self.rng.sample(StandardNormal)).collect();
+        let d = self.device;
+        SacBatch {
+            obs: crate::nets::tensor2(&obs, b, od, d),
+            actions: crate::nets::tensor2(&act, b, ad, d),
+            reward: Tensor::from_slice(&rew).to_device(d),
+            next_obs: crate::nets::tensor2(&next, b, od, d),
+            terminal: Tensor::from_slice(&term).to_device(d),
+            eps_next: crate::nets::tensor2(&eps[..b * ad], b, ad, d),
+            eps: crate::nets::tensor2(&eps[b * ad..], b, ad, d),
+        }
+    }
+}
