@@ -114,6 +114,9 @@ pub struct CollectArgs {
     /// Uniform-random warm-up env steps before SAC updates start.
     #[arg(long, default_value_t = 10_000)]
     pub warmup: usize,
+    /// SAC's initial entropy temperature α (then tuned automatically towards −|A|).
+    #[arg(long, default_value_t = 1.0)]
+    pub init_alpha: f64,
     /// Output file (default data/<env>-<level>-gen-v2.hdf5).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -661,7 +664,7 @@ fn collect_cmd(a: CollectArgs) -> Result<()> {
         bail!("--size, --eval-every, --checkpoint-every and --eval-episodes must be ≥ 1");
     }
     let sac =
-        crate::agents::sac::SacConfig { warmup_steps: a.warmup, buffer_size: a.steps as usize, ..Default::default() };
+        crate::agents::sac::SacConfig { warmup_steps: a.warmup, buffer_size: a.steps as usize, init_alpha: a.init_alpha, ..Default::default() };
     let o = crate::collect::CollectOptions {
         task,
         level: a.level,

@@ -25,17 +25,7 @@ impl Agent for Bc {
     fn update(&mut self, batch: &Batch, _step: u64, log: bool) -> Option<UpdateStats> {
         let loss = bc_loss(&self.actor.forward(&batch.obs), &batch.actions);
         self.actor_opt.backward_step(&loss);
-        log.then(|| UpdateStats {
-            critic_loss: f64::NAN,
-            actor_loss: loss.double_value(&[]),
-            q_mean: f64::NAN,
-            lambda: f64::NAN,
-            u_mean: f64::NAN,
-            u_p50: f64::NAN,
-            u_p95: f64::NAN,
-            u_raw_mean: f64::NAN,
-            drop_mean: f64::NAN,
-        })
+        log.then(|| UpdateStats { actor_loss: loss.double_value(&[]), ..UpdateStats::nan() })
     }
 
     fn actor(&self) -> &Actor {

@@ -78,6 +78,77 @@ impl Actor {
     }
 }
 
+/// The networks TD3-style agents share: actor, critic ensemble (`[batch, n_critics, n_out]`),
+/// their targets and optimisers.
+pub struct ActorCritic {
+    pub actor: Actor,
+    pub actor_target: Actor,
+    pub actor_opt: nets::Adam,
+    pub critic_vs: nn::VarStore,
+    pub critic: nets::Ensemble,
+    pub critic_target_vs: nn::VarStore,
+    pub critic_target: nets::Ensemble,
+    pub critic_opt: nets::Adam,
+}
+
+impl ActorCritic {
+    pub fn new(cfg: &Config, obs_dim: i64, act_dim: i64, max_action: f64, n_out: i64, device: Device) -> Self {
+        let (a, c) = (&cfg.actor, &cfg.critic);
+        let actor = Actor::new(obs_dim, act_dim, &a.hidden, max_action, device);
+        let actor_target = actor.duplicate(obs_dim, act_dim, &a.hidden);
+        let actor_opt = nets::Adam::new(&actor.vs, a.lr);
+        let critic_vs = nn::VarStore::new(device);
+        let critic = nets::Ensemble::new(critic_vs.root() / "critic", c.n_critics, obs_dim + act_dim, &c.hidden, n_out);
+        let mut critic_target_vs = nn::VarStore::new(device);
+        let critic_target =
+            nets::Ensemble::new(critic_target_vs.root() / "critic", c.n_critics, obs_dim + act_dim, &c.hidden, n_out);
+        critic_target_vs.copy(&critic_vs).expect("same architecture");
+        let critic_opt = nets::Adam::new(&critic_vs, c.lr);
+        ActorCritic { actor, actor_target, actor_opt, critic_vs, critic, critic_target_vs, critic_target, critic_opt }
+    }
+
+    /// Target action with clipped smoothing noise: clip(π'(s') + clip(σ·ε, ±c), ±max_action).
+    pub fn smoothed_target_action(&self, next_obs: &Tensor, noise: &Tensor, sigma: f64, clip: f64) -> Tensor {
+        let max_a = self.actor.max_action;
+        (self.actor_target.forward(next_obs) + (noise * sigma).clamp(-clip, clip)).clamp(-max_a, max_a)
+    }
+
+    /// Polyak-averages both targets.
+    pub fn update_targets(&self, tau: f64) {
+        nets::polyak(&self.critic_target_vs, &self.critic_vs, tau);
+        nets::polyak(&self.actor_target.vs, &self.actor.vs, tau);
+    }
+
+    pub fn state(&self) -> Vec<(String, Tensor)> {
+        collect_state(
+            &[
+                ("actor", &self.actor.vs),
+                ("actor_target", &self.actor_target.vs),
+                ("critic", &self.critic_vs),
+                ("critic_target", &self.critic_target_vs),
+            ],
+            &[("actor_opt", &self.actor_opt), ("critic_opt", &self.critic_opt)],
+        )
+    }
+
+    pub fn load_state(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+        nets::load_named(&self.actor.vs, "actor", t)?;
+        nets::load_named(&self.actor_target.vs, "actor_target", t)?;
+        nets::load_named(&self.critic_vs, "critic", t)?;
+        nets::load_named(&self.critic_target_vs, "critic_target", t)?;
+        self.actor_opt.load_state("actor_opt", t)?;
+        self.critic_opt.load_state("critic_opt", t)
+    }
+}
+
+impl UpdateStats {
+    /// All fields NaN (not applicable), to be filled by each agent.
+    pub fn nan() -> Self {
+        let n = f64::NAN;
+        UpdateStats { critic_loss: n, actor_loss: n, q_mean: n, lambda: n, u_mean: n, u_p50: n, u_p95: n, u_raw_mean: n, drop_mean: n }
+    }
+}
+
 /// Builds the agent a config asks for. `states`/`actions` (normalised dataset pairs) are used
 /// by DARL to fit its uncertainty estimator.
 pub fn build(
