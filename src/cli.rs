@@ -663,8 +663,12 @@ fn collect_cmd(a: CollectArgs) -> Result<()> {
     if a.size == 0 || a.eval_every == 0 || a.checkpoint_every == 0 || a.eval_episodes == 0 {
         bail!("--size, --eval-every, --checkpoint-every and --eval-episodes must be ≥ 1");
     }
-    let sac =
-        crate::agents::sac::SacConfig { warmup_steps: a.warmup, buffer_size: a.steps as usize, init_alpha: a.init_alpha, ..Default::default() };
+    let sac = crate::agents::sac::SacConfig {
+        warmup_steps: a.warmup,
+        buffer_size: a.steps as usize,
+        init_alpha: a.init_alpha,
+        ..Default::default()
+    };
     let o = crate::collect::CollectOptions {
         task,
         level: a.level,

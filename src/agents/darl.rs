@@ -63,7 +63,7 @@ impl Agent for Darl {
             (target, mask, u_raw, u_cal, drop)
         });
         let pred = n.critic.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, N_C, N_A]
-        // Eq. 4's gradient in closed form (the pairwise loss's gradient; see losses.rs), line 8.
+                                                                                     // Eq. 4's gradient in closed form (the pairwise loss's gradient; see losses.rs), line 8.
         let surrogate = quantile_huber_surrogate(&pred, &target, &mask, &self.taus, c.kappa);
         n.critic_opt.backward_step(&surrogate);
 

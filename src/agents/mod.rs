@@ -145,7 +145,17 @@ impl UpdateStats {
     /// All fields NaN (not applicable), to be filled by each agent.
     pub fn nan() -> Self {
         let n = f64::NAN;
-        UpdateStats { critic_loss: n, actor_loss: n, q_mean: n, lambda: n, u_mean: n, u_p50: n, u_p95: n, u_raw_mean: n, drop_mean: n }
+        UpdateStats {
+            critic_loss: n,
+            actor_loss: n,
+            q_mean: n,
+            lambda: n,
+            u_mean: n,
+            u_p50: n,
+            u_p95: n,
+            u_raw_mean: n,
+            drop_mean: n,
+        }
     }
 }
 

@@ -17,7 +17,11 @@ pub struct Td3Bc {
 
 impl Td3Bc {
     pub fn new(cfg: &Config, obs_dim: i64, act_dim: i64, max_action: f64, device: Device) -> Self {
-        Td3Bc { cfg: cfg.clone(), nets: ActorCritic::new(cfg, obs_dim, act_dim, max_action, 1, device), last_actor: None }
+        Td3Bc {
+            cfg: cfg.clone(),
+            nets: ActorCritic::new(cfg, obs_dim, act_dim, max_action, 1, device),
+            last_actor: None,
+        }
     }
 }
 
