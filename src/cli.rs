@@ -117,6 +117,9 @@ pub struct CollectArgs {
     /// SAC's initial entropy temperature α (then tuned automatically towards −|A|).
     #[arg(long, default_value_t = 1.0)]
     pub init_alpha: f64,
+    /// SAC's critic learning rate (actor and α use 3e-4).
+    #[arg(long, default_value_t = 3e-4)]
+    pub critic_lr: f64,
     /// Output file (default data/<env>-<level>-gen-v2.hdf5).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -126,6 +129,9 @@ pub struct CollectArgs {
     /// Where generated files and policies go (default <project>/data).
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
+    /// libtorch intra-op threads for SAC (0 = all cores; 2 beat 1 here).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
 }
 
 #[derive(clap::Args, Debug)]
@@ -666,6 +672,7 @@ fn collect_cmd(a: CollectArgs) -> Result<()> {
     let sac = crate::agents::sac::SacConfig {
         warmup_steps: a.warmup,
         buffer_size: a.steps as usize,
+        critic_lr: a.critic_lr,
         init_alpha: a.init_alpha,
         ..Default::default()
     };
@@ -683,6 +690,7 @@ fn collect_cmd(a: CollectArgs) -> Result<()> {
         sac,
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
         data_dir: a.data_dir.unwrap_or_else(|| PathBuf::from(env!("DARL_BUILD_ROOT")).join("data")),
+        threads: a.threads,
     };
     let t0 = std::time::Instant::now();
     let path = crate::collect::collect(&o)?;

@@ -15,7 +15,10 @@ use crate::nets::{load_named, polyak, Adam, Ensemble, Mlp};
 #[serde(deny_unknown_fields, default)]
 pub struct SacConfig {
     pub hidden: Vec<i64>,
+    /// Actor and temperature learning rate.
     pub lr: f64,
+    /// Critic learning rate.
+    pub critic_lr: f64,
     pub gamma: f64,
     pub tau: f64,
     pub batch_size: i64,
@@ -32,6 +35,7 @@ impl Default for SacConfig {
         SacConfig {
             hidden: vec![256, 256],
             lr: 3e-4,
+            critic_lr: 3e-4,
             gamma: 0.99,
             tau: 0.005,
             batch_size: 256,
@@ -151,7 +155,7 @@ impl Sac {
         let mut critic_target_vs = nn::VarStore::new(device);
         let critic_target = Ensemble::new(critic_target_vs.root() / "critic", 2, obs_dim + act_dim, &cfg.hidden, 1);
         critic_target_vs.copy(&critic_vs).expect("same architecture");
-        let critic_opt = Adam::new(&critic_vs, cfg.lr);
+        let critic_opt = Adam::new(&critic_vs, cfg.critic_lr);
         let alpha_vs = nn::VarStore::new(device);
         let log_alpha = alpha_vs.root().var_copy("log_alpha", &Tensor::from_slice(&[cfg.init_alpha.ln() as f32]));
         let alpha_opt = Adam::new(&alpha_vs, cfg.lr);

@@ -227,6 +227,7 @@ impl SacRun {
         };
         let cfg = self.sac.cfg.clone();
         let mut last_msg = String::new();
+        let mut last_stats = String::new();
         while self.step < budget {
             let st = env.states()?;
             let (mut a, lp) = if (self.step as usize) < cfg.warmup_steps {
@@ -269,10 +270,11 @@ impl SacRun {
             }
             if self.step as usize >= cfg.warmup_steps {
                 let b = self.sample_batch(cfg.batch_size);
-                if let Some(st) =
-                    self.sac.update(&b, std::env::var_os("DARL_SAC_DEBUG").is_some() && self.step % 500 == 0)
-                {
-                    eprintln!("SAC debug step {}: {st:?}", self.step);
+                // Loss/temperature statistics are read (a host sync) only on evaluation steps.
+                let is_eval = self.step % o.eval_every == 0 || self.step == budget;
+                if let Some(st) = self.sac.update(&b, is_eval) {
+                    last_stats =
+                        format!(" | α {:.3} entropy {:.2} critic loss {:.3}", st.alpha, st.entropy, st.critic_loss);
                 }
                 self.grad_steps += 1;
             }
@@ -312,7 +314,7 @@ impl SacRun {
                 )?;
                 let dt = t0.elapsed().as_secs_f64().max(1e-9);
                 last_msg = format!(
-                    "{:.0} env/s {:.0} grad/s | eval return {:.0}{} (mean action: {:.0})",
+                    "{:.0} env/s {:.0} grad/s | eval return {:.0}{} (mean action: {:.0}){last_stats}",
                     (self.step - step0) as f64 / dt,
                     (self.grad_steps - grad0) as f64 / dt,
                     s.return_mean,
