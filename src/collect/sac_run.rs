@@ -335,15 +335,18 @@ impl SacRun {
             pb.set_position(self.step);
         }
         self.save()?;
-        let mut curve = String::from("env_step,grad_steps_at_eval,eval_return,eval_score\n");
+        let mut curve = String::from(
+            "env_step,grad_steps_at_eval,eval_return_sampled,eval_score_sampled,eval_return_mean_action\n",
+        );
         for e in &self.evals {
             let warm = self.sac.cfg.warmup_steps as u64;
             curve.push_str(&format!(
-                "{},{},{},{}\n",
+                "{},{},{},{},{}\n",
                 e.step,
                 e.step.saturating_sub(warm),
                 e.return_mean,
-                e.score_mean.map(|s| s.to_string()).unwrap_or_default()
+                e.score_mean.map(|s| s.to_string()).unwrap_or_default(),
+                e.det_return_mean
             ));
         }
         std::fs::write(self.dir.join("curve.csv"), curve)?;
