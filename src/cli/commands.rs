@@ -1,0 +1,238 @@
+//! The `darl train|eval --checkpoint|rollout|collect` commands: flags → library calls.
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Result};
+
+use super::*;
+
+pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
+    use crate::config::{Config, DeviceChoice};
+    let mut cfg = Config::from_file(&a.config)?;
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    if let Some(d) = &a.dataset {
+        cfg.dataset = Some(d.clone());
+    }
+    if let Some(v) = a.steps {
+        cfg.train.steps = v;
+    }
+    if let Some(v) = a.eval_every {
+        cfg.train.eval_every = v;
+    }
+    if let Some(v) = a.eval_episodes {
+        cfg.train.eval_episodes = v;
+    }
+    if let Some(v) = a.log_every {
+        cfg.train.log_every = v;
+    }
+    if let Some(v) = a.checkpoint_every {
+        cfg.train.checkpoint_every = v;
+    }
+    if let Some(d) = a.device {
+        cfg.device = match d {
+            DeviceArg::Cpu => DeviceChoice::Cpu,
+            DeviceArg::Cuda => DeviceChoice::Cuda,
+            DeviceArg::Auto => DeviceChoice::Auto,
+        };
+    }
+    cfg.validate(&a.config)?;
+    let device = crate::train::pick_device(cfg.device)?;
+    let task = resolve_task(&cfg.task)?;
+    let ds_spec = cfg.dataset.clone().unwrap_or_else(|| cfg.task.clone());
+    let path = data::resolve_path(&ds_spec)?;
+    let dataset = data::load(&path)?;
+    let n_env = cfg.train.eval_envs.min(cfg.train.eval_episodes).max(1);
+    let mut env = crate::env::make_vec(&task, n_env)?;
+    let run_dir = a.out.clone().unwrap_or_else(|| crate::train::default_run_dir(&cfg));
+    let summary = crate::train::train(
+        &cfg,
+        crate::train::TrainInputs {
+            dataset: &dataset,
+            env: env.as_mut(),
+            family: task.family,
+            run_dir: run_dir.clone(),
+            device,
+            progress: true,
+        },
+    )?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        let sc = |v: Option<f64>| v.map(|x| format!("{x:.1}")).unwrap_or_else(|| "n/a".into());
+        println!(
+            "{} on {} (seed {}): {} steps in {:.0} s ({:.0} steps/s); score final {} last10 {} best {}; return final {:.1}; run dir {}",
+            summary.algo,
+            summary.task,
+            summary.seed,
+            summary.steps,
+            summary.wall_s,
+            summary.steps_per_s,
+            sc(summary.final_score),
+            sc(summary.last10_score),
+            sc(summary.best_score),
+            summary.final_return,
+            run_dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// Finds `checkpoint/` given a run directory or the checkpoint directory itself.
+pub fn checkpoint_dir(p: &Path) -> PathBuf {
+    if p.join("model.pt").exists() {
+        p.to_path_buf()
+    } else {
+        p.join("checkpoint")
+    }
+}
+
+/// Loads a checkpoint's actor: (config, state, actor, device).
+pub(super) fn load_actor(
+    ck: &Path,
+) -> Result<(crate::config::Config, crate::train::CheckpointState, crate::agents::Actor, tch::Device)> {
+    let dir = checkpoint_dir(ck);
+    let st = crate::train::load_checkpoint_state(&dir)?;
+    let cfg = crate::config::Config::from_yaml(&st.config_yaml, &dir.join("state.json"))?;
+    let tensors = crate::train::load_checkpoint_tensors(&dir)?;
+    let device = crate::train::pick_device(cfg.device).unwrap_or(tch::Device::Cpu);
+    let actor =
+        crate::agents::Actor::new(st.obs_dim as i64, st.act_dim as i64, &cfg.actor.hidden, st.max_action, device);
+    crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(anyhow::Error::msg)?;
+    Ok((cfg, st, actor, device))
+}
+
+pub(super) fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&Path>, fps: u32) -> Result<()> {
+    use crate::env::VecEnv;
+    use crate::eval::Policy;
+    use numpy::{PyArray1, PyArrayMethods};
+    use pyo3::prelude::*;
+    let (cfg, st, actor, device) = load_actor(ck)?;
+    let task = resolve_task(&cfg.task)?;
+    let mut env = GymVecEnv::with_render(&task, 1, video.map(|_| "rgb_array"))?;
+    let (mean, std) = st.norm.tensors(device);
+    let mut policy =
+        crate::eval::ActorPolicy { actor: &actor, mean, std, obs_dim: st.obs_dim, label: cfg.algo.name().into() };
+    let mut frames: Vec<u8> = Vec::new();
+    let mut shape = (0usize, 0usize);
+    for ep in 0..episodes {
+        let mut obs = env.reset_one(0, seed + ep as u64)?;
+        let (mut ret, mut len) = (0.0, 0usize);
+        loop {
+            if video.is_some() {
+                let (h, w, f) = env.render()?;
+                shape = (h, w);
+                frames.extend_from_slice(&f);
+            }
+            let mut a = policy.act(&obs, &[ep])?;
+            env.spec().clip_actions(&mut a);
+            let s = VecEnv::step(&mut env, &a, &[true])?;
+            ret += s.rewards[0];
+            len += 1;
+            obs = s.obs[..st.obs_dim].to_vec();
+            if s.terminated[0] || s.truncated[0] {
+                break;
+            }
+        }
+        let score = task.family.map(|f| format!(", score {:.1}", f.normalize(ret))).unwrap_or_default();
+        println!("episode {ep} (seed {}): return {ret:.1}, length {len}{score}", seed + ep as u64);
+    }
+    if let Some(path) = video {
+        let (h, w) = shape;
+        let n = frames.len() / (h * w * 3).max(1);
+        Python::attach(|py| -> Result<()> {
+            let m = crate::python::glue(py, "darl_env")?;
+            let arr = PyArray1::from_vec(py, frames)
+                .reshape([n, h, w, 3])
+                .map_err(|e| anyhow::anyhow!(crate::python::format_err(py, &e)))?;
+            m.call_method1("write_video", (path.display().to_string(), arr, fps)).map_err(|e| {
+                anyhow::anyhow!(
+                    "cannot write {}: {} (for .mp4 install imageio-ffmpeg into .venv, or use a .gif path)",
+                    path.display(),
+                    crate::python::format_err(py, &e)
+                )
+            })?;
+            Ok(())
+        })?;
+        println!("wrote {n} frames to {}", path.display());
+    }
+    Ok(())
+}
+
+pub(super) fn eval_checkpoint(a: EvalArgs) -> Result<()> {
+    use crate::eval::ActorPolicy;
+    let Some(ck) = &a.checkpoint else { bail!("--checkpoint is required") };
+    let dir = checkpoint_dir(ck);
+    let (cfg, st, actor, device) = load_actor(&dir)?;
+    let task = resolve_task(a.task.as_deref().unwrap_or(&cfg.task))?;
+    let n = if a.num_envs == 0 { a.episodes.min(10) } else { a.num_envs.min(a.episodes) };
+    let mut env = crate::env::make_vec(&task, n)?;
+    if env.spec().obs_dim != st.obs_dim || env.spec().act_dim != st.act_dim {
+        bail!(
+            "{}: checkpoint is for obs_dim {} / act_dim {}, but {} has {} / {}",
+            dir.display(),
+            st.obs_dim,
+            st.act_dim,
+            task.env_id,
+            env.spec().obs_dim,
+            env.spec().act_dim
+        );
+    }
+    let (mean, std) = st.norm.tensors(device);
+    let mut policy = ActorPolicy {
+        actor: &actor,
+        mean,
+        std,
+        obs_dim: st.obs_dim,
+        label: format!("{}@{}", cfg.algo.name(), st.step),
+    };
+    let r = evaluate(env.as_mut(), &mut policy, a.episodes, a.seed)?;
+    let report = EvalReport::new(&task, &policy.name(), a.seed, n, &r);
+    print_eval(&report, a.json)
+}
+
+pub(super) fn collect_cmd(a: CollectArgs) -> Result<()> {
+    let task = resolve_task(&a.task)?;
+    if a.size == 0 || a.eval_every == 0 || a.checkpoint_every == 0 || a.eval_episodes == 0 {
+        bail!("--size, --eval-every, --checkpoint-every and --eval-episodes must be ≥ 1");
+    }
+    let sac = crate::agents::sac::SacConfig {
+        warmup_steps: a.warmup,
+        buffer_size: a.steps as usize,
+        critic_lr: a.critic_lr,
+        init_alpha: a.init_alpha,
+        ..Default::default()
+    };
+    let o = crate::collect::CollectOptions {
+        task,
+        level: a.level,
+        size: a.size,
+        seed: a.seed,
+        steps: a.steps,
+        eval_every: a.eval_every,
+        eval_episodes: a.eval_episodes,
+        checkpoint_every: a.checkpoint_every,
+        out: a.out,
+        force: a.force,
+        sac,
+        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        data_dir: a.data_dir.unwrap_or_else(|| PathBuf::from(env!("DARL_BUILD_ROOT")).join("data")),
+        threads: a.threads,
+    };
+    let t0 = std::time::Instant::now();
+    let path = crate::collect::collect(&o)?;
+    let ds = data::load(&path)?;
+    let rets: Vec<f64> = ds.episodes().iter().map(|e| e.ret).collect();
+    let s = summarize(&rets, o.task.family);
+    println!(
+        "{}: {} rows, {} episodes, return {:.1} ± {:.1}, score {} ({:.0} s)",
+        path.display(),
+        ds.rows(),
+        rets.len(),
+        s.return_mean,
+        s.return_std,
+        s.score_mean.map(|m| format!("{m:.1}")).unwrap_or_else(|| "n/a".into()),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
