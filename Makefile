@@ -41,8 +41,8 @@ run: setup
 	$(if $(TASK),,$(BIN) collect --task hopper --level random --size $(RUN_SIZE) --seed $(RUN_SEED))
 	$(BIN) dataset info $(if $(TASK),$(TASK),data/hopper-random-gen-v2.hdf5) --task $(RUN_TASK)
 	@for algo in darl td3bc; do \
-	  $(BIN) train --config configs/$$algo/$(RUN_TASK).yaml --steps $(RUN_STEPS) --eval-every $(RUN_EVAL) \
-	    --seed $(RUN_SEED) --out $(RUN_DIR)/runs/$$algo-$(RUN_TASK)-s$(RUN_SEED) || exit 1; \
+	  $(BIN) train --config configs/$$algo/$(RUN_TASK).yaml --resume $(RUN_DIR)/runs/$$algo-$(RUN_TASK)-s$(RUN_SEED) --steps $(RUN_STEPS) --eval-every $(RUN_EVAL) \
+	    --seed $(RUN_SEED) || exit 1; \
 	done
 	$(BIN) table $(RUN_DIR)/runs --paper --out $(RUN_DIR)/table.md
 	$(BIN) plot $(RUN_DIR)/runs --out $(RUN_DIR)

@@ -5,6 +5,8 @@ and episode bookkeeping; this module only talks to gymnasium/MuJoCo.
 """
 import warnings
 
+import importlib
+
 import numpy as np
 
 warnings.filterwarnings("ignore", message=".*is out of date.*")
@@ -180,7 +182,14 @@ def check_states(env_id, observations, actions, qpos, qvel, boundary, limit, adr
 
 
 def registered(env_id):
-    """Whether the installed gymnasium (with gymnasium-robotics for Adroit ids) knows env_id."""
+    """Whether the installed gymnasium (with gymnasium-robotics for Adroit ids) knows env_id.
+    gymnasium's `module:Env-vN` form imports `module` first (it registers its envs)."""
+    if ":" in env_id:
+        module, _, env_id = env_id.partition(":")
+        try:
+            importlib.import_module(module)
+        except ImportError:
+            return False
     if env_id.startswith("AdroitHand"):
         _register_robotics()
     return env_id in gym.registry

@@ -222,7 +222,7 @@ pub struct Config {
 impl Config {
     pub fn from_yaml(text: &str, path: &Path) -> Result<Config, ConfigError> {
         let cfg: Config = serde_yaml::from_str(text)
-            .map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+            .map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: with_suggestion(&e.to_string()) })?;
         cfg.validate(path)?;
         Ok(cfg)
     }
@@ -352,6 +352,38 @@ impl Config {
     }
 }
 
+/// Edit distance (insertions, deletions, substitutions).
+fn levenshtein(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut cur = vec![i + 1];
+        for (j, cb) in b.iter().enumerate() {
+            cur.push((prev[j] + usize::from(ca != *cb)).min(prev[j + 1] + 1).min(cur[j] + 1));
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
+/// serde's "unknown field `x`, expected one of `a`, `b`" gains "; did you mean `a`?" (the
+/// nearest valid key by edit distance).
+fn with_suggestion(msg: &str) -> String {
+    let Some(rest) = msg.split("unknown field `").nth(1) else { return msg.to_string() };
+    let Some(key) = rest.split('`').next() else { return msg.to_string() };
+    let valid: Vec<&str> =
+        rest.split("expected one of ").nth(1).map_or_else(Vec::new, |l| l.split('`').skip(1).step_by(2).collect());
+    let valid = if valid.is_empty() {
+        rest.split("expected `").nth(1).and_then(|l| l.split('`').next()).into_iter().collect()
+    } else {
+        valid
+    };
+    match valid.iter().min_by_key(|v| levenshtein(key, v)) {
+        Some(best) => format!("{msg}; did you mean `{best}`?"),
+        None => msg.to_string(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -374,6 +406,11 @@ mod tests {
     fn unknown_keys_are_rejected_with_the_valid_ones() {
         let e = parse("algo: darl\ntask: t\ntruncation: {etaa: 3}\n").unwrap_err().to_string();
         assert!(e.contains("t.yaml") && e.contains("unknown field `etaa`") && e.contains("`eta`"), "{e}");
+        assert!(e.contains("did you mean `eta`?"), "{e}");
+        let e = parse("algo: darl\ntask: t\ncritic: {n_critic: 3}\n").unwrap_err().to_string();
+        assert!(e.contains("did you mean `n_critics`?"), "{e}");
+        let e = parse("algo: darl\ntask: t\ntrian: {}\n").unwrap_err().to_string();
+        assert!(e.contains("did you mean `train`?"), "{e}");
     }
 
     #[test]

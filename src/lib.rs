@@ -1,9 +1,11 @@
 //! darl: DARL ("Distance-Aware Uncertainty Estimation for Offline RL") and its baselines, end
 //! to end — datasets, environments, training, evaluation and the paper's tables.
 //!
-//! Modules in dependency order: `python` (embedded interpreter), `scores`, `data`, `env`,
-//! `eval`, `cli`.
+//! Modules in dependency order: `python` (embedded interpreter), `config`, `scores`, `data`,
+//! `env`, `nets`, `uncertainty`, `agents`, `eval`, `checkpoint`, `train`, `collect`, `report`,
+//! `cli`.
 pub mod agents;
+pub mod checkpoint;
 pub mod cli;
 pub mod collect;
 pub mod config;

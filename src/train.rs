@@ -1,9 +1,11 @@
 //! Offline training runs: dataset → normalised tensors → agent updates (Algorithm 1's loop),
 //! periodic evaluation, the run directory (`config.yaml`, `metrics.csv`, `eval.json`,
-//! `checkpoint/`).
+//! `checkpoints/`), exact resume from the newest valid checkpoint, stop on a signal.
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -15,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use tch::{Device, Tensor};
 
 use crate::agents::{self, Agent, Batch, UpdateStats};
+use crate::checkpoint;
 use crate::config::{Config, DeviceChoice};
 use crate::data::{Dataset, Transitions};
 use crate::env::VecEnv;
@@ -88,6 +91,38 @@ pub struct TrainInputs<'a> {
     pub run_dir: PathBuf,
     pub device: Device,
     pub progress: bool,
+    /// Where the run starts: see [`prepare`].
+    pub plan: RunPlan,
+    /// Set by a signal handler: finish the step, checkpoint, return [`TrainError::Interrupted`].
+    pub stop: Option<Arc<AtomicBool>>,
+}
+
+/// Errors a caller (the CLI, a sweep) acts on.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("stopped by a signal after step {step}; checkpoint written. Resume with: darl train --resume {}", run_dir.display())]
+    Interrupted { step: u64, run_dir: PathBuf },
+    #[error("training diverged at step {step}: {what} is not finite ({value}); nothing was saved for this step, the last good checkpoint in {} is intact", run_dir.display())]
+    Diverged { step: u64, what: String, value: String, run_dir: PathBuf },
+    #[error("{}: already holds a run ({detail}); pass --resume {} to continue it, or --force to start it over", run_dir.display(), run_dir.display())]
+    Exists { run_dir: PathBuf, detail: String },
+    #[error("{}: was made with a different config (differing keys: {keys}); refusing to resume (--force resumes with the new config)", run_dir.display())]
+    ConfigChanged { run_dir: PathBuf, keys: String },
+    #[error("{}: cannot write to the run directory: {message}", run_dir.display())]
+    NotWritable { run_dir: PathBuf, message: String },
+}
+
+/// How a run starts, decided by [`prepare`] before anything is loaded or written.
+#[derive(Debug, Clone, Default)]
+pub struct RunPlan {
+    /// The newest valid checkpoint to continue from, if any.
+    pub checkpoint: Option<(u64, PathBuf)>,
+    /// Remove the old run's files first (`--force` on a fresh start).
+    pub wipe: bool,
+    /// `--force` accepted a changed config on resume.
+    pub config_changed: bool,
+    /// Lines to show the user (skipped damaged checkpoints, …).
+    pub warnings: Vec<String>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, Default)]
@@ -193,6 +228,8 @@ pub struct CheckpointState {
     pub rng_word_pos: String,
     pub norm: StateNorm,
     pub config_yaml: String,
+    /// SHA-256 of `config_yaml`: a resume under another config is refused.
+    pub config_sha256: String,
     pub evals: Vec<EvalRecord>,
     pub max_action: f64,
     pub obs_dim: usize,
@@ -226,32 +263,6 @@ fn metrics_line(step: u64, s: &UpdateStats, eval: Option<&EvalRecord>) -> String
     )
 }
 
-/// Writes `checkpoint/` atomically: a temp dir beside it, then a rename over the old one.
-pub fn save_checkpoint(run_dir: &Path, agent: &dyn Agent, st: &CheckpointState) -> Result<()> {
-    let tmp = run_dir.join("checkpoint.tmp");
-    let fin = run_dir.join("checkpoint");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp)?;
-    }
-    std::fs::create_dir_all(&tmp)?;
-    let tensors = agent.state();
-    Tensor::save_multi(&tensors.iter().map(|(k, t)| (k.as_str(), t)).collect::<Vec<_>>(), tmp.join("model.pt"))
-        .context("saving model.pt")?;
-    std::fs::write(tmp.join("state.json"), serde_json::to_string_pretty(st)?)?;
-    let old = run_dir.join("checkpoint.old");
-    if fin.exists() {
-        if old.exists() {
-            std::fs::remove_dir_all(&old)?;
-        }
-        std::fs::rename(&fin, &old)?;
-    }
-    std::fs::rename(&tmp, &fin)?;
-    if old.exists() {
-        std::fs::remove_dir_all(&old)?;
-    }
-    Ok(())
-}
-
 pub fn load_checkpoint_tensors(dir: &Path) -> Result<BTreeMap<String, Tensor>> {
     let p = dir.join("model.pt");
     let v = Tensor::load_multi(&p).with_context(|| format!("{}: cannot load checkpoint tensors", p.display()))?;
@@ -262,6 +273,90 @@ pub fn load_checkpoint_state(dir: &Path) -> Result<CheckpointState> {
     let p = dir.join("state.json");
     let text = std::fs::read_to_string(&p).with_context(|| format!("{}: cannot read", p.display()))?;
     serde_json::from_str(&text).with_context(|| format!("{}: not a darl checkpoint state", p.display()))
+}
+
+/// The top-level keys (`section.field`) whose values differ between two configs' YAML.
+fn differing_keys(a: &str, b: &str) -> Vec<String> {
+    let flat = |y: &str| -> BTreeMap<String, String> {
+        let v: serde_yaml::Value = serde_yaml::from_str(y).unwrap_or(serde_yaml::Value::Null);
+        let mut out = BTreeMap::new();
+        if let serde_yaml::Value::Mapping(m) = v {
+            for (k, v) in m {
+                let k = serde_yaml::to_string(&k).unwrap_or_default().trim().to_string();
+                match v {
+                    serde_yaml::Value::Mapping(inner) => {
+                        for (k2, v2) in inner {
+                            let k2 = serde_yaml::to_string(&k2).unwrap_or_default().trim().to_string();
+                            out.insert(format!("{k}.{k2}"), serde_yaml::to_string(&v2).unwrap_or_default());
+                        }
+                    }
+                    v => {
+                        out.insert(k, serde_yaml::to_string(&v).unwrap_or_default());
+                    }
+                }
+            }
+        }
+        out
+    };
+    let (fa, fb) = (flat(a), flat(b));
+    let keys: std::collections::BTreeSet<&String> = fa.keys().chain(fb.keys()).collect();
+    keys.into_iter().filter(|k| fa.get(*k) != fb.get(*k)).cloned().collect()
+}
+
+/// Decides how a run starts, before any data is loaded: refuses to overwrite an existing run
+/// (unless `force`), refuses to resume under a changed config (unless `force`), finds the
+/// newest valid checkpoint, and checks that the run directory is writable.
+pub fn prepare(cfg: &Config, run_dir: &Path, resume: bool, force: bool) -> Result<RunPlan, TrainError> {
+    let not_writable =
+        |e: std::io::Error| TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: e.to_string() };
+    std::fs::create_dir_all(run_dir).map_err(not_writable)?;
+    let probe = run_dir.join(".darl-write-probe");
+    std::fs::write(&probe, b"").map_err(not_writable)?;
+    let _ = std::fs::remove_file(&probe);
+    let mut plan = RunPlan::default();
+    let has_ckpt = !checkpoint::list(run_dir).is_empty();
+    let has_metrics = run_dir.join("metrics.csv").exists();
+    if !resume {
+        if (has_ckpt || has_metrics) && !force {
+            let detail = match checkpoint::list(run_dir).first() {
+                Some((s, _)) => format!("checkpoints up to step {s}"),
+                None => "a metrics.csv".into(),
+            };
+            return Err(TrainError::Exists { run_dir: run_dir.to_path_buf(), detail });
+        }
+        plan.wipe = true;
+        return Ok(plan);
+    }
+    let saved = std::fs::read_to_string(run_dir.join("config.yaml")).ok();
+    if let Some(saved) = &saved {
+        let keys = differing_keys(saved, &cfg.to_yaml());
+        if !keys.is_empty() {
+            if !force {
+                return Err(TrainError::ConfigChanged { run_dir: run_dir.to_path_buf(), keys: keys.join(", ") });
+            }
+            plan.warnings.push(format!("--force: resuming with a changed config ({})", keys.join(", ")));
+            plan.config_changed = true;
+        }
+    }
+    match checkpoint::newest_valid(run_dir) {
+        Ok((step, dir, warnings)) => {
+            plan.warnings.extend(warnings);
+            plan.checkpoint = Some((step, dir));
+        }
+        Err(e) => {
+            plan.warnings.push(format!("{e}; starting from step 0"));
+            plan.wipe = true;
+        }
+    }
+    Ok(plan)
+}
+
+/// The name of the first tensor holding NaN/Inf, if any.
+fn first_non_finite(tensors: &[(String, Tensor)]) -> Option<String> {
+    tensors
+        .iter()
+        .find(|(_, t)| t.is_floating_point() && !bool::try_from(t.isfinite().all()).unwrap_or(false))
+        .map(|(k, _)| k.clone())
 }
 
 /// Trains one run and writes its directory. Returns the evaluation summary.
@@ -276,6 +371,8 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
     if cfg.train.threads > 0 {
         tch::set_num_threads(cfg.train.threads as i32);
     }
+    // Same seed, same initial networks and estimator — on resume they are then overwritten
+    // by the checkpoint (updates draw no torch randomness: minibatches and noise come from `rng`).
     tch::manual_seed(cfg.seed as i64);
     let device = inp.device;
     let norm = StateNorm::fit(&tr, cfg.train.normalize_states, cfg.train.state_norm_eps);
@@ -285,39 +382,110 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
     let mut agent =
         agents::build(cfg, od, ad, max_action, &data.obs, &data.actions, device).map_err(anyhow::Error::msg)?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-
-    std::fs::create_dir_all(&inp.run_dir)
-        .with_context(|| format!("cannot create run directory {}", inp.run_dir.display()))?;
-    std::fs::write(inp.run_dir.join("config.yaml"), cfg.to_yaml())
-        .with_context(|| format!("cannot write {}", inp.run_dir.join("config.yaml").display()))?;
-    let mut metrics = std::fs::File::create(inp.run_dir.join("metrics.csv"))?;
-    writeln!(metrics, "{METRICS_HEADER}")?;
+    let mut evals: Vec<EvalRecord> = Vec::new();
+    let mut start = 0u64;
+    let run_dir = &inp.run_dir;
+    let cfg_yaml = cfg.to_yaml();
+    let cfg_sha = checkpoint::sha256_hex(cfg_yaml.as_bytes());
+    if let Some((step, dir)) = &inp.plan.checkpoint {
+        let st = load_checkpoint_state(dir)?;
+        if st.config_sha256 != cfg_sha && !inp.plan.config_changed {
+            return Err(TrainError::ConfigChanged {
+                run_dir: run_dir.clone(),
+                keys: differing_keys(&st.config_yaml, &cfg_yaml).join(", "),
+            }
+            .into());
+        }
+        if st.norm != norm {
+            bail!(
+                "{}: the dataset's state statistics differ from the checkpoint's: not the same dataset",
+                dir.display()
+            );
+        }
+        agent.load_state(&load_checkpoint_tensors(dir)?).map_err(anyhow::Error::msg)?;
+        rng = ChaCha8Rng::from_seed(st.rng_seed);
+        rng.set_stream(st.rng_stream);
+        rng.set_word_pos(st.rng_word_pos.parse().context("checkpoint rng_word_pos")?);
+        evals = st.evals;
+        start = *step;
+    }
+    if inp.plan.wipe {
+        for f in ["checkpoints", "checkpoint"] {
+            let _ = std::fs::remove_dir_all(run_dir.join(f));
+        }
+        let _ = std::fs::remove_file(run_dir.join("eval.json"));
+    }
+    std::fs::write(run_dir.join("config.yaml"), &cfg_yaml)
+        .with_context(|| format!("cannot write {}", run_dir.join("config.yaml").display()))?;
+    let metrics_path = run_dir.join("metrics.csv");
+    checkpoint::truncate_metrics(&metrics_path, METRICS_HEADER, start)?;
+    let mut metrics = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&metrics_path)
+        .with_context(|| format!("cannot open {}", metrics_path.display()))?;
 
     let (mean_t, std_t) = norm.tensors(device);
-    let mut evals: Vec<EvalRecord> = Vec::new();
     let pb = if inp.progress { ProgressBar::new(cfg.train.steps) } else { ProgressBar::hidden() };
     pb.set_style(
         ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {per_sec} ETA {eta} {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     pb.set_prefix(format!("{} {} s{}", cfg.algo.name(), cfg.task, cfg.seed));
-    let ckpt_state = |step: u64, rng: &ChaCha8Rng, evals: &[EvalRecord]| CheckpointState {
-        step,
-        rng_seed: rng.get_seed(),
-        rng_stream: rng.get_stream(),
-        rng_word_pos: rng.get_word_pos().to_string(),
-        norm: norm.clone(),
-        config_yaml: cfg.to_yaml(),
-        evals: evals.to_vec(),
-        max_action,
-        obs_dim: spec.obs_dim,
-        act_dim: spec.act_dim,
+    pb.set_position(start);
+    let ckpt = |step: u64, rng: &ChaCha8Rng, evals: &[EvalRecord], agent: &dyn Agent| -> Result<()> {
+        let tensors = agent.state();
+        if let Some(name) = first_non_finite(&tensors) {
+            return Err(TrainError::Diverged {
+                step,
+                what: format!("tensor {name}"),
+                value: "NaN/Inf".into(),
+                run_dir: run_dir.clone(),
+            }
+            .into());
+        }
+        let st = CheckpointState {
+            step,
+            rng_seed: rng.get_seed(),
+            rng_stream: rng.get_stream(),
+            rng_word_pos: rng.get_word_pos().to_string(),
+            norm: norm.clone(),
+            config_yaml: cfg_yaml.clone(),
+            config_sha256: cfg_sha.clone(),
+            evals: evals.to_vec(),
+            max_action,
+            obs_dim: spec.obs_dim,
+            act_dim: spec.act_dim,
+        };
+        checkpoint::save(run_dir, step, &tensors, serde_json::to_string_pretty(&st)?.as_bytes())?;
+        Ok(())
     };
-    for step in 1..=cfg.train.steps {
+    if start > cfg.train.steps {
+        bail!("{}: the checkpoint is at step {start}, past train.steps = {}", run_dir.display(), cfg.train.steps);
+    }
+    let stopped = || inp.stop.as_ref().is_some_and(|f| f.load(Ordering::SeqCst));
+    for step in start + 1..=cfg.train.steps {
         let batch = data.sample(&mut rng, cfg.train.batch_size, ad);
         let is_eval = step % cfg.train.eval_every == 0 || step == cfg.train.steps;
         let log = is_eval || step % cfg.train.log_every == 0;
         let stats = agent.update(&batch, step, log);
+        if let Some(s) = &stats {
+            let watched = if cfg.algo == crate::config::Algo::Bc {
+                ("actor loss", s.actor_loss)
+            } else {
+                ("critic loss", s.critic_loss)
+            };
+            for (what, v) in [watched, ("mean Q", s.q_mean)] {
+                if !v.is_finite() && !(what == "mean Q" && v.is_nan() && cfg.algo == crate::config::Algo::Bc) {
+                    return Err(TrainError::Diverged {
+                        step,
+                        what: what.into(),
+                        value: v.to_string(),
+                        run_dir: run_dir.clone(),
+                    }
+                    .into());
+                }
+            }
+        }
         let mut eval_rec = None;
         if is_eval {
             let mut policy = ActorPolicy {
@@ -338,31 +506,26 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
             eval_rec = Some(rec);
         }
         if let Some(s) = &stats {
-            let watched = if cfg.algo == crate::config::Algo::Bc {
-                ("actor loss", s.actor_loss)
-            } else {
-                ("critic loss", s.critic_loss)
-            };
-            if !watched.1.is_finite() || s.q_mean.is_infinite() {
-                bail!(
-                    "training diverged at step {step}: {} is {}; the last checkpoint in {} is intact",
-                    watched.0,
-                    watched.1,
-                    inp.run_dir.display()
-                );
-            }
+            // One write per whole line: a kill leaves at most a torn last line, cut on resume.
             metrics.write_all(metrics_line(step, s, eval_rec.as_ref()).as_bytes())?;
             metrics.flush()?;
         }
-        if step % cfg.train.checkpoint_every == 0 || step == cfg.train.steps {
-            save_checkpoint(&inp.run_dir, agent.as_ref(), &ckpt_state(step, &rng, &evals))?;
+        let stop = stopped();
+        if step % cfg.train.checkpoint_every == 0 || step == cfg.train.steps || stop {
+            ckpt(step, &rng, &evals, agent.as_ref())?;
         }
         pb.inc(1);
+        if stop && step < cfg.train.steps {
+            pb.finish_and_clear();
+            return Err(TrainError::Interrupted { step, run_dir: run_dir.clone() }.into());
+        }
     }
     pb.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
-    let summary = EvalSummary::from_evals(cfg, &inp.dataset.path.display().to_string(), &evals, wall, cfg.train.steps);
-    std::fs::write(inp.run_dir.join("eval.json"), serde_json::to_string_pretty(&summary)?)?;
+    let done = cfg.train.steps - start;
+    let mut summary = EvalSummary::from_evals(cfg, &inp.dataset.path.display().to_string(), &evals, wall, done);
+    summary.steps = cfg.train.steps;
+    std::fs::write(run_dir.join("eval.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }
 

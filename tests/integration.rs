@@ -8,6 +8,10 @@ mod common;
 mod datasets;
 #[path = "integration/envs.rs"]
 mod envs;
+#[path = "integration/fuzz.rs"]
+mod fuzz;
+#[path = "integration/reliability.rs"]
+mod reliability;
 #[path = "integration/setup.rs"]
 mod setup;
 #[path = "integration/train.rs"]

@@ -195,6 +195,24 @@ pub(crate) fn percentile(t: &Tensor, q: f64) -> f64 {
     s.double_value(&[i])
 }
 
+/// The latest actor step's (loss, λ) as checkpoint tensors, so that a resumed run logs the same
+/// values on its first logged step as an uninterrupted one.
+pub(crate) fn last_actor_state(last: &Option<(Tensor, Tensor)>) -> Vec<(String, Tensor)> {
+    match last {
+        Some((l, lam)) => {
+            vec![("stats.actor_loss".into(), l.shallow_clone()), ("stats.lambda".into(), lam.shallow_clone())]
+        }
+        None => Vec::new(),
+    }
+}
+
+pub(crate) fn load_last_actor(t: &BTreeMap<String, Tensor>) -> Option<(Tensor, Tensor)> {
+    match (t.get("stats.actor_loss"), t.get("stats.lambda")) {
+        (Some(l), Some(lam)) => Some((l.shallow_clone(), lam.shallow_clone())),
+        _ => None,
+    }
+}
+
 /// Collects the state of stores and optimisers under stable names.
 pub(crate) fn collect_state(stores: &[(&str, &nn::VarStore)], opts: &[(&str, &nets::Adam)]) -> Vec<(String, Tensor)> {
     let mut out = Vec::new();

@@ -63,10 +63,13 @@ impl Agent for Td3Bc {
     }
 
     fn state(&self) -> Vec<(String, Tensor)> {
-        self.nets.state()
+        let mut s = self.nets.state();
+        s.extend(super::last_actor_state(&self.last_actor));
+        s
     }
 
     fn load_state(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+        self.last_actor = super::load_last_actor(t);
         self.nets.load_state(t)
     }
 }

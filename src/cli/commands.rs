@@ -7,12 +7,27 @@ use super::*;
 
 pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
     use crate::config::{Config, DeviceChoice};
-    let mut cfg = Config::from_file(&a.config)?;
+    let config_path = match (&a.config, &a.resume) {
+        (Some(c), _) => c.clone(),
+        (None, Some(r)) => r.join("config.yaml"),
+        (None, None) => bail!("darl train needs --config FILE (or --resume RUN_DIR)"),
+    };
+    if let (Some(r), Some(o)) = (&a.resume, &a.out) {
+        if r != o {
+            bail!("--resume {} and --out {} name different run directories", r.display(), o.display());
+        }
+    }
+    let mut cfg = Config::from_file(&config_path)?;
     if let Some(s) = a.seed {
         cfg.seed = s;
     }
     if let Some(d) = &a.dataset {
-        cfg.dataset = Some(d.clone());
+        // A file path is kept absolute, so that `--resume` works from any directory.
+        let p = Path::new(d);
+        cfg.dataset = Some(match p.is_file() {
+            true => std::fs::canonicalize(p).map(|p| p.display().to_string()).unwrap_or_else(|_| d.clone()),
+            false => d.clone(),
+        });
     }
     if let Some(v) = a.steps {
         cfg.train.steps = v;
@@ -36,15 +51,30 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
             DeviceArg::Auto => DeviceChoice::Auto,
         };
     }
-    cfg.validate(&a.config)?;
+    cfg.validate(&config_path)?;
     let device = crate::train::pick_device(cfg.device)?;
+    let run_dir = a.resume.clone().or_else(|| a.out.clone()).unwrap_or_else(|| crate::train::default_run_dir(&cfg));
+    // Everything about the run dir is settled before the (slow) loads, and nothing is written
+    // to it until the inputs are known to be good.
+    let plan = crate::train::prepare(&cfg, &run_dir, a.resume.is_some(), a.force)?;
     let task = resolve_task(&cfg.task)?;
     let ds_spec = cfg.dataset.clone().unwrap_or_else(|| cfg.task.clone());
     let path = data::resolve_path(&ds_spec)?;
     let dataset = data::load(&path)?;
     let n_env = cfg.train.eval_envs.min(cfg.train.eval_episodes).max(1);
     let mut env = crate::env::make_vec(&task, n_env)?;
-    let run_dir = a.out.clone().unwrap_or_else(|| crate::train::default_run_dir(&cfg));
+    for w in &plan.warnings {
+        eprintln!("darl: warning: {w}");
+    }
+    if let Some((step, dir)) = &plan.checkpoint {
+        eprintln!("darl: resuming from step {step} ({})", dir.display());
+    }
+    // SIGINT/SIGTERM: finish the step, checkpoint, exit; a second signal exits at once.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone())?;
+        signal_hook::flag::register(sig, stop.clone())?;
+    }
     let summary = crate::train::train(
         &cfg,
         crate::train::TrainInputs {
@@ -54,6 +84,8 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
             run_dir: run_dir.clone(),
             device,
             progress: true,
+            plan,
+            stop: Some(stop),
         },
     )?;
     if a.json {
@@ -78,20 +110,16 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// Finds `checkpoint/` given a run directory or the checkpoint directory itself.
-pub fn checkpoint_dir(p: &Path) -> PathBuf {
-    if p.join("model.pt").exists() {
-        p.to_path_buf()
-    } else {
-        p.join("checkpoint")
-    }
+/// The checkpoint a path names: a checkpoint directory, or a run directory's newest valid one.
+pub fn checkpoint_dir(p: &Path) -> Result<PathBuf> {
+    Ok(crate::checkpoint::resolve(p)?)
 }
 
 /// Loads a checkpoint's actor: (config, state, actor, device).
 pub(super) fn load_actor(
     ck: &Path,
 ) -> Result<(crate::config::Config, crate::train::CheckpointState, crate::agents::Actor, tch::Device)> {
-    let dir = checkpoint_dir(ck);
+    let dir = checkpoint_dir(ck)?;
     let st = crate::train::load_checkpoint_state(&dir)?;
     let cfg = crate::config::Config::from_yaml(&st.config_yaml, &dir.join("state.json"))?;
     let tensors = crate::train::load_checkpoint_tensors(&dir)?;
@@ -162,7 +190,7 @@ pub(super) fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&
 pub(super) fn eval_checkpoint(a: EvalArgs) -> Result<()> {
     use crate::eval::ActorPolicy;
     let Some(ck) = &a.checkpoint else { bail!("--checkpoint is required") };
-    let dir = checkpoint_dir(ck);
+    let dir = checkpoint_dir(ck)?;
     let (cfg, st, actor, device) = load_actor(&dir)?;
     let task = resolve_task(a.task.as_deref().unwrap_or(&cfg.task))?;
     let n = if a.num_envs == 0 { a.episodes.min(10) } else { a.num_envs.min(a.episodes) };

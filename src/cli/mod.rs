@@ -51,7 +51,7 @@ pub enum Command {
     Train(TrainArgs),
     /// Roll a trained checkpoint out episode by episode; optionally record a video.
     Rollout {
-        /// A run directory or its checkpoint/ directory.
+        /// A run directory (its newest valid checkpoint) or a checkpoint directory.
         #[arg(long)]
         checkpoint: PathBuf,
         #[arg(long, default_value_t = 1)]
@@ -140,9 +140,16 @@ pub struct CollectArgs {
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
-    /// YAML config (see configs/).
+    /// YAML config (see configs/). With --resume it defaults to the run's own config.yaml.
+    #[arg(long, required_unless_present = "resume")]
+    pub config: Option<PathBuf>,
+    /// Continue the run in RUN_DIR from its newest valid checkpoint (exactly: same metrics and
+    /// weights as an uninterrupted run); starts it if it has none.
+    #[arg(long, value_name = "RUN_DIR")]
+    pub resume: Option<PathBuf>,
+    /// Start over in a directory that holds a run, or resume under a changed config.
     #[arg(long)]
-    pub config: PathBuf,
+    pub force: bool,
     /// Dataset path or name, overriding the config's.
     #[arg(long)]
     pub dataset: Option<String>,
@@ -226,7 +233,7 @@ pub struct EvalArgs {
     /// with --checkpoint it defaults to the run's task.
     #[arg(long, required_unless_present = "checkpoint")]
     pub task: Option<String>,
-    /// A run directory or its checkpoint/ directory: evaluate the trained actor.
+    /// A run directory (its newest valid checkpoint) or a checkpoint directory: evaluate the trained actor.
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
     /// Baseline policy to roll out.

@@ -26,7 +26,7 @@ pub enum EnvError {
     #[error(transparent)]
     Python(#[from] PyEnvError),
     #[error(
-        "unknown task '{name}': known tasks are {known}; any gymnasium id with Box spaces (e.g. Swimmer-v4) works too"
+        "unknown task '{name}': not a darl task name and not registered in the installed gymnasium; known tasks are {known}; any installed gymnasium id with Box spaces (e.g. Swimmer-v4, or module:Env-v0) works too"
     )]
     UnknownTask { name: String, known: String },
     #[error("environment '{env_id}' {detail}")]

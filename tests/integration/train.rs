@@ -7,7 +7,7 @@ use super::common::*;
 const TASK: &str = "darl/PointMass-v0";
 
 /// A small random dataset of the point mass, made once by `darl collect`.
-fn point_mass_dataset() -> &'static str {
+pub fn point_mass_dataset() -> &'static str {
     static P: OnceLock<String> = OnceLock::new();
     P.get_or_init(|| {
         let out = scratch("pm").join("pm-random.hdf5");
@@ -57,7 +57,14 @@ fn every_algorithm_trains_and_writes_a_complete_run_dir() {
         assert_eq!(v["steps"], 120);
         assert_eq!(v["evals"].as_array().unwrap().len(), 2, "{algo}: evaluations at 60 and 120");
         assert!(v["final_score"].is_null(), "the point mass has no D4RL reference");
-        for f in ["config.yaml", "metrics.csv", "eval.json", "checkpoint/model.pt", "checkpoint/state.json"] {
+        for f in [
+            "config.yaml",
+            "metrics.csv",
+            "eval.json",
+            "checkpoints/step-0000000120/model.pt",
+            "checkpoints/step-0000000120/state.json",
+            "checkpoints/step-0000000060/manifest.json",
+        ] {
             assert!(std::path::Path::new(&out).join(f).exists(), "{algo}: missing {f}");
         }
         let csv = std::fs::read_to_string(format!("{out}/metrics.csv")).unwrap();

@@ -1,0 +1,281 @@
+//! Exact resume after SIGKILL / SIGTERM (byte-identical metrics and weights), fallback past a
+//! damaged checkpoint, and `darl train` on every kind of bad input: exit 1, the key phrase, no
+//! panic, and nothing already written is touched.
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use super::common::*;
+use super::train::point_mass_dataset;
+
+const STEPS: u64 = 3000;
+
+fn config_text(extra: &str) -> String {
+    format!(
+        "algo: darl\ntask: darl/PointMass-v0\nseed: 5\n\
+         train: {{steps: {STEPS}, batch_size: 32, eval_every: 1000, eval_episodes: 2, log_every: 10, checkpoint_every: 100}}\n\
+         actor: {{hidden: [32, 32]}}\ncritic: {{n_critics: 3, n_quantiles: 5, hidden: [32, 32]}}\n\
+         truncation: {{eta: 10.0, c_min: 1, c_max: 8}}\nuncertainty: {{k: 3, reference_samples: 500}}\n{extra}"
+    )
+}
+
+fn write_config(name: &str, text: &str) -> String {
+    let p = scratch("rel-cfg").join(name);
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}
+
+fn train_args(cfg: &str, out: &str) -> Vec<String> {
+    ["train", "--config", cfg, "--dataset", point_mass_dataset(), "--out", out].iter().map(|s| s.to_string()).collect()
+}
+
+/// The uninterrupted reference run, made once.
+fn reference() -> &'static Path {
+    static P: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    P.get_or_init(|| {
+        let out = scratch("rel").join("reference");
+        let cfg = write_config("ref.yaml", &config_text(""));
+        let args = train_args(&cfg, out.to_str().unwrap());
+        let r = darl(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        out
+    })
+}
+
+fn final_model(run: &Path) -> Vec<u8> {
+    std::fs::read(run.join(format!("checkpoints/step-{STEPS:010}/model.pt"))).expect("final checkpoint")
+}
+
+fn metrics_rows(p: &Path) -> usize {
+    std::fs::read_to_string(p.join("metrics.csv")).map(|s| s.lines().count().saturating_sub(1)).unwrap_or(0)
+}
+
+/// A pseudo-random number from the clock (the kill point should not be fixed).
+fn clock_rand(lo: usize, hi: usize) -> usize {
+    let n = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().subsec_nanos() as usize;
+    lo + n % (hi - lo)
+}
+
+/// Starts a run, waits until it has written `rows` metrics rows, sends `signal`, returns the
+/// exit status and stderr.
+fn interrupt(name: &str, signal: &str, rows: usize) -> (PathBuf, Option<i32>, String) {
+    let out = scratch("rel").join(name);
+    let cfg = write_config("ref.yaml", &config_text(""));
+    let mut c = Command::new(bin());
+    c.args(train_args(&cfg, out.to_str().unwrap())).stdout(Stdio::null()).stderr(Stdio::piped());
+    c.env("PATH", "/usr/bin:/bin").env_remove("PYTHONPATH").env_remove("LD_LIBRARY_PATH");
+    let mut child = c.spawn().expect("spawn darl train");
+    let t0 = Instant::now();
+    while metrics_rows(&out) < rows {
+        assert!(child.try_wait().unwrap().is_none(), "{name}: training ended before row {rows}; make STEPS larger");
+        assert!(t0.elapsed() < Duration::from_secs(120), "{name}: no progress");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let k = Command::new("kill").arg(format!("-{signal}")).arg(child.id().to_string()).status().unwrap();
+    assert!(k.success());
+    let o = child.wait_with_output().unwrap();
+    (out, o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+fn resume_and_compare(out: &Path) -> Run {
+    let r = darl(&["train", "--resume", out.to_str().unwrap()]);
+    assert_eq!(r.code, 0, "resume: {}", r.stderr);
+    let reference = reference();
+    assert_eq!(
+        std::fs::read(out.join("metrics.csv")).unwrap(),
+        std::fs::read(reference.join("metrics.csv")).unwrap(),
+        "metrics.csv differs from the uninterrupted run"
+    );
+    assert!(final_model(out) == final_model(reference), "final weights differ from the uninterrupted run");
+    r
+}
+
+#[test]
+fn sigkill_at_a_random_step_then_resume_is_byte_identical() {
+    reference();
+    let rows = clock_rand(5, 200); // a row every 10 steps: steps 50 … 2000
+    let (out, code, _) = interrupt("kill9", "KILL", rows);
+    assert_eq!(code, None, "killed by a signal");
+    let r = resume_and_compare(&out);
+    assert!(r.stderr.contains("resuming from step"), "{}", r.stderr);
+}
+
+#[test]
+fn sigterm_writes_a_checkpoint_and_says_how_to_resume() {
+    reference();
+    let rows = clock_rand(5, 200);
+    let (out, code, stderr) = interrupt("term", "TERM", rows);
+    assert_eq!(code, Some(130), "{stderr}");
+    assert!(stderr.contains("Resume with: darl train --resume"), "{stderr}");
+    // The checkpoint is at the step the run stopped at, not the last periodic one.
+    let stopped: u64 = stderr.split("after step ").nth(1).unwrap().split(';').next().unwrap().parse().unwrap();
+    assert!(out.join(format!("checkpoints/step-{stopped:010}/manifest.json")).exists(), "{stderr}");
+    let r = resume_and_compare(&out);
+    assert!(r.stderr.contains(&format!("resuming from step {stopped}")), "{}", r.stderr);
+}
+
+#[test]
+fn a_damaged_newest_checkpoint_falls_back_to_the_previous_one() {
+    let reference = reference();
+    let out = scratch("rel").join("damaged");
+    let _ = std::fs::remove_dir_all(&out);
+    Command::new("cp").arg("-r").arg(reference).arg(&out).status().unwrap();
+    let newest = out.join(format!("checkpoints/step-{STEPS:010}/model.pt"));
+    let mut b = std::fs::read(&newest).unwrap();
+    let n = b.len();
+    b[n / 3] ^= 0x5a;
+    std::fs::write(&newest, b).unwrap();
+    let r = resume_and_compare(&out);
+    assert!(r.stderr.contains("skipping checkpoint") && r.stderr.contains("does not match"), "{}", r.stderr);
+    assert!(r.stderr.contains(&format!("resuming from step {}", STEPS - 100)), "{}", r.stderr);
+}
+
+/// Bytes of every file under a directory, to prove it was left alone.
+fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut v = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            if e.path().is_dir() {
+                stack.push(e.path());
+            } else {
+                v.push((e.path(), std::fs::read(e.path()).unwrap()));
+            }
+        }
+    }
+    v.sort();
+    v
+}
+
+/// A finished run that bad commands must not touch, and a fresh out dir for them.
+fn guarded(name: &str) -> (PathBuf, Vec<(PathBuf, Vec<u8>)>, String) {
+    let good = scratch("rel-guard").join(name);
+    if !good.exists() {
+        Command::new("cp").arg("-r").arg(reference()).arg(&good).status().unwrap();
+    }
+    let snap = snapshot(&good);
+    let fresh = scratch("rel-guard").join(format!("{name}-new")).display().to_string();
+    (good, snap, fresh)
+}
+
+fn expect_error(args: &[&str], env: &[(&str, &str)], phrases: &[&str]) -> Run {
+    let r = darl_env(args, env);
+    assert_eq!(r.code, 1, "{args:?}: exit {}; stderr {}", r.code, r.stderr);
+    assert!(r.stderr.starts_with("darl: error: "), "{}", r.stderr);
+    assert!(!r.stderr.contains("panicked") && !r.stderr.contains("Traceback"), "{}", r.stderr);
+    for p in phrases {
+        assert!(r.stderr.contains(p), "expected '{p}' in: {}", r.stderr);
+    }
+    r
+}
+
+fn check_untouched(good: &Path, snap: &[(PathBuf, Vec<u8>)], fresh: &str) {
+    assert!(snapshot(good) == snap, "{}: an earlier run was modified", good.display());
+    assert!(!Path::new(fresh).join("metrics.csv").exists(), "a failed start left a metrics.csv");
+}
+
+#[test]
+fn bad_configs_name_the_key_and_the_file() {
+    let (good, snap, fresh) = guarded("cfg");
+    for (name, extra, phrases) in [
+        ("unknown.yaml", "device: cpu\nunknown_key: 1\n", vec!["unknown.yaml", "unknown field `unknown_key`"]),
+        ("typo.yaml", "", vec!["typo.yaml", "unknown field `etta`", "did you mean `eta`?"]),
+        ("type.yaml", "", vec!["type.yaml", "invalid type"]),
+        ("k0.yaml", "", vec!["k0.yaml", "uncertainty.k", "must be ≥ 1"]),
+        ("cmax.yaml", "", vec!["cmax.yaml", "truncation.c_max", "must be < n_critics·n_quantiles = 15"]),
+        ("eta.yaml", "", vec!["eta.yaml", "truncation.eta", "must be ≥ 0"]),
+    ] {
+        let text = match name {
+            "typo.yaml" => config_text("").replace("eta: 10.0", "etta: 10.0"),
+            "type.yaml" => config_text("").replace("batch_size: 32", "batch_size: many"),
+            "k0.yaml" => config_text("").replace("k: 3", "k: 0"),
+            "cmax.yaml" => config_text("").replace("c_max: 8", "c_max: 15"),
+            "eta.yaml" => config_text("").replace("eta: 10.0", "eta: -1.0"),
+            _ => config_text(extra),
+        };
+        let cfg = write_config(name, &text);
+        for out in [fresh.as_str(), good.to_str().unwrap()] {
+            let args = train_args(&cfg, out);
+            expect_error(&args.iter().map(String::as_str).collect::<Vec<_>>(), &[], &phrases);
+        }
+    }
+    check_untouched(&good, &snap, &fresh);
+}
+
+#[test]
+fn bad_datasets_are_refused_before_anything_is_written() {
+    let (good, snap, fresh) = guarded("data");
+    let cfg = write_config("ok.yaml", &config_text(""));
+    let missing = scratch("rel").join("nope.hdf5").display().to_string();
+    for (ds, phrases) in [
+        (missing.clone(), vec!["nope.hdf5' not found"]),
+        (fixture("corrupt.hdf5"), vec!["corrupt.hdf5", "not a readable HDF5 file"]),
+        (fixture("truncated.hdf5"), vec!["truncated.hdf5"]),
+        (fixture("missing_key.hdf5"), vec!["missing_key.hdf5", "actions: missing key"]),
+        (fixture("nan.hdf5"), vec!["observations: has a non-finite value (NaN)"]),
+        (fixture("good.hdf5"), vec!["good.hdf5", "has dim 2", "obs_dim 3"]),
+    ] {
+        let args = ["train", "--config", &cfg, "--dataset", &ds, "--out", &fresh];
+        expect_error(&args, &[], &phrases);
+    }
+    check_untouched(&good, &snap, &fresh);
+}
+
+#[test]
+fn bad_devices_envs_and_directories_fail_cleanly() {
+    let (good, snap, fresh) = guarded("misc");
+    let cfg = write_config("ok.yaml", &config_text(""));
+    let ds = point_mass_dataset();
+    // --device cuda on a machine without CUDA (skipped where CUDA works).
+    if !darl(&["info"]).stdout.contains("\"cuda_available\": true") {
+        expect_error(
+            &["train", "--config", &cfg, "--dataset", ds, "--out", &fresh, "--device", "cuda"],
+            &[],
+            &["--device cuda", "CUDA is not usable"],
+        );
+    }
+    // An environment id the installed gymnasium lacks.
+    let no_env = write_config("noenv.yaml", &config_text("").replace("darl/PointMass-v0", "NoSuchEnv-v9"));
+    expect_error(
+        &["train", "--config", &no_env, "--dataset", ds, "--out", &fresh],
+        &[],
+        &["unknown task 'NoSuchEnv-v9'", "not registered in the installed gymnasium"],
+    );
+    // A Python exception inside an env step: Python's own message, no traceback dump.
+    let fixtures_py = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let raising =
+        write_config("raise.yaml", &config_text("").replace("darl/PointMass-v0", "darl_test_envs:Raising-v0"));
+    expect_error(
+        &[
+            "train",
+            "--config",
+            &raising,
+            "--dataset",
+            ds,
+            "--out",
+            &format!("{fresh}-raise"),
+            "--steps",
+            "20",
+            "--eval-every",
+            "10",
+        ],
+        &[("PYTHONPATH", fixtures_py.to_str().unwrap())],
+        &["raised in step", "RuntimeError: simulated simulator failure at step 7"],
+    );
+    // A results directory that cannot be written (its parent is a file).
+    let file = scratch("rel").join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let under = file.join("run").display().to_string();
+    expect_error(
+        &["train", "--config", &cfg, "--dataset", ds, "--out", &under],
+        &[],
+        &["cannot write to the run directory", "a-file/run"],
+    );
+    // A fresh start over a finished run, and a resume under a different config.
+    let g = good.to_str().unwrap();
+    expect_error(&["train", "--config", &cfg, "--dataset", ds, "--out", g], &[], &["already holds a run", "--resume"]);
+    expect_error(&["train", "--resume", g, "--steps", "4000"], &[], &["different config", "train.steps", "--force"]);
+    let other = write_config("other.yaml", &config_text("").replace("eta: 10.0", "eta: 3.0"));
+    expect_error(&["train", "--resume", g, "--config", &other], &[], &["different config", "truncation.eta"]);
+    check_untouched(&good, &snap, &fresh);
+}
