@@ -12,7 +12,7 @@ export PYO3_PYTHON := $(abspath $(PY))
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: setup build run test bench clean-venv
+.PHONY: setup build run test test-slurm bench clean-venv
 
 setup: $(STAMP) build
 
@@ -51,6 +51,11 @@ run: setup
 
 test: setup
 	cargo test --release -- --test-threads=2
+
+# The smoke sweep on a real one-node Slurm cluster on localhost (installs slurm-wlm and munge
+# with apt when missing; needs root). Called by .ci/run after `make test`.
+test-slurm: setup
+	bash tests/slurm.sh
 
 clean-venv:
 	rm -rf $(VENV)

@@ -198,6 +198,9 @@ impl Default for UncertaintyConfig {
 #[serde(deny_unknown_fields)]
 pub struct Config {
     pub algo: Algo,
+    /// Name of this variant in tables and plots (default: the algo's name); sweeps set it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
     /// Task name: picks the evaluation env and the D4RL score references.
     pub task: String,
     /// Dataset path or name (default: the task name, resolved like `darl dataset info`).
@@ -235,6 +238,11 @@ impl Config {
 
     pub fn to_yaml(&self) -> String {
         serde_yaml::to_string(self).unwrap_or_default()
+    }
+
+    /// The column name of this run in tables and plots.
+    pub fn label(&self) -> &str {
+        self.label.as_deref().unwrap_or(self.algo.name())
     }
 
     /// The atoms actually dropped at least / at most, per algorithm.

@@ -3,7 +3,7 @@
 //!
 //! Modules in dependency order: `python` (embedded interpreter), `config`, `scores`, `data`,
 //! `env`, `nets`, `uncertainty`, `agents`, `eval`, `checkpoint`, `train`, `collect`, `report`,
-//! `cli`.
+//! `sweep`, `cli`.
 pub mod agents;
 pub mod checkpoint;
 pub mod cli;
@@ -16,5 +16,6 @@ pub mod nets;
 pub mod python;
 pub mod report;
 pub mod scores;
+pub mod sweep;
 pub mod train;
 pub mod uncertainty;

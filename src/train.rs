@@ -108,6 +108,8 @@ pub enum TrainError {
     Exists { run_dir: PathBuf, detail: String },
     #[error("{}: was made with a different config (differing keys: {keys}); refusing to resume (--force resumes with the new config)", run_dir.display())]
     ConfigChanged { run_dir: PathBuf, keys: String },
+    #[error("{}: is being trained by another darl process (its .lock is held)", run_dir.display())]
+    Locked { run_dir: PathBuf },
     #[error("{}: cannot write to the run directory: {message}", run_dir.display())]
     NotWritable { run_dir: PathBuf, message: String },
 }
@@ -159,7 +161,7 @@ impl EvalSummary {
         let best = |v: &[f64]| v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         EvalSummary {
             task: cfg.task.clone(),
-            algo: cfg.algo.name().to_string(),
+            algo: cfg.label().to_string(),
             seed: cfg.seed,
             steps: steps_done,
             dataset: dataset.to_string(),
@@ -349,6 +351,42 @@ pub fn prepare(cfg: &Config, run_dir: &Path, resume: bool, force: bool) -> Resul
         }
     }
     Ok(plan)
+}
+
+/// An exclusive lock on a run directory (`.lock`, flock(2)), held for the life of the
+/// process: two processes never train the same run. The kernel drops it when the process dies.
+pub struct RunLock {
+    _file: std::fs::File,
+}
+
+pub fn lock_run(run_dir: &Path) -> Result<RunLock, TrainError> {
+    let p = run_dir.join(".lock");
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&p)
+        .map_err(|e| TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: e.to_string() })?;
+    use std::os::unix::io::AsRawFd;
+    // SAFETY: flock on a descriptor we own.
+    if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        return Err(TrainError::Locked { run_dir: run_dir.to_path_buf() });
+    }
+    Ok(RunLock { _file: f })
+}
+
+/// Whether another process holds `run_dir`'s lock.
+pub fn lock_held(run_dir: &Path) -> bool {
+    let Ok(f) = std::fs::File::open(run_dir.join(".lock")) else { return false };
+    use std::os::unix::io::AsRawFd;
+    // SAFETY: flock on a descriptor we own; released at once.
+    unsafe {
+        if libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) != 0 {
+            return true;
+        }
+        libc::flock(f.as_raw_fd(), libc::LOCK_UN);
+    }
+    false
 }
 
 /// The name of the first tensor holding NaN/Inf, if any.

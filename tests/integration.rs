@@ -14,5 +14,7 @@ mod fuzz;
 mod reliability;
 #[path = "integration/setup.rs"]
 mod setup;
+#[path = "integration/sweep.rs"]
+mod sweep;
 #[path = "integration/train.rs"]
 mod train;

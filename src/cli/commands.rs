@@ -57,6 +57,7 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
     // Everything about the run dir is settled before the (slow) loads, and nothing is written
     // to it until the inputs are known to be good.
     let plan = crate::train::prepare(&cfg, &run_dir, a.resume.is_some(), a.force)?;
+    let _lock = crate::train::lock_run(&run_dir)?;
     let task = resolve_task(&cfg.task)?;
     let ds_spec = cfg.dataset.clone().unwrap_or_else(|| cfg.task.clone());
     let path = data::resolve_path(&ds_spec)?;

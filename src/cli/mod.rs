@@ -12,6 +12,7 @@ use crate::eval::{evaluate, EvalReport, Policy, RandomPolicy, ZeroPolicy};
 use crate::scores::summarize;
 
 mod commands;
+mod sweep;
 pub use commands::checkpoint_dir;
 use commands::{collect_cmd, eval_checkpoint, rollout_cmd, train_cmd};
 
@@ -87,6 +88,69 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Run a sweep file's grid locally or on Slurm (`darl sweep status FILE` reports it).
+    Sweep(SweepArgs),
+}
+
+#[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct SweepArgs {
+    #[command(subcommand)]
+    pub action: Option<SweepAction>,
+    /// The sweep file (configs/sweeps/*.yaml).
+    pub file: Option<PathBuf>,
+    #[command(flatten)]
+    pub common: SweepCommon,
+    /// local (parallel processes here) or slurm (an sbatch array).
+    #[arg(long, value_enum, default_value = "local")]
+    pub launcher: Launcher,
+    /// Parallel runs (local launcher).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Slurm partition.
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// Slurm time limit per run, HH:MM:SS (a run stopped by it resumes on resubmission).
+    #[arg(long)]
+    pub time: Option<String>,
+    /// Slurm CPUs per run (also its libtorch threads).
+    #[arg(long, default_value_t = 2)]
+    pub cpus_per_task: usize,
+    /// Slurm generic resources, e.g. gpu:1.
+    #[arg(long)]
+    pub gres: Option<String>,
+    /// List the runs and their commands without running anything.
+    #[arg(long)]
+    pub dry_run: bool,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct SweepCommon {
+    /// Output directory (default: the file's `out`, else results/sweeps/<name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Gradient steps for every run (scales the grid down).
+    #[arg(long)]
+    pub steps: Option<u64>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum SweepAction {
+    /// Each run's state (done, running, queued in Slurm, resumable, failed, pending).
+    Status {
+        file: PathBuf,
+        #[command(flatten)]
+        common: SweepCommon,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum Launcher {
+    Local,
+    Slurm,
 }
 
 #[derive(clap::Args, Debug)]
@@ -256,7 +320,7 @@ pub struct EvalArgs {
 pub fn run(cli: Cli) -> Result<()> {
     // Every command but `info` needs Python: check it first so that a missing venv or
     // package is reported as one line, before any other context is attached.
-    if !matches!(cli.command, Command::Info { .. } | Command::Table { .. } | Command::Plot { .. }) {
+    if !matches!(cli.command, Command::Info { .. } | Command::Table { .. } | Command::Plot { .. } | Command::Sweep(_)) {
         crate::python::ensure()?;
     }
     match cli.command {
@@ -286,6 +350,7 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::Sweep(a) => sweep::sweep_cmd(a),
         Command::Plot { runs_dir, out } => {
             let runs = crate::report::find_runs(&runs_dir)?;
             let files = crate::report::plot_curves(&runs, &out.unwrap_or_else(|| runs_dir.join("plots")))?;

@@ -71,8 +71,9 @@ fn interrupt(name: &str, signal: &str, rows: usize) -> (PathBuf, Option<i32>, St
         assert!(t0.elapsed() < Duration::from_secs(120), "{name}: no progress");
         std::thread::sleep(Duration::from_millis(2));
     }
-    let k = Command::new("kill").arg(format!("-{signal}")).arg(child.id().to_string()).status().unwrap();
-    assert!(k.success());
+    let sig = if signal == "KILL" { libc::SIGKILL } else { libc::SIGTERM };
+    // SAFETY: kill(2) of our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, sig) }, 0);
     let o = child.wait_with_output().unwrap();
     (out, o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
 }

@@ -1,0 +1,7 @@
+# Tiny bc on darl's pure-Rust point mass (obs 3, act 2, 50-step episodes): smoke tests and sweeps.
+algo: bc
+task: darl/PointMass-v0
+seed: 0
+train: {steps: 2000, batch_size: 32, eval_every: 500, eval_episodes: 4, log_every: 50, checkpoint_every: 250}
+actor: {hidden: [32, 32]}
+

@@ -1,0 +1,9 @@
+# Tiny darl on darl's pure-Rust point mass (obs 3, act 2, 50-step episodes): smoke tests and sweeps.
+algo: darl
+task: darl/PointMass-v0
+seed: 0
+train: {steps: 2000, batch_size: 32, eval_every: 500, eval_episodes: 4, log_every: 50, checkpoint_every: 250}
+actor: {hidden: [32, 32]}
+critic: {n_critics: 3, n_quantiles: 5, hidden: [32, 32]}
+truncation: {eta: 10.0, c_min: 1, c_max: 8}
+uncertainty: {k: 3, reference_samples: 500}

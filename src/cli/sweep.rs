@@ -1,0 +1,88 @@
+//! `darl sweep FILE [--launcher local|slurm]` and `darl sweep status FILE`.
+use anyhow::{bail, Result};
+use serde_json::json;
+
+use super::{Launcher, SweepAction, SweepArgs, SweepCommon};
+use crate::sweep::{self, local, slurm, Layout, Overrides, RunStatus};
+
+fn load(file: &std::path::Path, c: &SweepCommon) -> Result<(sweep::SweepSpec, Layout, Vec<sweep::RunSpec>)> {
+    let spec = sweep::load_spec(file)?;
+    let out = sweep::out_dir(&spec, c.out.as_deref());
+    let runs = sweep::expand(&spec, file, &out, &Overrides { steps: c.steps })?;
+    Ok((spec, Layout { out }, runs))
+}
+
+pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
+    if let Some(SweepAction::Status { file, common, json }) = a.action {
+        return status_cmd(&file, &common, json);
+    }
+    let Some(file) = a.file else { bail!("darl sweep needs a sweep FILE (see configs/sweeps/)") };
+    let (spec, layout, runs) = load(&file, &a.common)?;
+    if a.dry_run {
+        for r in &runs {
+            println!("{:<48} darl {}", r.name, sweep::train_args(&layout, r).join(" "));
+        }
+        return Ok(());
+    }
+    sweep::prepare(&spec, &layout.out)?;
+    layout.write_configs(&runs)?;
+    println!("sweep {}: {} runs in {}", spec.name, runs.len(), layout.out.display());
+    match a.launcher {
+        Launcher::Local => {
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let opt = local::LocalOptions { jobs: a.jobs, threads_per_job: (cores / a.jobs.max(1)).max(1) };
+            let done = local::run(&layout, &runs, &opt)?;
+            let failed: Vec<&String> =
+                done.iter().filter(|(_, s)| !matches!(s, RunStatus::Done)).map(|(n, _)| n).collect();
+            println!("{} of {} runs done", done.len() - failed.len(), done.len());
+            if !failed.is_empty() {
+                bail!(
+                    "{} runs did not finish: {:?} (logs in {})",
+                    failed.len(),
+                    failed,
+                    layout.out.join("logs").display()
+                );
+            }
+        }
+        Launcher::Slurm => {
+            let opt = slurm::SlurmOptions {
+                partition: a.partition,
+                time: a.time,
+                cpus_per_task: a.cpus_per_task,
+                gres: a.gres,
+            };
+            slurm::submit(&layout, &spec.name, &runs, &opt)?;
+            let out = a.common.out.as_ref().map(|o| format!(" --out {}", o.display())).unwrap_or_default();
+            let steps = a.common.steps.map(|s| format!(" --steps {s}")).unwrap_or_default();
+            println!("follow it with: darl sweep status {}{out}{steps}", file.display());
+        }
+    }
+    Ok(())
+}
+
+fn status_cmd(file: &std::path::Path, c: &SweepCommon, as_json: bool) -> Result<()> {
+    let (_, layout, runs) = load(file, c)?;
+    // Slurm's view only where this sweep was submitted there.
+    let queued = if slurm::submissions(&layout).is_empty() { Default::default() } else { slurm::queued(&layout)? };
+    let mut rows = Vec::new();
+    for r in &runs {
+        let st = match (sweep::status(&layout, r), queued.get(&r.name)) {
+            (RunStatus::Done, _) => "done".to_string(),
+            (RunStatus::Running, Some(q)) => format!("running (slurm {q})"),
+            (_, Some(q)) => format!("queued (slurm {q})"),
+            (s, None) => s.to_string(),
+        };
+        rows.push((r.name.clone(), st));
+    }
+    if as_json {
+        let v: Vec<_> = rows.iter().map(|(n, s)| json!({"run": n, "status": s})).collect();
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        for (n, s) in &rows {
+            println!("{n:<48} {s}");
+        }
+        let done = rows.iter().filter(|(_, s)| s == "done").count();
+        println!("{done} of {} runs done ({})", rows.len(), layout.out.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,356 @@
+//! Sweeps: a YAML file of base configs × axes (tasks, seeds, any config field) expanded to a
+//! grid of runs with stable names, their resolved configs, and each run's status read from its
+//! directory. Launchers: `local` (N parallel `darl train` processes) and `slurm` (an sbatch array).
+pub mod local;
+pub mod slurm;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error("{path}: {message}")]
+    Spec { path: PathBuf, message: String },
+    #[error("{path}: {message}")]
+    Io { path: PathBuf, message: String },
+}
+
+fn spec_err(path: &Path, message: impl Into<String>) -> SweepError {
+    SweepError::Spec { path: path.to_path_buf(), message: message.into() }
+}
+
+fn io_err(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
+    move |e| SweepError::Io { path: path.to_path_buf(), message: e.to_string() }
+}
+
+/// A sweep file (`configs/sweeps/*.yaml`).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepSpec {
+    pub name: String,
+    /// Output directory (relative paths are under the project root); `--out` overrides.
+    #[serde(default)]
+    pub out: Option<String>,
+    /// darl commands run once before the grid (e.g. `collect` a dataset; they are idempotent).
+    /// `{out}` in an argument is the sweep's output directory.
+    #[serde(default)]
+    pub prepare: Vec<Vec<String>>,
+    pub groups: Vec<Group>,
+}
+
+/// One block of the grid: every algo × task × seed × axis combination.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Group {
+    /// Base config path; `{algo}` and `{task}` are substituted (relative to the project root).
+    pub config: String,
+    pub algos: Vec<String>,
+    pub tasks: Vec<String>,
+    #[serde(default = "default_seeds")]
+    pub seeds: Vec<u64>,
+    /// Config fields (dotted: `truncation.eta`) → values; the grid is their product.
+    #[serde(default)]
+    pub axes: BTreeMap<String, Vec<serde_yaml::Value>>,
+    /// Fixed config fields for every run of the group.
+    #[serde(default)]
+    pub set: BTreeMap<String, serde_yaml::Value>,
+    /// Column name in tables and plots (default: the algo, plus axis values); `{algo}` substituted.
+    #[serde(default)]
+    pub label: Option<String>,
+}
+
+fn default_seeds() -> Vec<u64> {
+    vec![0]
+}
+
+/// One run of the grid.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// Stable, filesystem-safe: `<label>-<task>-s<seed>`.
+    pub name: String,
+    pub config: Config,
+}
+
+/// Options that apply to every run of a sweep.
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    pub steps: Option<u64>,
+}
+
+pub fn project_path(p: &str) -> PathBuf {
+    let pb = PathBuf::from(p);
+    if pb.is_absolute() {
+        pb
+    } else {
+        PathBuf::from(env!("DARL_BUILD_ROOT")).join(pb)
+    }
+}
+
+pub fn load_spec(path: &Path) -> Result<SweepSpec, SweepError> {
+    let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+    let spec: SweepSpec = serde_yaml::from_str(&text).map_err(|e| spec_err(path, e.to_string()))?;
+    if spec.groups.is_empty() {
+        return Err(spec_err(path, "groups: needs at least one group"));
+    }
+    Ok(spec)
+}
+
+/// The output directory: `--out`, else the file's `out`, else `results/sweeps/<name>`.
+pub fn out_dir(spec: &SweepSpec, out: Option<&Path>) -> PathBuf {
+    match (out, &spec.out) {
+        (Some(o), _) => o.to_path_buf(),
+        (None, Some(o)) => project_path(o),
+        (None, None) => project_path(&format!("results/sweeps/{}", spec.name)),
+    }
+}
+
+/// Sets a dotted key (`train.steps`) in a YAML mapping, creating sections as needed.
+fn set_key(v: &mut serde_yaml::Value, key: &str, val: serde_yaml::Value) {
+    let mut cur = v;
+    let parts: Vec<&str> = key.split('.').collect();
+    for (i, p) in parts.iter().enumerate() {
+        if !cur.is_mapping() {
+            *cur = serde_yaml::Value::Mapping(Default::default());
+        }
+        let m = cur.as_mapping_mut().expect("mapping");
+        let k = serde_yaml::Value::String(p.to_string());
+        if i + 1 == parts.len() {
+            m.insert(k, val);
+            return;
+        }
+        cur = m.entry(k).or_insert(serde_yaml::Value::Mapping(Default::default()));
+    }
+}
+
+fn scalar(v: &serde_yaml::Value) -> String {
+    match v {
+        serde_yaml::Value::String(s) => s.clone(),
+        other => serde_yaml::to_string(other).unwrap_or_default().trim().to_string(),
+    }
+}
+
+fn safe(s: &str) -> String {
+    s.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.=".contains(c) { c } else { '_' }).collect()
+}
+
+/// Expands the grid in file order: group → algo → task → axis values → seed.
+pub fn expand(spec: &SweepSpec, path: &Path, out: &Path, ov: &Overrides) -> Result<Vec<RunSpec>, SweepError> {
+    let mut runs = Vec::new();
+    let mut seen = BTreeMap::new();
+    let outs = out.display().to_string();
+    for (gi, g) in spec.groups.iter().enumerate() {
+        // The product of the axes, as a list of (key, value) assignments.
+        let mut combos: Vec<Vec<(String, serde_yaml::Value)>> = vec![Vec::new()];
+        for (k, vals) in &g.axes {
+            if vals.is_empty() {
+                return Err(spec_err(path, format!("groups[{gi}].axes.{k}: no values")));
+            }
+            combos = combos
+                .into_iter()
+                .flat_map(|c| {
+                    vals.iter().map(move |v| {
+                        let mut c = c.clone();
+                        c.push((k.clone(), v.clone()));
+                        c
+                    })
+                })
+                .collect();
+        }
+        for algo in &g.algos {
+            for task in &g.tasks {
+                let base_path = project_path(&g.config.replace("{algo}", algo).replace("{task}", task));
+                let text = std::fs::read_to_string(&base_path)
+                    .map_err(|e| spec_err(path, format!("groups[{gi}].config {}: {e}", base_path.display())))?;
+                let base: serde_yaml::Value =
+                    serde_yaml::from_str(&text).map_err(|e| spec_err(path, format!("{}: {e}", base_path.display())))?;
+                for combo in &combos {
+                    let axis_tag: String = combo
+                        .iter()
+                        .map(|(k, v)| format!("-{}{}", k.rsplit('.').next().unwrap_or(k), scalar(v)))
+                        .collect();
+                    let label = match &g.label {
+                        Some(l) => l.replace("{algo}", algo),
+                        None => format!("{algo}{axis_tag}"),
+                    };
+                    for &seed in &g.seeds {
+                        let mut v = base.clone();
+                        set_key(&mut v, "algo", serde_yaml::Value::String(algo.clone()));
+                        set_key(&mut v, "task", serde_yaml::Value::String(task.clone()));
+                        set_key(&mut v, "seed", serde_yaml::Value::Number(seed.into()));
+                        for (k, val) in g.set.iter().chain(combo.iter().map(|(k, v)| (k, v))) {
+                            let val = match val {
+                                serde_yaml::Value::String(s) => serde_yaml::Value::String(s.replace("{out}", &outs)),
+                                other => other.clone(),
+                            };
+                            set_key(&mut v, k, val);
+                        }
+                        if let Some(s) = ov.steps {
+                            set_key(&mut v, "train.steps", serde_yaml::Value::Number(s.into()));
+                        }
+                        if label != algo.as_str() {
+                            set_key(&mut v, "label", serde_yaml::Value::String(label.clone()));
+                        }
+                        let name = safe(&format!("{label}-{task}-s{seed}"));
+                        let yaml = serde_yaml::to_string(&v).unwrap_or_default();
+                        let config = Config::from_yaml(&yaml, &base_path)
+                            .map_err(|e| spec_err(path, format!("groups[{gi}] run {name}: {e}")))?;
+                        if let Some(prev) = seen.insert(name.clone(), gi) {
+                            return Err(spec_err(
+                                path,
+                                format!("run name {name} appears twice (groups {prev} and {gi}): give one a label"),
+                            ));
+                        }
+                        runs.push(RunSpec { name, config });
+                    }
+                }
+            }
+        }
+    }
+    Ok(runs)
+}
+
+/// Where a run's files live under a sweep's output directory.
+pub struct Layout {
+    pub out: PathBuf,
+}
+
+impl Layout {
+    pub fn run_dir(&self, name: &str) -> PathBuf {
+        self.out.join("runs").join(name)
+    }
+    pub fn config(&self, name: &str) -> PathBuf {
+        self.out.join("configs").join(format!("{name}.yaml"))
+    }
+    pub fn log(&self, name: &str) -> PathBuf {
+        self.out.join("logs").join(format!("{name}.log"))
+    }
+    pub fn exit_file(&self, name: &str) -> PathBuf {
+        self.out.join("logs").join(format!("{name}.exit"))
+    }
+
+    /// Writes each run's resolved config (only when it changed, so reruns are no-ops).
+    pub fn write_configs(&self, runs: &[RunSpec]) -> Result<(), SweepError> {
+        for d in ["configs", "logs", "runs"] {
+            let p = self.out.join(d);
+            std::fs::create_dir_all(&p).map_err(io_err(&p))?;
+        }
+        for r in runs {
+            let p = self.config(&r.name);
+            let y = r.config.to_yaml();
+            if std::fs::read_to_string(&p).ok().as_deref() != Some(y.as_str()) {
+                std::fs::write(&p, y).map_err(io_err(&p))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RunStatus {
+    Done,
+    /// Another process holds the run's lock.
+    Running,
+    /// Stopped with a checkpoint at this step.
+    Partial(u64),
+    Failed(i32),
+    Pending,
+}
+
+impl std::fmt::Display for RunStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunStatus::Done => write!(f, "done"),
+            RunStatus::Running => write!(f, "running"),
+            RunStatus::Partial(s) => write!(f, "resumable (checkpoint at step {s})"),
+            RunStatus::Failed(c) => write!(f, "failed (exit {c})"),
+            RunStatus::Pending => write!(f, "pending"),
+        }
+    }
+}
+
+/// Whether `run_dir` holds a finished run of `cfg` (an `eval.json` at `train.steps`).
+pub fn is_done(run_dir: &Path, cfg: &Config) -> bool {
+    std::fs::read_to_string(run_dir.join("eval.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<crate::train::EvalSummary>(&t).ok())
+        .is_some_and(|s| s.steps == cfg.train.steps)
+}
+
+pub fn status(layout: &Layout, r: &RunSpec) -> RunStatus {
+    let dir = layout.run_dir(&r.name);
+    if crate::train::lock_held(&dir) {
+        return RunStatus::Running;
+    }
+    if is_done(&dir, &r.config) {
+        return RunStatus::Done;
+    }
+    let exit = std::fs::read_to_string(layout.exit_file(&r.name)).ok().and_then(|s| s.trim().parse::<i32>().ok());
+    match (exit, crate::checkpoint::list(&dir).first()) {
+        (Some(c), _) if c != 0 && c != 130 => RunStatus::Failed(c),
+        (_, Some((s, _))) => RunStatus::Partial(*s),
+        _ => RunStatus::Pending,
+    }
+}
+
+/// The command that runs (or resumes) one run: `darl train --config … --resume …`.
+pub fn train_args(layout: &Layout, r: &RunSpec) -> Vec<String> {
+    vec![
+        "train".into(),
+        "--config".into(),
+        layout.config(&r.name).display().to_string(),
+        "--resume".into(),
+        layout.run_dir(&r.name).display().to_string(),
+    ]
+}
+
+/// Runs the sweep's `prepare` commands (in this process's binary), in order.
+pub fn prepare(spec: &SweepSpec, out: &Path) -> anyhow::Result<()> {
+    let exe = std::env::current_exe()?;
+    for cmd in &spec.prepare {
+        let args: Vec<String> = cmd.iter().map(|a| a.replace("{out}", &out.display().to_string())).collect();
+        eprintln!("darl sweep: prepare: darl {}", args.join(" "));
+        let st = std::process::Command::new(&exe).args(&args).status()?;
+        if !st.success() {
+            anyhow::bail!("prepare step `darl {}` failed ({st})", args.join(" "));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_expands_in_order_with_stable_names() {
+        let d = tempfile::tempdir().unwrap();
+        let base = d.path().join("base.yaml");
+        std::fs::write(&base, "algo: darl\ntask: x\ntrain: {steps: 10}\n").unwrap();
+        let y = format!(
+            "name: t\ngroups:\n  - config: {}\n    algos: [darl]\n    tasks: [hopper-medium-v2, walker2d-medium-v2]\n    seeds: [0, 1]\n    axes: {{truncation.eta: [1, 100]}}\n    set: {{train.eval_every: 5}}\n",
+            base.display()
+        );
+        let spec: SweepSpec = serde_yaml::from_str(&y).unwrap();
+        let runs = expand(&spec, Path::new("s.yaml"), d.path(), &Overrides { steps: Some(7) }).unwrap();
+        let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(names.len(), 8);
+        assert_eq!(
+            &names[..3],
+            &["darl-eta1-hopper-medium-v2-s0", "darl-eta1-hopper-medium-v2-s1", "darl-eta100-hopper-medium-v2-s0"]
+        );
+        let r = &runs[2];
+        assert_eq!(r.config.truncation.eta, 100.0);
+        assert_eq!(r.config.train.steps, 7);
+        assert_eq!(r.config.train.eval_every, 5);
+        assert_eq!(r.config.label.as_deref(), Some("darl-eta100"));
+        // A bad axis value is a spec error naming the run.
+        let bad = y.replace("[1, 100]", "[-1]");
+        let spec: SweepSpec = serde_yaml::from_str(&bad).unwrap();
+        let e = expand(&spec, Path::new("s.yaml"), d.path(), &Overrides::default()).unwrap_err().to_string();
+        assert!(e.contains("truncation.eta") && e.contains("darl-eta-1-hopper"), "{e}");
+    }
+}

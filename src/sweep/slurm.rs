@@ -1,0 +1,140 @@
+//! The Slurm launcher: an `sbatch` array script (one index per unfinished run, each a
+//! `darl train --resume`), submission with the job id recorded in `slurm/jobs.json`, and the
+//! queue state from `squeue` so that a resubmission sends only runs neither done nor queued.
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::Command;
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+
+use super::{status, Layout, RunSpec, RunStatus};
+
+#[derive(Debug, Clone, Default)]
+pub struct SlurmOptions {
+    pub partition: Option<String>,
+    pub time: Option<String>,
+    pub cpus_per_task: usize,
+    pub gres: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Submission {
+    pub job_id: String,
+    /// Array index → run name.
+    pub runs: Vec<String>,
+    pub script: PathBuf,
+}
+
+fn jobs_path(layout: &Layout) -> PathBuf {
+    layout.out.join("slurm/jobs.json")
+}
+
+pub fn submissions(layout: &Layout) -> Vec<Submission> {
+    std::fs::read_to_string(jobs_path(layout)).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default()
+}
+
+fn sh_quote(s: &str) -> String {
+    format!("'{}'", s.replace('\'', r"'\''"))
+}
+
+/// The array script for `names` (index i runs `names[i]`).
+pub fn script(layout: &Layout, sweep: &str, names: &[String], opt: &SlurmOptions) -> Result<String> {
+    let exe = std::env::current_exe()?;
+    let out = layout.out.display().to_string();
+    let mut s = String::from("#!/bin/bash\n");
+    s += &format!("#SBATCH --job-name=darl-{sweep}\n");
+    s += &format!("#SBATCH --array=0-{}\n", names.len().saturating_sub(1));
+    s += &format!("#SBATCH --output={out}/slurm/%A_%a.out\n");
+    s += &format!("#SBATCH --cpus-per-task={}\n", opt.cpus_per_task.max(1));
+    if let Some(p) = &opt.partition {
+        s += &format!("#SBATCH --partition={p}\n");
+    }
+    if let Some(t) = &opt.time {
+        s += &format!("#SBATCH --time={t}\n");
+    }
+    if let Some(g) = &opt.gres {
+        s += &format!("#SBATCH --gres={g}\n");
+    }
+    s += "# Written by `darl sweep --launcher slurm`: one array index per run; each resumes its run\n";
+    s += "# from its newest checkpoint, so a requeued or resubmitted index continues where it stopped.\n";
+    s += "set -u\n";
+    s += &format!("RUNS=({})\n", names.iter().map(|n| sh_quote(n)).collect::<Vec<_>>().join(" "));
+    s += "R=${RUNS[$SLURM_ARRAY_TASK_ID]}\n";
+    s += &format!("OUT={}\n", sh_quote(&out));
+    s += "export OMP_NUM_THREADS=${SLURM_CPUS_PER_TASK:-1}\n";
+    s += &format!(
+        "{} train --config \"$OUT/configs/$R.yaml\" --resume \"$OUT/runs/$R\" >> \"$OUT/logs/$R.log\" 2>&1\n",
+        sh_quote(&exe.display().to_string())
+    );
+    s += "code=$?\necho $code > \"$OUT/logs/$R.exit\"\nexit $code\n";
+    Ok(s)
+}
+
+/// Run names of a sweep that Slurm still has queued or running (from `squeue`).
+pub fn queued(layout: &Layout) -> Result<BTreeMap<String, String>> {
+    let subs = submissions(layout);
+    let mut out = BTreeMap::new();
+    if subs.is_empty() {
+        return Ok(out);
+    }
+    let ids: Vec<&str> = subs.iter().map(|s| s.job_id.as_str()).collect();
+    let o = Command::new("squeue")
+        .args(["-h", "-r", "-o", "%i %T", "-j", &ids.join(",")])
+        .output()
+        .context("cannot run squeue (is Slurm installed and on PATH?)")?;
+    // An unknown (finished, purged) job id makes squeue fail: that just means nothing is queued.
+    for line in String::from_utf8_lossy(&o.stdout).lines() {
+        let mut it = line.split_whitespace();
+        let (Some(id), Some(state)) = (it.next(), it.next()) else { continue };
+        let Some((job, idx)) = id.split_once('_') else { continue };
+        let Ok(idx) = idx.parse::<usize>() else { continue };
+        if let Some(name) = subs.iter().find(|s| s.job_id == job).and_then(|s| s.runs.get(idx)) {
+            out.insert(name.clone(), state.to_string());
+        }
+    }
+    Ok(out)
+}
+
+/// Submits the runs that are neither done nor queued; returns the new job id, if any.
+pub fn submit(layout: &Layout, sweep: &str, runs: &[RunSpec], opt: &SlurmOptions) -> Result<Option<String>> {
+    let q = queued(layout)?;
+    let todo: Vec<String> = runs
+        .iter()
+        .filter(|r| !q.contains_key(&r.name) && !matches!(status(layout, r), RunStatus::Done | RunStatus::Running))
+        .map(|r| r.name.clone())
+        .collect();
+    for r in runs {
+        if let Some(st) = q.get(&r.name) {
+            println!("{:<48} queued in Slurm ({st})", r.name);
+        } else if !todo.contains(&r.name) {
+            println!("{:<48} {}", r.name, status(layout, r));
+        }
+    }
+    if todo.is_empty() {
+        println!("nothing to submit");
+        return Ok(None);
+    }
+    let dir = layout.out.join("slurm");
+    std::fs::create_dir_all(&dir)?;
+    let n = submissions(layout).len();
+    let path = dir.join(format!("array-{n}.sh"));
+    std::fs::write(&path, script(layout, sweep, &todo, opt)?)?;
+    let o = Command::new("sbatch")
+        .arg("--parsable")
+        .arg(&path)
+        .output()
+        .context("cannot run sbatch (is Slurm installed and on PATH?)")?;
+    if !o.status.success() {
+        bail!("sbatch {} failed: {}", path.display(), String::from_utf8_lossy(&o.stderr).trim());
+    }
+    let job_id = String::from_utf8_lossy(&o.stdout).trim().split(';').next().unwrap_or("").to_string();
+    let mut subs = submissions(layout);
+    subs.push(Submission { job_id: job_id.clone(), runs: todo.clone(), script: path.clone() });
+    std::fs::write(jobs_path(layout), serde_json::to_string_pretty(&subs)?)?;
+    for (i, r) in todo.iter().enumerate() {
+        println!("{r:<48} submitted as {job_id}_{i}");
+    }
+    println!("submitted job {job_id} ({} runs, script {})", todo.len(), path.display());
+    Ok(Some(job_id))
+}

@@ -1,0 +1,71 @@
+//! `darl sweep` with the local launcher on configs/sweeps/smoke.yaml (3 point-mass runs):
+//! killed midway (the whole process group, SIGKILL), rerun to completion (the interrupted run
+//! resumes, finished ones are skipped), aggregated by `darl table`; a rerun is a no-op.
+use std::os::unix::process::CommandExt;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use super::common::*;
+
+fn smoke() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/sweeps/smoke.yaml").display().to_string()
+}
+
+#[test]
+fn local_sweep_survives_a_kill_and_aggregates() {
+    let out = scratch("sweep").join("smoke");
+    let outs = out.display().to_string();
+    let dry = darl(&["sweep", &smoke(), "--out", &outs, "--dry-run"]);
+    assert_eq!(dry.code, 0, "{}", dry.stderr);
+    assert_eq!(dry.stdout.lines().count(), 3, "{}", dry.stdout);
+    assert!(dry.stdout.contains("darl-darl_PointMass-v0-s0") && dry.stdout.contains("--resume"), "{}", dry.stdout);
+
+    // First attempt: killed with the runs it started once the first run is under way.
+    let mut c = Command::new(bin());
+    c.args(["sweep", &smoke(), "--out", &outs, "--jobs", "1"]).stdout(Stdio::null()).stderr(Stdio::null());
+    c.env("PATH", "/usr/bin:/bin").process_group(0);
+    let child = c.spawn().unwrap();
+    let metrics = out.join("runs/darl-darl_PointMass-v0-s0/metrics.csv");
+    let t0 = Instant::now();
+    while std::fs::read_to_string(&metrics).map_or(0, |s| s.lines().count()) < 8 {
+        assert!(t0.elapsed() < Duration::from_secs(120), "the sweep made no progress");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let pgid = child.id() as i32;
+    assert!(pgid > 1);
+    // SAFETY: kill(2) of the sweep's own process group (the sweep and the runs it started).
+    // (Not `/bin/kill -KILL -PGID`: Debian 12's procps kill can take that for "all processes".)
+    assert_eq!(unsafe { libc::kill(-pgid, libc::SIGKILL) }, 0);
+    std::thread::sleep(Duration::from_millis(300));
+    let st = darl(&["sweep", "status", &smoke(), "--out", &outs]);
+    assert_eq!(st.code, 0, "{}", st.stderr);
+    assert!(st.stdout.contains("0 of 3 runs done"), "{}", st.stdout);
+    assert!(st.stdout.contains("pending"), "{}", st.stdout);
+
+    // Rerun: everything finishes; the killed run resumed from its checkpoint.
+    let r = darl(&["sweep", &smoke(), "--out", &outs, "--jobs", "2"]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert!(r.stdout.contains("3 of 3 runs done"), "{}", r.stdout);
+    let log = std::fs::read_to_string(out.join("logs/darl-darl_PointMass-v0-s0.log")).unwrap();
+    assert!(log.contains("resuming from step") || log.contains("starting from step 0"), "{log}");
+    let st = darl(&["sweep", "status", &smoke(), "--out", &outs, "--json"]);
+    let v = st.json();
+    assert_eq!(v.as_array().unwrap().len(), 3);
+    assert!(v.as_array().unwrap().iter().all(|r| r["status"] == "done"), "{v}");
+
+    // Idempotent: a third call starts nothing.
+    let again = darl(&["sweep", &smoke(), "--out", &outs]);
+    assert_eq!(again.code, 0, "{}", again.stderr);
+    assert_eq!(again.stdout.matches("done (skipped)").count(), 3, "{}", again.stdout);
+    assert!(!again.stdout.contains("started"), "{}", again.stdout);
+
+    // The table aggregates the sweep's output directory directly.
+    let t = darl(&["table", &outs, "--format", "csv"]);
+    assert_eq!(t.code, 0, "{}", t.stderr);
+    let header = t.stdout.lines().next().unwrap_or_default().to_string();
+    for a in ["darl", "td3bc", "bc"] {
+        assert!(header.contains(a), "{header}");
+    }
+    assert!(t.stdout.contains("darl/PointMass-v0"), "{}", t.stdout);
+}
