@@ -52,6 +52,14 @@ run: setup
 test: setup
 	cargo test --release -- --test-threads=2
 
+# Benchmarks (never part of `make test`): the PyTorch peer, then darl, same cases and sizes;
+# prints darl / peer per case and writes results/bench.md (+ both JSON files).
+bench: setup
+	$(BIN) collect --task hopper --level random --size 1000000 --seed 0
+	$(PY) bench/peer_pytorch.py --json > results/bench-peer.json
+	$(BIN) bench --json --peer results/bench-peer.json --out results/bench.md > results/bench-darl.json
+	@cat results/bench.md
+
 # The smoke sweep on a real one-node Slurm cluster on localhost (installs slurm-wlm and munge
 # with apt when missing; needs root). Called by .ci/run after `make test`.
 test-slurm: setup

@@ -195,6 +195,26 @@ def registered(env_id):
     return env_id in gym.registry
 
 
+def time_steps(env_id, n, max_episode_steps=None):
+    """Seconds that `n` random-action `env.step` calls take in plain Python (resets excluded):
+    the simulator's own cost, against which `darl bench` measures evaluation overhead."""
+    import time
+
+    env = make(env_id, max_episode_steps)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    total = 0.0
+    for _ in range(int(n)):
+        a = env.action_space.sample()
+        t0 = time.perf_counter()
+        _, _, term, trunc, _ = env.step(a)
+        total += time.perf_counter() - t0
+        if term or trunc:
+            env.reset()
+    env.close()
+    return total
+
+
 def write_video(path, frames, fps):
     """frames: uint8 [T, H, W, 3]. Raises ImportError/ValueError with imageio's own message
     when no writer for the extension is installed (mp4 needs imageio-ffmpeg)."""

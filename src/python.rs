@@ -67,6 +67,11 @@ static READY: OnceLock<Result<(), PyEnvError>> = OnceLock::new();
 
 /// Initialises the interpreter once and checks the modules; every later call returns the
 /// cached result, so a missing package is reported the same way by every command.
+/// The venv's interpreter (for Python scripts darl runs as child processes).
+pub fn interpreter() -> PathBuf {
+    PyPaths::resolve().interpreter
+}
+
 pub fn ensure() -> Result<(), PyEnvError> {
     READY.get_or_init(init).clone()
 }

@@ -179,9 +179,9 @@ impl EvalSummary {
 }
 
 /// The dataset as device tensors with normalised states.
-struct DeviceData {
-    obs: Tensor,
-    actions: Tensor,
+pub(crate) struct DeviceData {
+    pub(crate) obs: Tensor,
+    pub(crate) actions: Tensor,
     reward: Tensor,
     next_obs: Tensor,
     terminal: Tensor,
@@ -189,7 +189,7 @@ struct DeviceData {
 }
 
 impl DeviceData {
-    fn new(t: &Transitions, norm: &StateNorm, device: Device) -> Self {
+    pub(crate) fn new(t: &Transitions, norm: &StateNorm, device: Device) -> Self {
         let (mean, std) = norm.tensors(device);
         let obs = (crate::nets::tensor2(&t.obs.data, t.len(), t.obs.dim, device) - &mean) / &std;
         let next_obs = (crate::nets::tensor2(&t.next_obs.data, t.len(), t.obs.dim, device) - &mean) / &std;
@@ -205,7 +205,7 @@ impl DeviceData {
 
     /// A minibatch drawn uniformly with replacement from `rng` (indices and smoothing noise
     /// both come from it, so a run is a function of the seed alone).
-    fn sample(&self, rng: &mut ChaCha8Rng, batch: i64, act_dim: i64) -> Batch {
+    pub(crate) fn sample(&self, rng: &mut ChaCha8Rng, batch: i64, act_dim: i64) -> Batch {
         let device = self.obs.device();
         let idx: Vec<i64> = (0..batch).map(|_| rng.random_range(0..self.n as i64)).collect();
         let noise: Vec<f32> = (0..batch * act_dim).map(|_| rng.sample(StandardNormal)).collect();

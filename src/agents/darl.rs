@@ -45,10 +45,26 @@ impl Agent for Darl {
         let (c_min, c_max) = self.cfg.drop_range();
 
         // --- Critic loss (Eq. 4) against the adaptive truncated target ---
+        let next_a =
+            tch::no_grad(|| n.smoothed_target_action(&batch.next_obs, &batch.noise, a.policy_noise, a.noise_clip));
+        // U(s', a') for each target pair (Algorithm 1, line 6). The KD query (host, kiddo) runs
+        // on its own thread while libtorch computes both critics' forward passes: neither needs U.
+        let points = self.uncertainty.as_ref().map(|u| tch::no_grad(|| u.features(&batch.next_obs, &next_a)));
+        let index = self.uncertainty.as_ref().map(|u| &u.index);
+        let (next_atoms, pred, dist) = std::thread::scope(|sc| {
+            let query = match (index, &points) {
+                (Some(ix), Some(p)) => Some(sc.spawn(move || ix.kth_distance_serial(p))),
+                _ => None,
+            };
+            let next_atoms = tch::no_grad(|| n.critic_target.forward(&Tensor::cat(&[&batch.next_obs, &next_a], 1))); // [batch, N_C, N_A]
+            let pred = n.critic.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, N_C, N_A]
+            (next_atoms, pred, query.map(|h| h.join().expect("KD query thread")))
+        });
         let (target, mask, u_raw, u_cal, drop) = tch::no_grad(|| {
-            let next_a = n.smoothed_target_action(&batch.next_obs, &batch.noise, a.policy_noise, a.noise_clip);
-            // U(s', a') for each target pair (Algorithm 1, line 6): the one host round trip.
-            let u_raw = self.uncertainty.as_ref().map(|u| u.raw(&batch.next_obs, &next_a));
+            let u_raw = match (&self.uncertainty, &dist) {
+                (Some(u), Some(r)) => Some(u.raw_from_distances(r, batch.obs.device())),
+                _ => None,
+            };
             let u_cal = match (&self.uncertainty, &u_raw) {
                 (Some(u), Some(raw)) => Some(u.calibrate(raw)),
                 _ => None,
@@ -58,12 +74,10 @@ impl Agent for Darl {
                 (Algo::Darl, Some(u)) => drop_counts(u, self.cfg.truncation.eta, c_min, c_max),
                 _ => Tensor::full([b], c_min, (Kind::Int64, batch.obs.device())),
             };
-            let next_atoms = n.critic_target.forward(&Tensor::cat(&[&batch.next_obs, &next_a], 1)); // [batch, N_C, N_A]
             let (target, mask) = truncated_target(&next_atoms, &drop, &batch.reward, &batch.terminal, c.gamma, c_min);
             (target, mask, u_raw, u_cal, drop)
         });
-        let pred = n.critic.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, N_C, N_A]
-                                                                                     // Eq. 4's gradient in closed form (the pairwise loss's gradient; see losses.rs), line 8.
+        // Eq. 4's gradient in closed form (the pairwise loss's gradient; see losses.rs), line 8.
         let surrogate = quantile_huber_surrogate(&pred, &target, &mask, &self.taus, c.kappa);
         n.critic_opt.backward_step(&surrogate);
 

@@ -1,0 +1,327 @@
+"""The PyTorch peer of `darl bench`: the same updates written the way a user would otherwise
+run them — plain PyTorch eager, CORL / TD3+BC / TQC reference style (one nn.Module per critic,
+the pairwise quantile Huber loss, SciPy's cKDTree for DARL's k-NN) — at the same sizes, printing
+the same JSON (`case`, `steps_per_s` or `ms_per_batch`).
+
+    .venv/bin/python bench/peer_pytorch.py --json > results/bench-peer.json
+    .venv/bin/python bench/peer_pytorch.py --case darl --obs-dim 11 --act-dim 3 --json
+    .venv/bin/python bench/peer_pytorch.py --check-loss inputs.npz   # loss values, for darl to compare
+"""
+import argparse
+import copy
+import json
+import math
+import os
+import resource
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+# Defaults of darl's shipped configs (configs/<algo>/hopper-medium-v2.yaml).
+DEFAULTS = {
+    "darl": dict(critics=5, quantiles=25, critic_hidden=[256, 256, 256], c_min=10, c_max=60),
+    "n-darl": dict(critics=5, quantiles=25, critic_hidden=[256, 256, 256], c_min=0, c_max=0),
+    "tqc": dict(critics=5, quantiles=25, critic_hidden=[256, 256, 256], c_min=10, c_max=10),
+    "td3bc": dict(critics=2, quantiles=1, critic_hidden=[256, 256], c_min=0, c_max=0),
+}
+GAMMA, TAU, POLICY_NOISE, NOISE_CLIP, POLICY_FREQ, ALPHA, LR, KAPPA, ETA, K = (
+    0.99, 0.005, 0.2, 0.5, 2, 2.5, 3e-4, 1.0, 10.0, 5)
+
+
+def mlp(inp, hidden, out):
+    layers, d = [], inp
+    for h in hidden:
+        layers += [nn.Linear(d, h), nn.ReLU()]
+        d = h
+    layers.append(nn.Linear(d, out))
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    def __init__(self, od, ad, hidden):
+        super().__init__()
+        self.net = mlp(od, hidden, ad)
+
+    def forward(self, s):
+        return torch.tanh(self.net(s))
+
+
+class QuantileCritics(nn.Module):
+    """TQC's critic: N independent MLPs, stacked to [batch, N, Q]."""
+
+    def __init__(self, od, ad, hidden, n, q):
+        super().__init__()
+        self.nets = nn.ModuleList([mlp(od + ad, hidden, q) for _ in range(n)])
+
+    def forward(self, s, a):
+        x = torch.cat([s, a], 1)
+        return torch.stack([net(x) for net in self.nets], dim=1)
+
+
+def quantile_huber_loss(pred, target, mask, taus, kappa):
+    """pred [B, N, Q]; target, mask [B, M]; the pairwise form, per-sample mean over kept atoms."""
+    delta = target[:, None, None, :] - pred[..., None]  # [B, N, Q, M]
+    abs_d = delta.abs()
+    huber = torch.where(abs_d <= kappa, 0.5 * delta ** 2, kappa * (abs_d - 0.5 * kappa)) / kappa
+    weight = (taus[None, None, :, None] - (delta < 0).float()).abs()
+    per_atom = (weight * huber * mask[:, None, None, :]).sum(-1)
+    return (per_atom / mask.sum(-1)[:, None, None]).mean()
+
+
+def truncated_target(next_z, drop, reward, not_done, c_min):
+    b = next_z.shape[0]
+    sorted_z, _ = next_z.reshape(b, -1).sort(dim=1)
+    total = sorted_z.shape[1]
+    kept = sorted_z[:, : total - c_min]
+    idx = torch.arange(total - c_min)[None, :]
+    mask = (idx < (total - drop)[:, None]).float()
+    return reward[:, None] + not_done[:, None] * GAMMA * kept, mask
+
+
+def td3bc_actor_loss(q, pi, actions, alpha):
+    lmbda = alpha / q.abs().mean().detach()
+    return -lmbda * q.mean() + F.mse_loss(pi, actions), lmbda
+
+
+class FeatureNet:
+    """DARL's h(s, a): a fixed random projection to 8 dims, then 2 residual blocks x + relu(Wx + b)
+    with spectrally normalised W (σ ≤ 0.9)."""
+
+    def __init__(self, d_in, l_h=8, layers=2, bound=0.9, seed=0):
+        g = torch.Generator().manual_seed(seed)
+        q, _ = torch.linalg.qr(torch.randn(max(d_in, l_h), l_h, generator=g))
+        self.p = q[:d_in]
+        self.ws, self.bs = [], []
+        for _ in range(layers):
+            w = torch.randn(l_h, l_h, generator=g) / math.sqrt(l_h)
+            s = torch.linalg.matrix_norm(w, 2)
+            if s > bound:
+                w = w * (bound / s)
+            self.ws.append(w)
+            self.bs.append(torch.rand(l_h, generator=g) * 2 - 1)
+
+    def __call__(self, x):
+        h = x @ self.p
+        for w, b in zip(self.ws, self.bs):
+            h = h + F.relu(h @ w.T + b)
+        return h
+
+
+class DistanceUncertainty:
+    def __init__(self, states, actions, k=K, seed=0):
+        from scipy.spatial import cKDTree
+
+        self.h = FeatureNet(states.shape[1] + actions.shape[1], seed=seed)
+        with torch.no_grad():
+            feats = self.h(torch.cat([states, actions], 1)).numpy()
+        self.tree = cKDTree(feats)
+        self.k = k
+        rng = np.random.default_rng(seed)
+        pick = feats[rng.choice(len(feats), min(10_000, len(feats)), replace=False)]
+        r, _ = self.tree.query(pick, k=k + 1, workers=-1)
+        self.r_ref = float(np.median(r[:, -1]))
+
+    def calibrated(self, s, a):
+        with torch.no_grad():
+            f = self.h(torch.cat([s, a], 1)).numpy()
+        r, _ = self.tree.query(f, k=self.k, workers=-1)
+        r = torch.from_numpy(np.maximum(r[:, -1], 1e-6)).float()
+        return torch.clamp(torch.log(r / self.r_ref), min=0.0)
+
+
+class Agent:
+    def __init__(self, algo, od, ad, cfg, data):
+        self.algo, self.cfg = algo, cfg
+        self.actor = Actor(od, ad, cfg["actor_hidden"])
+        self.actor_target = copy.deepcopy(self.actor)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=LR)
+        if algo == "td3bc":
+            self.critic = nn.ModuleList([mlp(od + ad, cfg["critic_hidden"], 1) for _ in range(2)])
+        else:
+            self.critic = QuantileCritics(od, ad, cfg["critic_hidden"], cfg["critics"], cfg["quantiles"])
+            self.taus = (torch.arange(cfg["quantiles"]).float() + 0.5) / cfg["quantiles"]
+        self.critic_target = copy.deepcopy(self.critic)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=LR)
+        self.unc = DistanceUncertainty(data["obs"], data["actions"]) if algo == "darl" else None
+        self.it = 0
+
+    def update(self, s, a, r, s2, not_done):
+        self.it += 1
+        with torch.no_grad():
+            noise = (torch.randn_like(a) * POLICY_NOISE).clamp(-NOISE_CLIP, NOISE_CLIP)
+            a2 = (self.actor_target(s2) + noise).clamp(-1.0, 1.0)
+            if self.algo == "td3bc":
+                x2 = torch.cat([s2, a2], 1)
+                q_next = torch.min(self.critic_target[0](x2), self.critic_target[1](x2))
+                y = r[:, None] + not_done[:, None] * GAMMA * q_next
+            else:
+                c_min, c_max = self.cfg["c_min"], self.cfg["c_max"]
+                if self.unc is not None:
+                    drop = (self.unc.calibrated(s2, a2) * ETA).round().clamp(c_min, c_max).long()
+                else:
+                    drop = torch.full((s.shape[0],), c_min, dtype=torch.long)
+                y, mask = truncated_target(self.critic_target(s2, a2), drop, r, not_done, c_min)
+        if self.algo == "td3bc":
+            x = torch.cat([s, a], 1)
+            critic_loss = F.mse_loss(self.critic[0](x), y) + F.mse_loss(self.critic[1](x), y)
+        else:
+            critic_loss = quantile_huber_loss(self.critic(s, a), y, mask, self.taus, KAPPA)
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+        if self.it % POLICY_FREQ == 0:
+            pi = self.actor(s)
+            if self.algo == "td3bc":
+                q = self.critic[0](torch.cat([s, pi], 1)).squeeze(-1)
+            else:
+                q = self.critic(s, pi).mean(dim=(1, 2))
+            actor_loss, _ = td3bc_actor_loss(q, pi, a, ALPHA)
+            self.actor_opt.zero_grad()
+            actor_loss.backward()
+            self.actor_opt.step()
+            with torch.no_grad():
+                for p, tp in zip(self.critic.parameters(), self.critic_target.parameters()):
+                    tp.mul_(1 - TAU).add_(TAU * p)
+                for p, tp in zip(self.actor.parameters(), self.actor_target.parameters()):
+                    tp.mul_(1 - TAU).add_(TAU * p)
+
+
+def synthetic(m, od, ad, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(m, od, generator=g)
+    return {
+        "obs": (obs - obs.mean(0)) / (obs.std(0) + 1e-3),
+        "next_obs": torch.randn(m, od, generator=g),
+        "actions": torch.rand(m, ad, generator=g) * 2 - 1,
+        "reward": torch.randn(m, generator=g),
+        "not_done": (torch.rand(m, generator=g) > 0.01).float(),
+    }
+
+
+def sample(data, batch):
+    idx = torch.randint(0, data["obs"].shape[0], (batch,))
+    return (data["obs"][idx], data["actions"][idx], data["reward"][idx], data["next_obs"][idx], data["not_done"][idx])
+
+
+def update_case(name, algo, args, od, ad):
+    cfg = dict(DEFAULTS[algo])
+    for k in ("critics", "quantiles", "critic_hidden"):
+        if getattr(args, k) is not None:
+            cfg[k] = getattr(args, k)
+    cfg["actor_hidden"] = args.actor_hidden or [256, 256]
+    atoms = cfg["critics"] * cfg["quantiles"]
+    cfg["c_min"] = min(cfg["c_min"] * atoms // 125, atoms - 1)
+    cfg["c_max"] = min(cfg["c_max"] * atoms // 125, atoms - 1)
+    torch.manual_seed(0)
+    data = synthetic(args.dataset_size, od, ad)
+    agent = Agent(algo, od, ad, cfg, data)
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < max(0.5, args.seconds * 0.1) or agent.it < 10:
+        agent.update(*sample(data, args.batch))
+    rates = []
+    for _ in range(args.repeats):
+        t0, n = time.perf_counter(), 0
+        while time.perf_counter() - t0 < args.seconds / args.repeats or n < 2:
+            agent.update(*sample(data, args.batch))
+            n += 1
+        rates.append(n / (time.perf_counter() - t0))
+    rates_sorted = sorted(rates)
+    return {"case": name, "steps_per_s": rates_sorted[len(rates) // 2],
+            "extra": {"repeats": [round(r, 1) for r in rates], "threads": torch.get_num_threads(),
+                      "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, **cfg}}
+
+
+def load_hdf5(path):
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        obs = torch.from_numpy(f["observations"][:].astype(np.float32))
+        act = torch.from_numpy(f["actions"][:].astype(np.float32))
+    return {"obs": (obs - obs.mean(0)) / (obs.std(0) + 1e-3), "next_obs": (obs - obs.mean(0)) / (obs.std(0) + 1e-3),
+            "actions": act, "reward": torch.zeros(len(obs)), "not_done": torch.ones(len(obs))}
+
+
+def uncertainty_case(name, args, od, ad, m, path=None):
+    data = load_hdf5(path) if path else synthetic(m, od, ad)
+    unc = DistanceUncertainty(data["obs"], data["actions"])
+    times = []
+    for i in range(23):
+        s, a, _, s2, _ = sample(data, args.batch)
+        t0 = time.perf_counter()
+        unc.calibrated(s2, (a + 0.2 * torch.randn_like(a)).clamp(-1, 1))
+        if i >= 3:
+            times.append((time.perf_counter() - t0) * 1e3)
+    return {"case": name, "ms_per_batch": sorted(times)[len(times) // 2], "extra": {"m": m, "k": K}}
+
+
+def kd_build_case(m):
+    from scipy.spatial import cKDTree
+
+    pts = np.random.default_rng(2).standard_normal((m, 8)).astype(np.float32)
+    t0 = time.perf_counter()
+    cKDTree(pts)
+    return {"case": f"kd-build-{m}", "wall_s": time.perf_counter() - t0, "extra": {"m": m, "dim": 8}}
+
+
+def check_loss(path):
+    """Loss values on darl's inputs (written by `darl bench --case loss-check`)."""
+    z = np.load(path)
+    t = {k: torch.from_numpy(z[k]) for k in z.files}
+    qh = quantile_huber_loss(t["pred"], t["target"], t["mask"], t["taus"], float(t["kappa"]))
+    target, mask = truncated_target(t["next_atoms"], t["drop"].long(), t["reward"], 1 - t["terminal"], int(t["c_min"]))
+    actor, lmbda = td3bc_actor_loss(t["q"], t["pi"], t["actions"], float(t["alpha"]))
+    twin = F.mse_loss(t["q2"][:, 0, 0], t["y"]) + F.mse_loss(t["q2"][:, 1, 0], t["y"])
+    print(json.dumps({"quantile_huber": qh.item(), "truncated_target_sum": (target * mask).sum().item(),
+                      "mask_sum": mask.sum().item(), "td3bc_actor": actor.item(), "lambda": lmbda.item(),
+                      "twin_mse": twin.item()}))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--case")
+    ap.add_argument("--obs-dim", type=int, default=11)
+    ap.add_argument("--act-dim", type=int, default=3)
+    ap.add_argument("--critics", type=int)
+    ap.add_argument("--quantiles", type=int)
+    ap.add_argument("--critic-hidden", type=lambda s: [int(x) for x in s.split(",")])
+    ap.add_argument("--actor-hidden", type=lambda s: [int(x) for x in s.split(",")])
+    ap.add_argument("--batch", type=int, default=256)
+    ap.add_argument("--dataset-size", type=int, default=200_000)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--check-loss")
+    args = ap.parse_args()
+    if args.check_loss:
+        return check_loss(args.check_loss)
+    if args.case:
+        if args.case == "uncertainty":
+            r = uncertainty_case("uncertainty", args, args.obs_dim, args.act_dim, args.dataset_size)
+        elif args.case == "kd-build":
+            r = kd_build_case(args.dataset_size)
+        else:
+            r = update_case(args.case, args.case, args, args.obs_dim, args.act_dim)
+        print(json.dumps(r, indent=2))
+        return
+    out = []
+    for env, od, ad in [("hopper", 11, 3), ("halfcheetah", 17, 6)]:
+        for algo in ["darl", "n-darl", "tqc", "td3bc"]:
+            out.append(update_case(f"{algo}-{env}", algo, args, od, ad))
+            print(json.dumps(out[-1]), file=sys.stderr)
+    out.append(uncertainty_case("uncertainty-hopper", args, 11, 3, 1_000_000))
+    print(json.dumps(out[-1]), file=sys.stderr)
+    real = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "data", "hopper-random-gen-v2.hdf5")
+    if os.path.exists(real):
+        out.append(uncertainty_case("uncertainty-hopper-random-gen", args, 11, 3, 0, real))
+        print(json.dumps(out[-1]), file=sys.stderr)
+    out.append(kd_build_case(1_000_000))
+    print(json.dumps(out[-1]), file=sys.stderr)
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,449 @@
+//! `darl bench`: gradient steps/s of each agent's update at given sizes (median of repeats
+//! after warm-up), the uncertainty path alone, KD-tree build, env stepping, evaluation overhead
+//! and training memory — printed as JSON objects that `bench/peer_pytorch.py` mirrors.
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tch::Device;
+
+use crate::config::{Algo, Config};
+use crate::data::{Matrix, Transitions};
+use crate::train::{DeviceData, StateNorm};
+
+/// Network and problem sizes of one update benchmark (defaults: the shipped configs').
+#[derive(Debug, Clone)]
+pub struct Sizes {
+    pub obs_dim: i64,
+    pub act_dim: i64,
+    pub critics: Option<i64>,
+    pub quantiles: Option<i64>,
+    pub critic_hidden: Option<Vec<i64>>,
+    pub actor_hidden: Option<Vec<i64>>,
+    pub batch: i64,
+    pub dataset_size: usize,
+    /// A real dataset (D4RL layout) instead of synthetic transitions; its dims win.
+    pub dataset: Option<std::path::PathBuf>,
+}
+
+/// The transitions a case runs on: the given dataset's, or synthetic ones of the sizes.
+fn transitions(s: &Sizes, m: usize) -> Result<Transitions> {
+    match &s.dataset {
+        Some(p) => {
+            let d = crate::data::load(&crate::data::resolve_path(&p.display().to_string())?)?;
+            Ok(d.transitions(crate::data::TimeLimits::Drop, 1000)?)
+        }
+        None => Ok(synthetic(m, s.obs_dim as usize, s.act_dim as usize, 0)),
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct BenchResult {
+    pub case: String,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub steps_per_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub ms_per_batch: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub wall_s: Option<f64>,
+    /// Free-form numbers of the case (repeats, ratios, sizes, peak RSS in MiB, …).
+    #[serde(default)]
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+/// Peak resident set size of this process so far, MiB (getrusage).
+pub fn peak_rss_mib() -> f64 {
+    // SAFETY: getrusage fills the struct we pass.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    u.ru_maxrss as f64 / 1024.0
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// A random dataset of the given sizes (states N(0,1), actions U(−1,1), 1 % terminals).
+pub fn synthetic(m: usize, od: usize, ad: usize, seed: u64) -> Transitions {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut normal = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.sample(rand_distr::StandardNormal)).collect() };
+    let obs = normal(m * od);
+    let next = normal(m * od);
+    let rewards = normal(m);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed + 1);
+    let actions: Vec<f32> = (0..m * ad).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+    let terminals: Vec<f32> = (0..m).map(|_| if rng.random_range(0..100) == 0 { 1.0 } else { 0.0 }).collect();
+    Transitions {
+        obs: Matrix { rows: m, dim: od, data: obs },
+        actions: Matrix { rows: m, dim: ad, data: actions },
+        rewards,
+        next_obs: Matrix { rows: m, dim: od, data: next },
+        terminals,
+    }
+}
+
+/// The shipped config of `algo` with the benchmark's sizes applied.
+pub fn bench_config(algo: Algo, s: &Sizes) -> Result<Config> {
+    let path = std::path::PathBuf::from(env!("DARL_BUILD_ROOT"))
+        .join(format!("configs/{}/hopper-medium-v2.yaml", algo.name()));
+    let mut cfg = Config::from_file(&path)?;
+    if let Some(v) = s.critics {
+        cfg.critic.n_critics = v;
+    }
+    if let Some(v) = s.quantiles {
+        cfg.critic.n_quantiles = v;
+    }
+    if let Some(v) = &s.critic_hidden {
+        cfg.critic.hidden = v.clone();
+    }
+    if let Some(v) = &s.actor_hidden {
+        cfg.actor.hidden = v.clone();
+    }
+    cfg.train.batch_size = s.batch;
+    let atoms = cfg.critic.n_critics * cfg.critic.n_quantiles;
+    if algo == Algo::Darl || algo == Algo::Tqc {
+        // Keep the shipped drop fractions when the atom count changes.
+        let (c_min, c_max) = (cfg.truncation.c_min, cfg.truncation.c_max);
+        cfg.truncation.c_min = (c_min * atoms / 125).min(atoms - 1);
+        cfg.truncation.c_max =
+            if algo == Algo::Tqc { cfg.truncation.c_min } else { (c_max * atoms / 125).min(atoms - 1) };
+    }
+    cfg.validate(&path)?;
+    Ok(cfg)
+}
+
+/// Update steps/s of `algo` at `sizes`: `warmup` steps, then `repeats` timed windows of
+/// `seconds / repeats` each; the median window's rate.
+pub fn update_case(name: &str, algo: Algo, sizes: &Sizes, seconds: f64, repeats: usize) -> Result<BenchResult> {
+    let cfg = bench_config(algo, sizes)?;
+    tch::manual_seed(0);
+    let t = transitions(sizes, sizes.dataset_size)?;
+    let (od, ad) = (t.obs.dim as i64, t.actions.dim as i64);
+    let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
+    let data = DeviceData::new(&t, &norm, Device::Cpu);
+    let tf = Instant::now();
+    let mut agent =
+        crate::agents::build(&cfg, od, ad, 1.0, &data.obs, &data.actions, Device::Cpu).map_err(anyhow::Error::msg)?;
+    let fit_s = tf.elapsed().as_secs_f64();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut step = 0u64;
+    let warm = Instant::now();
+    while warm.elapsed().as_secs_f64() < (seconds * 0.1).max(0.5) || step < 10 {
+        step += 1;
+        let b = data.sample(&mut rng, sizes.batch, ad);
+        agent.update(&b, step, false);
+    }
+    let mut rates = Vec::new();
+    for _ in 0..repeats.max(1) {
+        let t0 = Instant::now();
+        let mut n = 0u64;
+        while t0.elapsed().as_secs_f64() < seconds / repeats.max(1) as f64 || n < 2 {
+            step += 1;
+            n += 1;
+            let b = data.sample(&mut rng, sizes.batch, ad);
+            agent.update(&b, step, false);
+        }
+        rates.push(n as f64 / t0.elapsed().as_secs_f64());
+    }
+    let mut extra = serde_json::Map::new();
+    extra.insert("repeats".into(), rates.iter().map(|r| (r * 10.0).round() / 10.0).collect::<Vec<_>>().into());
+    extra.insert("critics".into(), cfg.critic.n_critics.into());
+    extra.insert("quantiles".into(), cfg.critic.n_quantiles.into());
+    extra.insert("critic_hidden".into(), cfg.critic.hidden.clone().into());
+    extra.insert("actor_hidden".into(), cfg.actor.hidden.clone().into());
+    extra.insert("batch".into(), sizes.batch.into());
+    extra.insert("dataset_size".into(), t.len().into());
+    extra.insert("fit_s".into(), fit_s.into());
+    extra.insert("peak_rss_mib".into(), peak_rss_mib().into());
+    extra.insert("threads".into(), tch::get_num_threads().into());
+    Ok(BenchResult { case: name.into(), steps_per_s: Some(median(rates)), extra, ..Default::default() })
+}
+
+/// The uncertainty path alone: features + k-th-NN query for `batch` targets against `m` points.
+pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> Result<BenchResult> {
+    let cfg = bench_config(Algo::Darl, sizes)?;
+    tch::manual_seed(0);
+    let t = transitions(sizes, m)?;
+    let ad = t.actions.dim as i64;
+    let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
+    let data = DeviceData::new(&t, &norm, Device::Cpu);
+    let tb = Instant::now();
+    let u = crate::uncertainty::DistanceUncertainty::fit(&data.obs, &data.actions, &cfg.uncertainty, 0)
+        .map_err(anyhow::Error::msg)?;
+    let fit_s = tb.elapsed().as_secs_f64();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut times = Vec::new();
+    for i in 0..repeats.max(5) + 3 {
+        let b = data.sample(&mut rng, sizes.batch, ad);
+        let a = (&b.actions + &b.noise * 0.2).clamp(-1.0, 1.0);
+        let t0 = Instant::now();
+        let r = u.raw(&b.next_obs, &a);
+        let _ = r.double_value(&[0]);
+        if i >= 3 {
+            times.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let mut extra = serde_json::Map::new();
+    extra.insert("m".into(), t.len().into());
+    extra.insert(
+        "data".into(),
+        sizes.dataset.as_ref().map_or("synthetic N(0,1)".to_string(), |p| p.display().to_string()).into(),
+    );
+    extra.insert("k".into(), cfg.uncertainty.k.into());
+    extra.insert("batch".into(), sizes.batch.into());
+    extra.insert("fit_s".into(), fit_s.into());
+    Ok(BenchResult { case: name.into(), ms_per_batch: Some(median(times)), extra, ..Default::default() })
+}
+
+/// KD-tree construction over `m` random 8-D feature points.
+pub fn kd_build_case(m: usize) -> Result<BenchResult> {
+    use crate::uncertainty::{KnnIndex, Point, FEATURE_DIM};
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let pts: Vec<Point> =
+        (0..m).map(|_| std::array::from_fn(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))).collect();
+    let t0 = Instant::now();
+    let idx = KnnIndex::build(&pts, 5).map_err(anyhow::Error::msg)?;
+    let ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut extra = serde_json::Map::new();
+    extra.insert("m".into(), idx.m.into());
+    extra.insert("dim".into(), FEATURE_DIM.into());
+    Ok(BenchResult {
+        case: format!("kd-build-{}", m),
+        wall_s: Some(ms / 1e3),
+        ms_per_batch: None,
+        extra,
+        ..Default::default()
+    })
+}
+
+/// Env steps/s with random actions over `n` vectorised gymnasium envs.
+pub fn env_case(task: &str, n: usize, steps: usize) -> Result<BenchResult> {
+    let task_s = crate::env::gym::resolve_task(task)?;
+    let mut env = crate::env::make_vec(&task_s, n)?;
+    let spec = env.spec().clone();
+    for i in 0..n {
+        env.reset_one(i, i as u64)?;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mask = vec![true; n];
+    let t0 = Instant::now();
+    let mut done = 0;
+    while done < steps {
+        let a: Vec<f32> = (0..n * spec.act_dim).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let st = env.step(&a, &mask)?;
+        for i in 0..n {
+            if st.terminated[i] || st.truncated[i] {
+                env.reset_one(i, (done + i) as u64)?;
+            }
+        }
+        done += n;
+    }
+    let rate = done as f64 / t0.elapsed().as_secs_f64();
+    let name = if n == 1 { format!("env-{task}-single") } else { format!("env-{task}-vec{n}") };
+    Ok(BenchResult { case: name, steps_per_s: Some(rate), ..Default::default() })
+}
+
+/// A 10-episode evaluation of an (untrained) actor over 10 envs, against the simulator's own
+/// time for the same number of steps (a pure-Python `env.step` loop).
+pub fn eval_case(task: &str, episodes: usize) -> Result<BenchResult> {
+    use pyo3::prelude::*;
+    let task_s = crate::env::gym::resolve_task(task)?;
+    let mut env = crate::env::make_vec(&task_s, episodes.min(10))?;
+    let spec = env.spec().clone();
+    let actor = crate::agents::Actor::new(spec.obs_dim as i64, spec.act_dim as i64, &[256, 256], 1.0, Device::Cpu);
+    let norm = StateNorm { mean: vec![0.0; spec.obs_dim], std: vec![1.0; spec.obs_dim] };
+    let (mean, std) = norm.tensors(Device::Cpu);
+    let mut policy =
+        crate::eval::ActorPolicy { actor: &actor, mean, std, obs_dim: spec.obs_dim, label: "bench".into() };
+    let r = crate::eval::evaluate(env.as_mut(), &mut policy, episodes, 0)?;
+    let sim_s: f64 = Python::attach(|py| -> Result<f64> {
+        let m = crate::python::glue(py, "darl_env")?;
+        let v = m
+            .call_method1("time_steps", (task_s.env_id.as_str(), r.env_steps, task_s.max_episode_steps))
+            .map_err(|e| anyhow::anyhow!("darl_env.time_steps: {e}"))?;
+        v.extract::<f64>().map_err(|e| anyhow::anyhow!("{e}"))
+    })?;
+    let mut extra = serde_json::Map::new();
+    extra.insert("episodes".into(), episodes.into());
+    extra.insert("env_steps".into(), r.env_steps.into());
+    extra.insert("sim_s".into(), sim_s.into());
+    extra.insert("overhead_ratio".into(), (r.wall_s / sim_s.max(1e-9)).into());
+    extra.insert("policy_s".into(), r.policy_s.into());
+    Ok(BenchResult { case: format!("eval-{task}-{episodes}ep"), wall_s: Some(r.wall_s), extra, ..Default::default() })
+}
+
+/// The peer's losses on darl's inputs: quantile Huber (Eq. 4), the truncated target, the
+/// TD3+BC actor loss and the twin MSE, each compared to 1e-5 (relative).
+pub fn loss_check_case() -> Result<BenchResult> {
+    use crate::agents::losses;
+    use tch::{Kind, Tensor};
+    tch::manual_seed(11);
+    let cpu = (Kind::Float, Device::Cpu);
+    let (b, nc, na, c_min) = (32i64, 5i64, 25i64, 10i64);
+    let next_atoms = Tensor::randn([b, nc, na], cpu) * 3.0 + 5.0;
+    let drop = Tensor::randint_low(c_min, 60, [b], (Kind::Int64, Device::Cpu));
+    let reward = Tensor::randn([b], cpu);
+    let terminal = Tensor::randint(2, [b], cpu);
+    let (target, mask) = losses::truncated_target(&next_atoms, &drop, &reward, &terminal, 0.99, c_min);
+    let pred = Tensor::randn([b, nc, na], cpu) * 3.0 + 5.0;
+    let taus = losses::quantile_midpoints(na, Device::Cpu);
+    let qh = losses::quantile_huber_loss(&pred, &target, &mask, &taus, 1.0).double_value(&[]);
+    let q = Tensor::randn([b], cpu) * 10.0;
+    let pi = Tensor::rand([b, 3], cpu) * 2.0 - 1.0;
+    let actions = Tensor::rand([b, 3], cpu) * 2.0 - 1.0;
+    let (actor, lambda) = losses::td3bc_actor_loss(&q, &pi, &actions, 2.5);
+    let q2 = Tensor::randn([b, 2, 1], cpu);
+    let y = Tensor::randn([b], cpu);
+    let twin = losses::twin_mse_loss(&q2, &y).double_value(&[]);
+    let dir = tempfile_dir()?;
+    let npz = dir.join("loss-inputs.npz");
+    let scalar = |v: f64| Tensor::from(v);
+    Tensor::write_npz(
+        &[
+            ("pred", &pred),
+            ("target", &target),
+            ("mask", &mask),
+            ("taus", &taus),
+            ("kappa", &scalar(1.0)),
+            ("next_atoms", &next_atoms),
+            ("drop", &drop),
+            ("reward", &reward),
+            ("terminal", &terminal),
+            ("c_min", &Tensor::from(c_min)),
+            ("q", &q),
+            ("pi", &pi),
+            ("actions", &actions),
+            ("alpha", &scalar(2.5)),
+            ("q2", &q2),
+            ("y", &y),
+        ],
+        &npz,
+    )?;
+    let script = std::path::PathBuf::from(env!("DARL_BUILD_ROOT")).join("bench/peer_pytorch.py");
+    let o = std::process::Command::new(crate::python::interpreter())
+        .arg(&script)
+        .arg("--check-loss")
+        .arg(&npz)
+        .output()
+        .context("cannot run bench/peer_pytorch.py")?;
+    let _ = std::fs::remove_dir_all(&dir);
+    if !o.status.success() {
+        bail!("peer --check-loss failed: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    let peer: serde_json::Value = serde_json::from_slice(&o.stdout)?;
+    let ours = [
+        ("quantile_huber", qh),
+        ("truncated_target_sum", (&target * &mask).sum(Kind::Double).double_value(&[])),
+        ("mask_sum", mask.sum(Kind::Double).double_value(&[])),
+        ("td3bc_actor", actor.double_value(&[])),
+        ("lambda", lambda.double_value(&[])),
+        ("twin_mse", twin),
+    ];
+    let mut extra = serde_json::Map::new();
+    let mut worst = 0.0f64;
+    for (k, v) in ours {
+        let p = peer[k].as_f64().unwrap_or(f64::NAN);
+        let rel = (v - p).abs() / p.abs().max(1e-12);
+        worst = worst.max(if rel.is_nan() { f64::INFINITY } else { rel });
+        extra.insert(k.into(), serde_json::json!({"darl": v, "peer": p, "rel_err": rel}));
+    }
+    extra.insert("max_rel_err".into(), worst.into());
+    extra.insert("match".into(), (worst <= 1e-5).into());
+    Ok(BenchResult { case: "loss-check".into(), extra, ..Default::default() })
+}
+
+fn tempfile_dir() -> Result<std::path::PathBuf> {
+    let d = std::env::temp_dir().join(format!("darl-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&d)?;
+    Ok(d)
+}
+
+pub fn algo_of(case: &str) -> Result<Algo> {
+    Ok(match case {
+        "darl" => Algo::Darl,
+        "n-darl" => Algo::NDarl,
+        "tqc" => Algo::Tqc,
+        "td3bc" => Algo::Td3bc,
+        "bc" => Algo::Bc,
+        other => bail!("unknown bench case '{other}': darl, n-darl, tqc, td3bc, bc, uncertainty, kd-build, env, eval, train-memory"),
+    })
+}
+
+/// Peak memory of a short real training run on a synthetic `m`-transition dataset (run in a
+/// child process by the suite, so the number is this run's alone).
+pub fn memory_case(m: usize, steps: u64) -> Result<BenchResult> {
+    let sizes = Sizes {
+        obs_dim: 11,
+        act_dim: 3,
+        critics: None,
+        quantiles: None,
+        critic_hidden: None,
+        actor_hidden: None,
+        batch: 256,
+        dataset_size: m,
+        dataset: None,
+    };
+    let cfg = bench_config(Algo::Darl, &sizes)?;
+    let t0 = Instant::now();
+    let t = synthetic(m, 11, 3, 0);
+    let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
+    let data = DeviceData::new(&t, &norm, Device::Cpu);
+    drop(t);
+    let mut agent =
+        crate::agents::build(&cfg, 11, 3, 1.0, &data.obs, &data.actions, Device::Cpu).map_err(anyhow::Error::msg)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    for step in 1..=steps {
+        let b = data.sample(&mut rng, 256, 3);
+        agent.update(&b, step, step % 100 == 0);
+    }
+    let mut extra = serde_json::Map::new();
+    extra.insert("dataset_size".into(), m.into());
+    extra.insert("steps".into(), steps.into());
+    extra.insert("peak_rss_mib".into(), peak_rss_mib().into());
+    extra.insert(
+        "note".into(),
+        "the dataset is generated in memory (no HDF5 read); the real loader's copy is freed after DeviceData is built"
+            .into(),
+    );
+    Ok(BenchResult {
+        case: format!("train-memory-{m}"),
+        wall_s: Some(t0.elapsed().as_secs_f64()),
+        extra,
+        ..Default::default()
+    })
+}
+
+/// Ratio table (darl / peer) as markdown; rows with no peer number show darl's alone.
+pub fn compare_markdown(ours: &[BenchResult], peer: &[BenchResult]) -> String {
+    let mut s = String::from("| case | darl | peer (PyTorch eager) | darl / peer |\n| --- | ---: | ---: | ---: |\n");
+    for o in ours {
+        let (v, unit, higher) = match (o.steps_per_s, o.ms_per_batch, o.wall_s) {
+            (Some(x), _, _) => (x, "steps/s", true),
+            (_, Some(x), _) => (x, "ms/batch", false),
+            (_, _, Some(x)) => (x, "s", false),
+            _ => continue,
+        };
+        let p = peer.iter().find(|p| p.case == o.case).and_then(|p| match unit {
+            "steps/s" => p.steps_per_s,
+            "ms/batch" => p.ms_per_batch,
+            _ => p.wall_s,
+        });
+        let (ps, ratio) = match p {
+            Some(p) if p > 0.0 => {
+                let r = if higher { v / p } else { p / v };
+                (format!("{p:.2} {unit}"), format!("{r:.2}×"))
+            }
+            _ => ("—".into(), "—".into()),
+        };
+        s += &format!("| {} | {v:.2} {unit} | {ps} | {ratio} |\n", o.case);
+    }
+    s
+}
+
+pub fn read_results(path: &std::path::Path) -> Result<Vec<BenchResult>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not a JSON list of bench results", path.display()))
+}

@@ -1,0 +1,125 @@
+//! `darl bench`: one case from flags, or the suite at Hopper (11/3) and HalfCheetah (17/6)
+//! sizes, with darl / peer ratios when a peer's JSON is given.
+use anyhow::Result;
+
+use super::BenchArgs;
+use crate::bench::{self, BenchResult, Sizes};
+
+fn sizes(a: &BenchArgs, obs_dim: i64, act_dim: i64) -> Sizes {
+    Sizes {
+        obs_dim,
+        act_dim,
+        critics: a.critics,
+        quantiles: a.quantiles,
+        critic_hidden: a.critic_hidden.clone(),
+        actor_hidden: a.actor_hidden.clone(),
+        batch: a.batch,
+        dataset_size: a.dataset_size,
+        dataset: a.dataset.clone(),
+    }
+}
+
+fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
+    let s = sizes(a, a.obs_dim, a.act_dim);
+    match case {
+        "uncertainty" => bench::uncertainty_case("uncertainty", &s, a.dataset_size, a.repeats * 4),
+        "kd-build" => bench::kd_build_case(a.dataset_size),
+        "env" => bench::env_case(&a.task, 10, 20_000),
+        "eval" => bench::eval_case(&a.task, 10),
+        "train-memory" => bench::memory_case(a.dataset_size, 300),
+        "loss-check" => bench::loss_check_case(),
+        algo => bench::update_case(algo, bench::algo_of(algo)?, &s, a.seconds, a.repeats),
+    }
+}
+
+/// The suite; the memory case runs in a child process so that its peak RSS is its own.
+fn suite(a: &BenchArgs) -> Result<Vec<BenchResult>> {
+    let mut out = Vec::new();
+    let check = bench::loss_check_case()?;
+    anyhow::ensure!(
+        check.extra.get("match").and_then(|v| v.as_bool()) == Some(true),
+        "darl's and the peer's losses differ: {}",
+        serde_json::to_string(&check.extra)?
+    );
+    let mut push = |r: BenchResult| {
+        eprintln!("{}", serde_json::to_string(&r).unwrap_or_default());
+        out.push(r);
+    };
+    for (env, od, ad) in [("hopper", 11, 3), ("halfcheetah", 17, 6)] {
+        for algo in ["darl", "n-darl", "tqc", "td3bc"] {
+            let s = sizes(a, od, ad);
+            push(bench::update_case(&format!("{algo}-{env}"), bench::algo_of(algo)?, &s, a.seconds, a.repeats)?);
+        }
+    }
+    push(check);
+    push(bench::uncertainty_case("uncertainty-hopper", &sizes(a, 11, 3), 1_000_000, 20)?);
+    // The same on real states: the default dataset of `make run` (hopper random, 1M).
+    let real = std::path::PathBuf::from(env!("DARL_BUILD_ROOT")).join("data/hopper-random-gen-v2.hdf5");
+    if real.exists() {
+        let s = Sizes { dataset: Some(real), ..sizes(a, 11, 3) };
+        push(bench::uncertainty_case("uncertainty-hopper-random-gen", &s, 1_000_000, 20)?);
+    }
+    push(bench::kd_build_case(1_000_000)?);
+    push(bench::env_case("hopper", 1, 5_000)?);
+    push(bench::env_case("hopper", 10, 20_000)?);
+    push(bench::eval_case("hopper", 10)?);
+    let exe = std::env::current_exe()?;
+    let o = std::process::Command::new(exe)
+        .args(["bench", "--case", "train-memory", "--dataset-size", "2000000", "--json"])
+        .output()?;
+    if o.status.success() {
+        let mut r: BenchResult = serde_json::from_slice(&o.stdout)?;
+        r.case = "train-memory-2M".into();
+        push(r);
+    } else {
+        eprintln!("train-memory case failed: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    Ok(out)
+}
+
+pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
+    if let Some(case) = a.case.clone() {
+        let r = one(&a, &case)?;
+        println!("{}", if a.json { serde_json::to_string_pretty(&r)? } else { format!("{r:?}") });
+        return Ok(());
+    }
+    let results = suite(&a)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&results)?);
+    }
+    let peer = match &a.peer {
+        Some(p) => bench::read_results(p)?,
+        None => Vec::new(),
+    };
+    let table = format!("{}\n{}", machine_header(), bench::compare_markdown(&results, &peer));
+    if !a.json {
+        print!("{table}");
+    }
+    if let Some(p) = &a.out {
+        std::fs::write(p, &table)?;
+    }
+    Ok(())
+}
+
+/// Where the numbers come from: CPU, cores, libtorch, threads, and the commands.
+fn machine_header() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| {
+            c.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!(
+        "# darl bench\n\nMachine: {cpu}, {cores} cores; libtorch {} (CPU), {} intra-op threads. Written by `make bench` \
+         (`.venv/bin/python bench/peer_pytorch.py --json > results/bench-peer.json`, then \
+         `target/release/darl bench --json --peer results/bench-peer.json --out results/bench.md`). Update cases: \
+         batch 256, dataset 200,000 synthetic transitions, the shipped configs' networks, median of 5 windows \
+         after warm-up; for steps/s higher is better, for ms and s lower is better (the ratio is always \
+         darl's speed-up).\n",
+        env!("DARL_BUILD_TORCH_VERSION"),
+        tch::get_num_threads()
+    )
+}
