@@ -167,3 +167,34 @@ def read(path):
     else:
         raise DatasetError("observations", f"missing key (top-level keys: {keys[:10]})")
     return out
+
+
+def read_ood(path):
+    """An anomaly-detection .npz: `x` (n × d) with `y` (n or n × 1, 1 = anomaly), or the DAGMM
+    KDDCUP layout `kdd` (label in the last column). Returns (x float32 [n, d], y float32 [n])."""
+    if not os.path.exists(path):
+        raise DatasetError("<file>", "does not exist")
+    try:
+        z = np.load(path)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is one clear error
+        raise DatasetError("<file>", f"not a readable .npz file ({type(e).__name__}: {e})")
+    keys = list(getattr(z, "files", []))
+    if "x" in keys and "y" in keys:
+        x, y = np.asarray(z["x"]), np.asarray(z["y"])
+    elif "kdd" in keys:
+        a = np.asarray(z["kdd"])
+        if a.ndim != 2 or a.shape[1] < 2:
+            raise DatasetError("kdd", f"needs shape (n, d + 1), got {list(a.shape)}")
+        x, y = a[:, :-1], a[:, -1]
+    else:
+        raise DatasetError("<file>", f"needs arrays `x` and `y`, or `kdd`; has {keys}")
+    if x.ndim != 2:
+        raise DatasetError("x", f"needs shape (n, d), got {list(x.shape)}")
+    y = y.reshape(-1)
+    if y.shape[0] != x.shape[0]:
+        raise DatasetError("y", f"has {y.shape[0]} rows, but x has {x.shape[0]}")
+    if not np.isfinite(x).all():
+        raise DatasetError("x", "has non-finite values")
+    if not np.isin(y, [0, 1]).all():
+        raise DatasetError("y", "labels must be 0 (normal) or 1 (anomaly)")
+    return np.ascontiguousarray(x, dtype=np.float32), np.ascontiguousarray(y, dtype=np.float32)

@@ -5,6 +5,7 @@
 //! `env`, `nets`, `uncertainty`, `agents`, `eval`, `checkpoint`, `train`, `collect`, `report`,
 //! `sweep`, `cli`.
 pub mod agents;
+pub mod bench;
 pub mod checkpoint;
 pub mod cli;
 pub mod collect;
@@ -12,6 +13,7 @@ pub mod config;
 pub mod data;
 pub mod env;
 pub mod eval;
+pub mod experiments;
 pub mod nets;
 pub mod python;
 pub mod report;

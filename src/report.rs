@@ -1,5 +1,5 @@
 //! Results of many runs: score tables (Table 3/4 style, markdown/LaTeX/CSV, with the paper's
-//! published numbers) and learning-curve PNGs (plotters).
+//! published numbers), learning-curve PNGs, and Fig. 3's ablation bars (plotters).
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -248,7 +248,7 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
 }
 
 /// Registers a system sans-serif font for plot text; without one, plots are drawn without text.
-fn font_available() -> bool {
+pub(crate) fn font_available() -> bool {
     static OK: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *OK.get_or_init(|| {
         let candidates = [
@@ -364,6 +364,68 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
         files.push(file);
     }
     Ok(files)
+}
+
+/// Fig. 3: per task, each variant's percentage difference to `base` in last-10 mean score,
+/// 100·(v − base)/|base|, as grouped bars. Returns the PNG and the numbers (task, algo, %).
+pub fn plot_ablation(table: &Table, base: &str, file: &Path) -> Result<Vec<(String, String, f64)>> {
+    let others: Vec<&String> = table.algos.iter().filter(|a| a.as_str() != base).collect();
+    let mut rows = Vec::new();
+    for (task, cells) in &table.rows {
+        let Some(b) = cells.get(base) else { continue };
+        for a in &others {
+            if let Some(c) = cells.get(a.as_str()) {
+                rows.push((
+                    task.clone(),
+                    a.to_string(),
+                    100.0 * (c.last_mean - b.last_mean) / b.last_mean.abs().max(1e-9),
+                ));
+            }
+        }
+    }
+    anyhow::ensure!(!rows.is_empty(), "no task has both {base} and another variant");
+    let tasks: Vec<String> = table.rows.keys().filter(|t| rows.iter().any(|r| &r.0 == *t)).cloned().collect();
+    let (lo, hi) = rows.iter().fold((0.0f64, 0.0f64), |(l, h), r| (l.min(r.2), h.max(r.2)));
+    let pad = ((hi - lo) * 0.1).max(1.0);
+    let text = font_available();
+    let root = BitMapBackend::new(file, ((200 + 90 * tasks.len() as u32).max(640), 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut b = ChartBuilder::on(&root);
+    b.margin(15);
+    if text {
+        b.caption(format!("difference to {base} (%), last-10 mean score"), ("sans-serif", 20))
+            .x_label_area_size(110)
+            .y_label_area_size(55);
+    }
+    let n = tasks.len() as f64;
+    let mut chart = b.build_cartesian_2d(0.0..n, (lo - pad)..(hi + pad))?;
+    let labels = tasks.clone();
+    let fmt = |x: &f64| labels.get(x.floor() as usize).cloned().unwrap_or_default();
+    let mut mesh = chart.configure_mesh();
+    mesh.disable_x_mesh().x_labels(tasks.len()).x_label_formatter(&fmt);
+    if !text {
+        mesh.disable_x_axis().disable_y_axis();
+    }
+    mesh.draw()?;
+    let palette = [RGBColor(255, 127, 14), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
+    let w = 0.8 / others.len().max(1) as f64;
+    for (k, a) in others.iter().enumerate() {
+        let c = palette[k % palette.len()];
+        let bars = rows.iter().filter(|r| &r.1 == *a).filter_map(|(t, _, v)| {
+            let i = tasks.iter().position(|x| x == t)? as f64;
+            let x0 = i + 0.1 + k as f64 * w;
+            Some(Rectangle::new([(x0, 0.0), (x0 + w * 0.9, *v)], c.filled()))
+        });
+        let s = chart.draw_series(bars)?;
+        if text {
+            s.label(a.as_str()).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
+        }
+    }
+    if text {
+        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    }
+    root.present()?;
+    Ok(rows)
 }
 
 #[cfg(test)]

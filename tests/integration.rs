@@ -8,6 +8,8 @@ mod common;
 mod datasets;
 #[path = "integration/envs.rs"]
 mod envs;
+#[path = "integration/experiments.rs"]
+mod experiments;
 #[path = "integration/fuzz.rs"]
 mod fuzz;
 #[path = "integration/reliability.rs"]

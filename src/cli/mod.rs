@@ -11,6 +11,7 @@ use crate::env::{gym::resolve_task, GymVecEnv, VecEnv};
 use crate::eval::{evaluate, EvalReport, Policy, RandomPolicy, ZeroPolicy};
 use crate::scores::summarize;
 
+mod bench;
 mod commands;
 mod sweep;
 pub use commands::checkpoint_dir;
@@ -87,9 +88,121 @@ pub enum Command {
         /// Output directory (default RUNS_DIR/plots).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Fig. 3 instead of curves: bars of each variant's % difference to this one (e.g. n-darl).
+        #[arg(long)]
+        ablation: Option<String>,
+    },
+    /// Benchmarks: update steps/s per agent and size, uncertainty path, KD build, env, eval, memory.
+    Bench(BenchArgs),
+    /// Fig. 1: the 1-D toy — DARL's estimator and MC Dropout, ensemble, VAE over a (state,
+    /// action) grid: 4-panel PNG, CSV, AUROC of far vs near cells.
+    Toy {
+        /// Output directory (default: results/toy in the project).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Training steps of each baseline.
+        #[arg(long, default_value_t = 3000)]
+        steps: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Fig. 2 / Table A7: median uncertainty of a + b·N(0,1), b ∈ {0.01, 0.1, 0.3, 1}.
+    Noise {
+        /// Dataset path or name.
+        #[arg(long)]
+        dataset: String,
+        /// Output directory (default: results/noise in the project).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Dataset pairs perturbed and scored.
+        #[arg(long, default_value_t = 10_000)]
+        samples: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Training steps of each baseline.
+        #[arg(long, default_value_t = 3000)]
+        steps: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Anomaly detection with DARL's estimator (the paper's Tables 1 and 2).
+    Ood {
+        /// An .npz with `x` and `y` (1 = anomaly), or the DAGMM KDDCUP layout `kdd`.
+        #[arg(long)]
+        data: PathBuf,
+        /// Random 50/50 splits (mean ± std over them).
+        #[arg(long, default_value_t = 10)]
+        splits: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// k of the k-th-neighbour distance R_k.
+        #[arg(long, default_value_t = 5)]
+        k: usize,
+        /// Column scaling fitted on the training half's normal rows (robust = median/IQR).
+        #[arg(long, value_enum, default_value = "robust")]
+        scale: crate::experiments::ood::Scale,
+        /// Share of test rows flagged (default: the data's anomaly share).
+        #[arg(long)]
+        anomaly_share: Option<f64>,
+        /// Write the markdown table (with the paper's published rows) here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
     },
     /// Run a sweep file's grid locally or on Slurm (`darl sweep status FILE` reports it).
     Sweep(SweepArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// One case: darl, n-darl, tqc, td3bc, bc (an update), uncertainty, kd-build, env, eval,
+    /// train-memory. Without it: the whole suite at Hopper and HalfCheetah sizes.
+    #[arg(long)]
+    pub case: Option<String>,
+    #[arg(long, default_value_t = 11)]
+    pub obs_dim: i64,
+    #[arg(long, default_value_t = 3)]
+    pub act_dim: i64,
+    /// Critics (default: the shipped config's).
+    #[arg(long)]
+    pub critics: Option<i64>,
+    /// Quantiles per critic (default: the shipped config's).
+    #[arg(long)]
+    pub quantiles: Option<i64>,
+    /// Critic hidden widths, e.g. 256,256,256.
+    #[arg(long, value_delimiter = ',')]
+    pub critic_hidden: Option<Vec<i64>>,
+    /// Actor hidden widths, e.g. 256,256.
+    #[arg(long, value_delimiter = ',')]
+    pub actor_hidden: Option<Vec<i64>>,
+    #[arg(long, default_value_t = 256)]
+    pub batch: i64,
+    /// Dataset size for update cases (DARL's KD-tree holds all of it).
+    #[arg(long, default_value_t = 200_000)]
+    pub dataset_size: usize,
+    /// Timed seconds per update case (split into --repeats windows; the median is reported).
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// A real dataset for the update and uncertainty cases (its dims replace --obs-dim/--act-dim).
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Gym task for env/eval cases.
+    #[arg(long, default_value = "hopper")]
+    pub task: String,
+    /// A peer's results (bench/peer_pytorch.py --json): print darl / peer ratios.
+    #[arg(long)]
+    pub peer: Option<PathBuf>,
+    /// Write the ratio table (markdown) here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print JSON (one object for --case, else a list).
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -320,7 +433,10 @@ pub struct EvalArgs {
 pub fn run(cli: Cli) -> Result<()> {
     // Every command but `info` needs Python: check it first so that a missing venv or
     // package is reported as one line, before any other context is attached.
-    if !matches!(cli.command, Command::Info { .. } | Command::Table { .. } | Command::Plot { .. } | Command::Sweep(_)) {
+    if !matches!(
+        cli.command,
+        Command::Info { .. } | Command::Table { .. } | Command::Plot { .. } | Command::Sweep(_) | Command::Toy { .. }
+    ) {
         crate::python::ensure()?;
     }
     match cli.command {
@@ -351,9 +467,79 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Sweep(a) => sweep::sweep_cmd(a),
-        Command::Plot { runs_dir, out } => {
+        Command::Bench(a) => bench::bench_cmd(a),
+        Command::Toy { out, seed, steps, json } => {
+            use crate::experiments::toy;
+            let base = crate::uncertainty::baselines::BaselinesConfig { steps, ..Default::default() };
+            let opt = toy::ToyOptions { seed, baselines: base, ..Default::default() };
+            let r = toy::run(&opt, &out.unwrap_or_else(|| crate::sweep::project_path("results/toy")))?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                for (k, v) in &r.auroc {
+                    println!("{k:<12} AUROC far vs near {v:.4}");
+                }
+                println!("({}; {} near and {} far cells; {:.0} s)", r.definition, r.near_cells, r.far_cells, r.wall_s);
+                for f in &r.files {
+                    println!("{}", f.display());
+                }
+            }
+            Ok(())
+        }
+        Command::Noise { dataset, out, samples, seed, steps, json } => {
+            use crate::experiments::noise;
+            let ds = data::load(&data::resolve_path(&dataset)?)?;
+            let base = crate::uncertainty::baselines::BaselinesConfig { steps, ..Default::default() };
+            let opt = noise::NoiseOptions { samples, seed, uncertainty: Default::default(), baselines: base };
+            let r = noise::run(&ds, &opt, &out.unwrap_or_else(|| crate::sweep::project_path("results/noise")))?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!("{:<12} {:>8} {:>14} {:>10}", "estimator", "b", "median U", "rescaled");
+                for row in &r.rows {
+                    println!("{:<12} {:>8} {:>14.5} {:>10.3}", row.estimator, row.b, row.median, row.rescaled);
+                }
+                for f in &r.files {
+                    println!("{}", f.display());
+                }
+            }
+            Ok(())
+        }
+        Command::Ood { data, splits, seed, k, scale, anomaly_share, out, json } => {
+            let opt = crate::experiments::ood::OodOptions {
+                splits: splits.max(1),
+                seed,
+                scale,
+                anomaly_share,
+                uncertainty: crate::config::UncertaintyConfig { k, ..Default::default() },
+            };
+            let r = crate::experiments::ood::run(&data, &opt)?;
+            let md = crate::experiments::ood::markdown(&r);
+            if let Some(p) = &out {
+                std::fs::write(p, &md).with_context(|| format!("cannot write {}", p.display()))?;
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print!("{md}");
+                println!("({:.1} s)", r.wall_s);
+            }
+            Ok(())
+        }
+        Command::Plot { runs_dir, out, ablation } => {
             let runs = crate::report::find_runs(&runs_dir)?;
-            let files = crate::report::plot_curves(&runs, &out.unwrap_or_else(|| runs_dir.join("plots")))?;
+            let out = out.unwrap_or_else(|| runs_dir.join("plots"));
+            if let Some(base) = ablation {
+                std::fs::create_dir_all(&out)?;
+                let file = out.join(format!("ablation-vs-{base}.png"));
+                let rows = crate::report::plot_ablation(&crate::report::build_table(&runs), &base, &file)?;
+                for (t, a, v) in rows {
+                    println!("{t:<36} {a:<16} {v:+.1} %");
+                }
+                println!("{}", file.display());
+                return Ok(());
+            }
+            let files = crate::report::plot_curves(&runs, &out)?;
             for f in files {
                 println!("{}", f.display());
             }

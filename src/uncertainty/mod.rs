@@ -1,6 +1,7 @@
 //! DARL's distance-aware uncertainty: features h(s, a) of the whole dataset in a KD-tree,
 //! U(ŷ) = l_H · log R_k(ŷ) (Eq. 3) per query, the set-level estimator of Eq. 2, and the
 //! calibrated form that drives truncation.
+pub mod baselines;
 pub mod features;
 pub mod index;
 
@@ -61,12 +62,21 @@ impl DistanceUncertainty {
         Ok(DistanceUncertainty { net, index, u_ref: l_h * r_ref.ln(), l_h })
     }
 
-    /// R_k for a batch of (s, a): `[batch]` on the input's device. The only host round trip
-    /// of a training step: features go to the CPU for the KD query and distances come back.
+    /// h(s, a) of a batch as host points: the first half of the uncertainty path (the only
+    /// device → host copy of a training step).
+    pub fn features(&self, states: &Tensor, actions: &Tensor) -> Vec<Point> {
+        to_points(&self.net.forward(&Tensor::cat(&[states, actions], 1)))
+    }
+
+    /// R_k for a batch of (s, a): `[batch]` on the input's device.
     pub fn kth_distance(&self, states: &Tensor, actions: &Tensor) -> Tensor {
-        let f = self.net.forward(&Tensor::cat(&[states, actions], 1));
-        let r = self.index.kth_distance(&to_points(&f));
+        let r = self.index.kth_distance(&self.features(states, actions));
         Tensor::from_slice(&r).to_device(states.device())
+    }
+
+    /// Eq. 3 from R_k values: U = l_H · log R_k, `[batch]` on `device`.
+    pub fn raw_from_distances(&self, r: &[f32], device: Device) -> Tensor {
+        Tensor::from_slice(r).to_device(device).clamp_min(MIN_DISTANCE).log() * self.l_h
     }
 
     /// Eq. 3: U(ŷ) = l_H · log R_k(ŷ), `[batch]`.
