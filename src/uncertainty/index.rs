@@ -1,5 +1,9 @@
 //! The k-NN index over dataset features: a kiddo `ImmutableKdTree<f32, FEATURE_DIM>` built
 //! once (Algorithm 1, lines 2–3) and queried in batches for the k-th neighbour's distance.
+//! Identical points are stored once with a multiplicity (a KD-tree cannot split a pile of
+//! equal points, and tabular data such as KDDCUP is full of them); the k-th distance counts
+//! multiplicities, so it is exactly the k-th distance over the original points.
+use std::collections::HashMap;
 use std::num::NonZeroUsize;
 
 use kiddo::batch::Executor;
@@ -12,6 +16,8 @@ pub type Point = [f32; FEATURE_DIM];
 
 pub struct KnnIndex {
     tree: ImmutableKdTree<f32, FEATURE_DIM>,
+    /// Multiplicity of each distinct point (indexed by the tree's item).
+    counts: Vec<u32>,
     pub m: usize,
     pub k: usize,
 }
@@ -21,9 +27,23 @@ impl KnnIndex {
         if points.len() <= k {
             return Err(format!("k-NN index needs more than k = {k} points, got {}", points.len()));
         }
+        let mut seen: HashMap<[u32; FEATURE_DIM], usize> = HashMap::with_capacity(points.len());
+        let (mut unique, mut counts) = (Vec::new(), Vec::new());
+        for p in points {
+            // −0.0 and 0.0 are the same point.
+            let key = p.map(|v| if v == 0.0 { 0 } else { v.to_bits() });
+            match seen.get(&key) {
+                Some(&i) => counts[i] += 1,
+                None => {
+                    seen.insert(key, unique.len());
+                    unique.push(*p);
+                    counts.push(1u32);
+                }
+            }
+        }
         let tree =
-            ImmutableKdTree::new_from_slice(points).map_err(|e| format!("KD-tree construction failed: {e:?}"))?;
-        Ok(KnnIndex { tree, m: points.len(), k })
+            ImmutableKdTree::new_from_slice(&unique).map_err(|e| format!("KD-tree construction failed: {e:?}"))?;
+        Ok(KnnIndex { tree, counts, m: points.len(), k })
     }
 
     /// Euclidean distance from each query to its `nth`-nearest dataset point (1-based).
@@ -38,8 +58,20 @@ impl KnnIndex {
         // Static chunks over the rayon pool: ~15 % faster than adaptive splitting for batches
         // of a few hundred queries (measured: 8.6 vs 10.3 ms for 256 queries, m = 1M, 2 threads).
         let res = self.tree.query_batch(queries).with_executor(ex).nearest_n::<SquaredEuclidean<f32>>(n).execute();
+        // The nth point counting multiplicities is among the nth nearest distinct ones.
         // SquaredEuclidean returns squared distances.
-        (0..queries.len()).map(|i| res[i][nth - 1].distance.max(0.0).sqrt()).collect()
+        (0..queries.len())
+            .map(|i| {
+                let mut seen = 0usize;
+                for nb in res[i].iter() {
+                    seen += self.counts[nb.item as usize] as usize;
+                    if seen >= nth {
+                        return nb.distance.max(0.0).sqrt();
+                    }
+                }
+                res[i].last().map_or(f32::INFINITY, |nb| nb.distance.max(0.0).sqrt())
+            })
+            .collect()
     }
 
     /// R_k: distance to the k-th nearest neighbour, for points not in the dataset.
@@ -87,6 +119,28 @@ mod tests {
             let loo = idx.kth_distance_loo(&pts[..50]);
             for (p, g) in pts[..50].iter().zip(&loo) {
                 assert!((g - brute_kth(&pts, p, k + 1)).abs() <= 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn duplicates_count_like_separate_points() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let base: Vec<Point> = (0..300).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0))).collect();
+        // Each point 1–4 times.
+        let pts: Vec<Point> = base.iter().enumerate().flat_map(|(i, p)| std::iter::repeat_n(*p, 1 + i % 4)).collect();
+        let qs: Vec<Point> = (0..100).map(|_| std::array::from_fn(|_| rng.random_range(-1.2..1.2))).collect();
+        for k in [1usize, 2, 5, 9] {
+            let idx = KnnIndex::build(&pts, k).unwrap();
+            assert_eq!(idx.m, pts.len());
+            for (q, g) in qs.iter().zip(idx.kth_distance(&qs)) {
+                let want = brute_kth(&pts, q, k);
+                assert!((g - want).abs() <= 1e-5 * want.max(1.0), "k={k}: {g} vs {want}");
+            }
+            // A dataset point with ≥ k + 1 copies has leave-one-out distance 0.
+            let loo = idx.kth_distance_loo(&pts[..60]);
+            for (p, g) in pts[..60].iter().zip(&loo) {
+                assert!((g - brute_kth(&pts, p, k + 1)).abs() <= 1e-5, "k={k}");
             }
         }
     }
