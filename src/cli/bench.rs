@@ -2,8 +2,58 @@
 //! sizes, with darl / peer ratios when a peer's JSON is given.
 use anyhow::Result;
 
-use super::BenchArgs;
+use std::path::PathBuf;
+
 use crate::bench::{self, BenchResult, Sizes};
+
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// One case: darl, n-darl, tqc, td3bc, bc (an update), uncertainty, kd-build, env, eval,
+    /// train-memory. Without it: the whole suite at Hopper and HalfCheetah sizes.
+    #[arg(long)]
+    pub case: Option<String>,
+    #[arg(long, default_value_t = 11)]
+    pub obs_dim: i64,
+    #[arg(long, default_value_t = 3)]
+    pub act_dim: i64,
+    /// Critics (default: the shipped config's).
+    #[arg(long)]
+    pub critics: Option<i64>,
+    /// Quantiles per critic (default: the shipped config's).
+    #[arg(long)]
+    pub quantiles: Option<i64>,
+    /// Critic hidden widths, e.g. 256,256,256.
+    #[arg(long, value_delimiter = ',')]
+    pub critic_hidden: Option<Vec<i64>>,
+    /// Actor hidden widths, e.g. 256,256.
+    #[arg(long, value_delimiter = ',')]
+    pub actor_hidden: Option<Vec<i64>>,
+    #[arg(long, default_value_t = 256)]
+    pub batch: i64,
+    /// Dataset size for update cases (DARL's KD-tree holds all of it).
+    #[arg(long, default_value_t = 200_000)]
+    pub dataset_size: usize,
+    /// Timed seconds per update case (split into --repeats windows; the median is reported).
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// A real dataset for the update and uncertainty cases (its dims replace --obs-dim/--act-dim).
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Gym task for env/eval cases.
+    #[arg(long, default_value = "hopper")]
+    pub task: String,
+    /// A peer's results (bench/peer_pytorch.py --json): print darl / peer ratios.
+    #[arg(long)]
+    pub peer: Option<PathBuf>,
+    /// Write the ratio table (markdown) here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print JSON (one object for --case, else a list).
+    #[arg(long)]
+    pub json: bool,
+}
 
 fn sizes(a: &BenchArgs, obs_dim: i64, act_dim: i64) -> Sizes {
     Sizes {

@@ -13,9 +13,12 @@ use crate::scores::summarize;
 
 mod bench;
 mod commands;
+mod experiments;
 mod sweep;
+pub use bench::BenchArgs;
 pub use commands::checkpoint_dir;
 use commands::{collect_cmd, eval_checkpoint, rollout_cmd, train_cmd};
+pub use sweep::{Launcher, SweepAction, SweepArgs, SweepCommon};
 
 pub const LONG_VERSION: &str = concat!(
     env!("CARGO_PKG_VERSION"),
@@ -154,116 +157,6 @@ pub enum Command {
     },
     /// Run a sweep file's grid locally or on Slurm (`darl sweep status FILE` reports it).
     Sweep(SweepArgs),
-}
-
-#[derive(clap::Args, Debug)]
-pub struct BenchArgs {
-    /// One case: darl, n-darl, tqc, td3bc, bc (an update), uncertainty, kd-build, env, eval,
-    /// train-memory. Without it: the whole suite at Hopper and HalfCheetah sizes.
-    #[arg(long)]
-    pub case: Option<String>,
-    #[arg(long, default_value_t = 11)]
-    pub obs_dim: i64,
-    #[arg(long, default_value_t = 3)]
-    pub act_dim: i64,
-    /// Critics (default: the shipped config's).
-    #[arg(long)]
-    pub critics: Option<i64>,
-    /// Quantiles per critic (default: the shipped config's).
-    #[arg(long)]
-    pub quantiles: Option<i64>,
-    /// Critic hidden widths, e.g. 256,256,256.
-    #[arg(long, value_delimiter = ',')]
-    pub critic_hidden: Option<Vec<i64>>,
-    /// Actor hidden widths, e.g. 256,256.
-    #[arg(long, value_delimiter = ',')]
-    pub actor_hidden: Option<Vec<i64>>,
-    #[arg(long, default_value_t = 256)]
-    pub batch: i64,
-    /// Dataset size for update cases (DARL's KD-tree holds all of it).
-    #[arg(long, default_value_t = 200_000)]
-    pub dataset_size: usize,
-    /// Timed seconds per update case (split into --repeats windows; the median is reported).
-    #[arg(long, default_value_t = 10.0)]
-    pub seconds: f64,
-    #[arg(long, default_value_t = 5)]
-    pub repeats: usize,
-    /// A real dataset for the update and uncertainty cases (its dims replace --obs-dim/--act-dim).
-    #[arg(long)]
-    pub dataset: Option<PathBuf>,
-    /// Gym task for env/eval cases.
-    #[arg(long, default_value = "hopper")]
-    pub task: String,
-    /// A peer's results (bench/peer_pytorch.py --json): print darl / peer ratios.
-    #[arg(long)]
-    pub peer: Option<PathBuf>,
-    /// Write the ratio table (markdown) here.
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Print JSON (one object for --case, else a list).
-    #[arg(long)]
-    pub json: bool,
-}
-
-#[derive(clap::Args, Debug)]
-#[command(args_conflicts_with_subcommands = true)]
-pub struct SweepArgs {
-    #[command(subcommand)]
-    pub action: Option<SweepAction>,
-    /// The sweep file (configs/sweeps/*.yaml).
-    pub file: Option<PathBuf>,
-    #[command(flatten)]
-    pub common: SweepCommon,
-    /// local (parallel processes here) or slurm (an sbatch array).
-    #[arg(long, value_enum, default_value = "local")]
-    pub launcher: Launcher,
-    /// Parallel runs (local launcher).
-    #[arg(long, default_value_t = 1)]
-    pub jobs: usize,
-    /// Slurm partition.
-    #[arg(long)]
-    pub partition: Option<String>,
-    /// Slurm time limit per run, HH:MM:SS (a run stopped by it resumes on resubmission).
-    #[arg(long)]
-    pub time: Option<String>,
-    /// Slurm CPUs per run (also its libtorch threads).
-    #[arg(long, default_value_t = 2)]
-    pub cpus_per_task: usize,
-    /// Slurm generic resources, e.g. gpu:1.
-    #[arg(long)]
-    pub gres: Option<String>,
-    /// List the runs and their commands without running anything.
-    #[arg(long)]
-    pub dry_run: bool,
-}
-
-#[derive(clap::Args, Debug, Clone)]
-pub struct SweepCommon {
-    /// Output directory (default: the file's `out`, else results/sweeps/<name>).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Gradient steps for every run (scales the grid down).
-    #[arg(long)]
-    pub steps: Option<u64>,
-}
-
-#[derive(Subcommand, Debug)]
-pub enum SweepAction {
-    /// Each run's state (done, running, queued in Slurm, resumable, failed, pending).
-    Status {
-        file: PathBuf,
-        #[command(flatten)]
-        common: SweepCommon,
-        /// Print JSON.
-        #[arg(long)]
-        json: bool,
-    },
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
-pub enum Launcher {
-    Local,
-    Slurm,
 }
 
 #[derive(clap::Args, Debug)]
@@ -468,63 +361,12 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Sweep(a) => sweep::sweep_cmd(a),
         Command::Bench(a) => bench::bench_cmd(a),
-        Command::Toy { out, seed, steps, json } => {
-            use crate::experiments::toy;
-            let base = crate::uncertainty::baselines::BaselinesConfig { steps, ..Default::default() };
-            let opt = toy::ToyOptions { seed, baselines: base, ..Default::default() };
-            let r = toy::run(&opt, &out.unwrap_or_else(|| crate::sweep::project_path("results/toy")))?;
-            if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
-            } else {
-                for (k, v) in &r.auroc {
-                    println!("{k:<12} AUROC far vs near {v:.4}");
-                }
-                println!("({}; {} near and {} far cells; {:.0} s)", r.definition, r.near_cells, r.far_cells, r.wall_s);
-                for f in &r.files {
-                    println!("{}", f.display());
-                }
-            }
-            Ok(())
-        }
+        Command::Toy { out, seed, steps, json } => experiments::toy_cmd(out, seed, steps, json),
         Command::Noise { dataset, out, samples, seed, steps, json } => {
-            use crate::experiments::noise;
-            let ds = data::load(&data::resolve_path(&dataset)?)?;
-            let base = crate::uncertainty::baselines::BaselinesConfig { steps, ..Default::default() };
-            let opt = noise::NoiseOptions { samples, seed, uncertainty: Default::default(), baselines: base };
-            let r = noise::run(&ds, &opt, &out.unwrap_or_else(|| crate::sweep::project_path("results/noise")))?;
-            if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
-            } else {
-                println!("{:<12} {:>8} {:>14} {:>10}", "estimator", "b", "median U", "rescaled");
-                for row in &r.rows {
-                    println!("{:<12} {:>8} {:>14.5} {:>10.3}", row.estimator, row.b, row.median, row.rescaled);
-                }
-                for f in &r.files {
-                    println!("{}", f.display());
-                }
-            }
-            Ok(())
+            experiments::noise_cmd(&dataset, out, samples, seed, steps, json)
         }
         Command::Ood { data, splits, seed, k, scale, anomaly_share, out, json } => {
-            let opt = crate::experiments::ood::OodOptions {
-                splits: splits.max(1),
-                seed,
-                scale,
-                anomaly_share,
-                uncertainty: crate::config::UncertaintyConfig { k, ..Default::default() },
-            };
-            let r = crate::experiments::ood::run(&data, &opt)?;
-            let md = crate::experiments::ood::markdown(&r);
-            if let Some(p) = &out {
-                std::fs::write(p, &md).with_context(|| format!("cannot write {}", p.display()))?;
-            }
-            if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
-            } else {
-                print!("{md}");
-                println!("({:.1} s)", r.wall_s);
-            }
-            Ok(())
+            experiments::ood_cmd(&data, splits, seed, k, scale, anomaly_share, out, json)
         }
         Command::Plot { runs_dir, out, ablation } => {
             let runs = crate::report::find_runs(&runs_dir)?;

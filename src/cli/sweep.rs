@@ -2,8 +2,71 @@
 use anyhow::{bail, Result};
 use serde_json::json;
 
-use super::{Launcher, SweepAction, SweepArgs, SweepCommon};
+use std::path::PathBuf;
+
 use crate::sweep::{self, local, slurm, Layout, Overrides, RunStatus};
+use clap::{Subcommand, ValueEnum};
+
+#[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct SweepArgs {
+    #[command(subcommand)]
+    pub action: Option<SweepAction>,
+    /// The sweep file (configs/sweeps/*.yaml).
+    pub file: Option<PathBuf>,
+    #[command(flatten)]
+    pub common: SweepCommon,
+    /// local (parallel processes here) or slurm (an sbatch array).
+    #[arg(long, value_enum, default_value = "local")]
+    pub launcher: Launcher,
+    /// Parallel runs (local launcher).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Slurm partition.
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// Slurm time limit per run, HH:MM:SS (a run stopped by it resumes on resubmission).
+    #[arg(long)]
+    pub time: Option<String>,
+    /// Slurm CPUs per run (also its libtorch threads).
+    #[arg(long, default_value_t = 2)]
+    pub cpus_per_task: usize,
+    /// Slurm generic resources, e.g. gpu:1.
+    #[arg(long)]
+    pub gres: Option<String>,
+    /// List the runs and their commands without running anything.
+    #[arg(long)]
+    pub dry_run: bool,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct SweepCommon {
+    /// Output directory (default: the file's `out`, else results/sweeps/<name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Gradient steps for every run (scales the grid down).
+    #[arg(long)]
+    pub steps: Option<u64>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum SweepAction {
+    /// Each run's state (done, running, queued in Slurm, resumable, failed, pending).
+    Status {
+        file: PathBuf,
+        #[command(flatten)]
+        common: SweepCommon,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum Launcher {
+    Local,
+    Slurm,
+}
 
 fn load(file: &std::path::Path, c: &SweepCommon) -> Result<(sweep::SweepSpec, Layout, Vec<sweep::RunSpec>)> {
     let spec = sweep::load_spec(file)?;
