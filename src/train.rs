@@ -102,8 +102,8 @@ pub struct TrainInputs<'a> {
 pub enum TrainError {
     #[error("stopped by a signal after step {step}; checkpoint written. Resume with: darl train --resume {}", run_dir.display())]
     Interrupted { step: u64, run_dir: PathBuf },
-    #[error("training diverged at step {step}: {what} is not finite ({value}); nothing was saved for this step, the last good checkpoint in {} is intact", run_dir.display())]
-    Diverged { step: u64, what: String, value: String, run_dir: PathBuf },
+    #[error("training diverged at step {step}: {what} is not finite ({value}); nothing was saved for this step; {}", match last_good { Some(s) => format!("the last good checkpoint (step {s}) in {} is intact", run_dir.display()), None => format!("no checkpoint had been written to {} yet", run_dir.display()) })]
+    Diverged { step: u64, what: String, value: String, run_dir: PathBuf, last_good: Option<u64> },
     #[error("{}: already holds a run ({detail}); pass --resume {} to continue it, or --force to start it over", run_dir.display(), run_dir.display())]
     Exists { run_dir: PathBuf, detail: String },
     #[error("{}: was made with a different config (differing keys: {keys}); refusing to resume (--force resumes with the new config)", run_dir.display())]
@@ -478,6 +478,7 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
                 what: format!("tensor {name}"),
                 value: "NaN/Inf".into(),
                 run_dir: run_dir.clone(),
+                last_good: checkpoint::list(run_dir).first().map(|c| c.0),
             }
             .into());
         }
@@ -519,6 +520,7 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
                         what: what.into(),
                         value: v.to_string(),
                         run_dir: run_dir.clone(),
+                        last_good: checkpoint::list(run_dir).first().map(|c| c.0),
                     }
                     .into());
                 }

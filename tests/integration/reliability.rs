@@ -280,3 +280,34 @@ fn bad_devices_envs_and_directories_fail_cleanly() {
     expect_error(&["train", "--resume", g, "--config", &other], &[], &["different config", "truncation.eta"]);
     check_untouched(&good, &snap, &fresh);
 }
+
+#[test]
+fn a_diverging_run_stops_naming_the_step_and_the_tensor() {
+    // Rewards of 3e38 are finite in f32, but their squared TD error is not.
+    let ds = scratch("rel").join("huge-rewards.hdf5");
+    let script = format!(
+        "import h5py, numpy as np\nn = 500\ng = np.random.default_rng(0)\nwith h5py.File({:?}, 'w') as f:\n    f['observations'] = g.normal(size=(n, 3)).astype(np.float32)\n    f['actions'] = g.uniform(-1, 1, (n, 2)).astype(np.float32)\n    f['rewards'] = np.full(n, 3e38, np.float32)\n    f['terminals'] = np.zeros(n, bool)\n    f['timeouts'] = (np.arange(n) % 50 == 49)\n",
+        ds.display().to_string()
+    );
+    let o = Command::new(PYTHON).arg("-c").arg(&script).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cfg = write_config(
+        "diverge.yaml",
+        "algo: td3bc\ntask: darl/PointMass-v0\ntrain: {steps: 200, batch_size: 32, eval_every: 100, eval_episodes: 2, log_every: 5, checkpoint_every: 3}\nactor: {hidden: [16]}\ncritic: {n_critics: 2, n_quantiles: 1, hidden: [16]}\n",
+    );
+    let out = scratch("rel").join("diverged");
+    let r = darl(&["train", "--config", &cfg, "--dataset", ds.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(r.stderr.contains("training diverged at step "), "{}", r.stderr);
+    assert!(r.stderr.contains("is not finite") && r.stderr.contains("no checkpoint had been written"), "{}", r.stderr);
+    // Named: the loss (logged step) or the first non-finite checkpointed tensor.
+    assert!(r.stderr.contains("critic loss") || r.stderr.contains("tensor "), "{}", r.stderr);
+    // No checkpoint holding NaN/Inf was written.
+    for e in std::fs::read_dir(out.join("checkpoints")).into_iter().flatten().flatten() {
+        assert!(
+            !e.file_name().to_string_lossy().starts_with("step-"),
+            "a checkpoint of a diverged run: {:?}",
+            e.path()
+        );
+    }
+}
