@@ -5,7 +5,23 @@ use anyhow::{Context, Result};
 
 use crate::data;
 
-pub(super) fn toy_cmd(out: Option<PathBuf>, seed: u64, steps: usize, json: bool) -> Result<()> {
+/// What `toy` and `noise` share: where to write, the seed, the baselines' training steps.
+#[derive(clap::Args, Debug)]
+pub struct EstimatorArgs {
+    /// Output directory (default: results/toy or results/noise in the project).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Training steps of each baseline.
+    #[arg(long, default_value_t = 3000)]
+    pub steps: usize,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub(super) fn toy_cmd(a: EstimatorArgs) -> Result<()> {
+    let EstimatorArgs { out, seed, steps, json } = a;
     use crate::experiments::toy;
     let base = crate::uncertainty::baselines::BaselinesConfig { steps, ..Default::default() };
     let opt = toy::ToyOptions { seed, baselines: base, ..Default::default() };
@@ -24,14 +40,8 @@ pub(super) fn toy_cmd(out: Option<PathBuf>, seed: u64, steps: usize, json: bool)
     Ok(())
 }
 
-pub(super) fn noise_cmd(
-    dataset: &str,
-    out: Option<PathBuf>,
-    samples: usize,
-    seed: u64,
-    steps: usize,
-    json: bool,
-) -> Result<()> {
+pub(super) fn noise_cmd(dataset: &str, samples: usize, a: EstimatorArgs) -> Result<()> {
+    let EstimatorArgs { out, seed, steps, json } = a;
     use crate::experiments::noise;
     let ds = data::load(&data::resolve_path(dataset)?)?;
     let base = crate::uncertainty::baselines::BaselinesConfig { steps, ..Default::default() };

@@ -100,35 +100,19 @@ pub enum Command {
     /// Fig. 1: the 1-D toy — DARL's estimator and MC Dropout, ensemble, VAE over a (state,
     /// action) grid: 4-panel PNG, CSV, AUROC of far vs near cells.
     Toy {
-        /// Output directory (default: results/toy in the project).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Training steps of each baseline.
-        #[arg(long, default_value_t = 3000)]
-        steps: usize,
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        common: experiments::EstimatorArgs,
     },
     /// Fig. 2 / Table A7: median uncertainty of a + b·N(0,1), b ∈ {0.01, 0.1, 0.3, 1}.
     Noise {
         /// Dataset path or name.
         #[arg(long)]
         dataset: String,
-        /// Output directory (default: results/noise in the project).
-        #[arg(long)]
-        out: Option<PathBuf>,
         /// Dataset pairs perturbed and scored.
         #[arg(long, default_value_t = 10_000)]
         samples: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Training steps of each baseline.
-        #[arg(long, default_value_t = 3000)]
-        steps: usize,
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        common: experiments::EstimatorArgs,
     },
     /// Anomaly detection with DARL's estimator (the paper's Tables 1 and 2).
     Ood {
@@ -361,10 +345,8 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Sweep(a) => sweep::sweep_cmd(a),
         Command::Bench(a) => bench::bench_cmd(a),
-        Command::Toy { out, seed, steps, json } => experiments::toy_cmd(out, seed, steps, json),
-        Command::Noise { dataset, out, samples, seed, steps, json } => {
-            experiments::noise_cmd(&dataset, out, samples, seed, steps, json)
-        }
+        Command::Toy { common } => experiments::toy_cmd(common),
+        Command::Noise { dataset, samples, common } => experiments::noise_cmd(&dataset, samples, common),
         Command::Ood { data, splits, seed, k, scale, anomaly_share, out, json } => {
             experiments::ood_cmd(&data, splits, seed, k, scale, anomaly_share, out, json)
         }
