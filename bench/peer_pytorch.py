@@ -255,7 +255,7 @@ def uncertainty_case(name, args, od, ad, m, path=None):
         unc.calibrated(s2, (a + 0.2 * torch.randn_like(a)).clamp(-1, 1))
         if i >= 3:
             times.append((time.perf_counter() - t0) * 1e3)
-    return {"case": name, "ms_per_batch": sorted(times)[len(times) // 2], "extra": {"m": m, "k": K}}
+    return {"case": name, "ms_per_batch": sorted(times)[len(times) // 2], "extra": {"m": int(data["obs"].shape[0]), "k": K}}
 
 
 def kd_build_case(m):

@@ -68,12 +68,6 @@ impl DistanceUncertainty {
         to_points(&self.net.forward(&Tensor::cat(&[states, actions], 1)))
     }
 
-    /// R_k for a batch of (s, a): `[batch]` on the input's device.
-    pub fn kth_distance(&self, states: &Tensor, actions: &Tensor) -> Tensor {
-        let r = self.index.kth_distance(&self.features(states, actions));
-        Tensor::from_slice(&r).to_device(states.device())
-    }
-
     /// Eq. 3 from R_k values: U = l_H · log R_k, `[batch]` on `device`.
     pub fn raw_from_distances(&self, r: &[f32], device: Device) -> Tensor {
         Tensor::from_slice(r).to_device(device).clamp_min(MIN_DISTANCE).log() * self.l_h
@@ -81,7 +75,7 @@ impl DistanceUncertainty {
 
     /// Eq. 3: U(ŷ) = l_H · log R_k(ŷ), `[batch]`.
     pub fn raw(&self, states: &Tensor, actions: &Tensor) -> Tensor {
-        self.kth_distance(states, actions).clamp_min(MIN_DISTANCE).log() * self.l_h
+        self.raw_from_distances(&self.index.kth_distance(&self.features(states, actions)), states.device())
     }
 
     /// The scale-free uncertainty that the drop function sees: max(0, (U − U_ref) / l_H) =
