@@ -174,19 +174,32 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
     let u = crate::uncertainty::DistanceUncertainty::fit(&data.obs, &data.actions, &cfg.uncertainty, 0)
         .map_err(anyhow::Error::msg)?;
     let fit_s = tb.elapsed().as_secs_f64();
+    let tr = &cfg.truncation;
+    let floor_sq = crate::agents::darl::drop_floor_sq(&u, tr.eta, tr.c_min, tr.c_max);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let mut times = Vec::new();
+    let (mut times, mut train_times, mut searched, mut queried) = (Vec::new(), Vec::new(), 0usize, 0usize);
     for i in 0..repeats.max(5) + 3 {
         let b = data.sample(&mut rng, sizes.batch, ad);
         let a = (&b.actions + &b.noise * 0.2).clamp(-1.0, 1.0);
         let t0 = Instant::now();
         let r = u.raw(&b.next_obs, &a);
         let _ = r.double_value(&[0]);
+        let exact_ms = t0.elapsed().as_secs_f64() * 1e3;
+        // The training step's path: the same features, R_k floored where f(U) = C_min.
+        let t0 = Instant::now();
+        let r = u.index.kth_distance_floored(&u.features(&b.next_obs, &a), floor_sq);
+        let train_ms = t0.elapsed().as_secs_f64() * 1e3;
         if i >= 3 {
-            times.push(t0.elapsed().as_secs_f64() * 1e3);
+            times.push(exact_ms);
+            train_times.push(train_ms);
+            searched += r.iter().filter(|&&x| x * x > floor_sq).count();
+            queried += r.len();
         }
     }
     let mut extra = serde_json::Map::new();
+    extra.insert("train_path_ms_per_batch".into(), median(train_times).into());
+    extra.insert("train_path_full_search_share".into(), (searched as f64 / queried.max(1) as f64).into());
+    extra.insert("train_path_floor".into(), (floor_sq as f64).sqrt().into());
     extra.insert("m".into(), t.len().into());
     extra.insert(
         "data".into(),
@@ -196,6 +209,18 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
     extra.insert("batch".into(), sizes.batch.into());
     extra.insert("fit_s".into(), fit_s.into());
     Ok(BenchResult { case: name.into(), ms_per_batch: Some(median(times)), extra, ..Default::default() })
+}
+
+/// The training step's uncertainty path of an [`uncertainty_case`] result as a row of its own.
+pub fn train_path_row(r: &BenchResult) -> Option<BenchResult> {
+    let ms = r.extra.get("train_path_ms_per_batch")?.as_f64()?;
+    let mut extra = serde_json::Map::new();
+    for k in ["m", "k", "batch", "train_path_full_search_share", "train_path_floor"] {
+        if let Some(v) = r.extra.get(k) {
+            extra.insert(k.into(), v.clone());
+        }
+    }
+    Some(BenchResult { case: format!("{}-train-path", r.case), ms_per_batch: Some(ms), extra, ..Default::default() })
 }
 
 /// KD-tree construction over `m` random 8-D feature points.

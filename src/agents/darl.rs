@@ -21,6 +21,26 @@ pub struct Darl {
     uncertainty: Option<DistanceUncertainty>,
     /// (actor loss, λ) of the latest actor step, read only when logging.
     last_actor: Option<(Tensor, Tensor)>,
+    /// Squared R_k below which f(U) = C_min ([`drop_floor_sq`]); 0 = always query exactly.
+    floor_sq: f32,
+}
+
+/// The squared k-th-neighbour distance below which the drop count is C_min. f(U) is monotone
+/// in R_k and constant (C_min) below R_ref·exp((C_min + ½)/η), so an unlogged training step only
+/// needs max(R_k, floor) (`KnnIndex::kth_distance_floored`), which is far cheaper than R_k.
+/// The floor sits 0.1 % inside that bound and is checked through the pipeline itself
+/// (Eq. 3 → calibration → f(U)); if the check fails, 0 (every query exact).
+pub fn drop_floor_sq(u: &DistanceUncertainty, eta: f64, c_min: i64, c_max: i64) -> f32 {
+    let log_r = u.u_ref / u.l_h + (c_min as f64 + 0.5) / eta - 1e-3;
+    let floor = (log_r.exp() as f32).min(f32::MAX.sqrt() / 2.0);
+    let floor_sq = floor * floor;
+    let r = floor_sq.sqrt(); // what the floored query returns for a query inside the floor
+    let drop = drop_counts(&u.calibrate(&u.raw_from_distances(&[r], Device::Cpu)), eta, c_min, c_max);
+    if floor_sq.is_finite() && floor_sq > 0.0 && drop.int64_value(&[0]) == c_min {
+        floor_sq
+    } else {
+        0.0
+    }
 }
 
 impl Darl {
@@ -34,7 +54,12 @@ impl Darl {
     ) -> Self {
         let nets = ActorCritic::new(cfg, obs_dim, act_dim, max_action, cfg.critic.n_quantiles, device);
         let taus = quantile_midpoints(cfg.critic.n_quantiles, device);
-        Darl { cfg: cfg.clone(), nets, taus, uncertainty, last_actor: None }
+        let (c_min, c_max) = cfg.drop_range();
+        let floor_sq = match (&uncertainty, cfg.algo) {
+            (Some(u), Algo::Darl) => drop_floor_sq(u, cfg.truncation.eta, c_min, c_max),
+            _ => 0.0,
+        };
+        Darl { cfg: cfg.clone(), nets, taus, uncertainty, last_actor: None, floor_sq }
     }
 }
 
@@ -47,19 +72,15 @@ impl Agent for Darl {
         // --- Critic loss (Eq. 4) against the adaptive truncated target ---
         let next_a =
             tch::no_grad(|| n.smoothed_target_action(&batch.next_obs, &batch.noise, a.policy_noise, a.noise_clip));
-        // U(s', a') for each target pair (Algorithm 1, line 6). The KD query (host, kiddo) runs
-        // on its own thread while libtorch computes both critics' forward passes: neither needs U.
-        let points = self.uncertainty.as_ref().map(|u| tch::no_grad(|| u.features(&batch.next_obs, &next_a)));
-        let index = self.uncertainty.as_ref().map(|u| &u.index);
-        let (next_atoms, pred, dist) = std::thread::scope(|sc| {
-            let query = match (index, &points) {
-                (Some(ix), Some(p)) => Some(sc.spawn(move || ix.kth_distance_serial(p))),
-                _ => None,
-            };
-            let next_atoms = tch::no_grad(|| n.critic_target.forward(&Tensor::cat(&[&batch.next_obs, &next_a], 1))); // [batch, N_C, N_A]
-            let pred = n.critic.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, N_C, N_A]
-            (next_atoms, pred, query.map(|h| h.join().expect("KD query thread")))
-        });
+        // U(s', a') for each target pair (Algorithm 1, line 6): features on the device, the
+        // k-NN query on the host. Unlogged steps need only max(R_k, floor): same drop counts.
+        let floor_sq = if log { 0.0 } else { self.floor_sq };
+        let dist = self
+            .uncertainty
+            .as_ref()
+            .map(|u| u.index.kth_distance_floored(&tch::no_grad(|| u.features(&batch.next_obs, &next_a)), floor_sq));
+        let next_atoms = tch::no_grad(|| n.critic_target.forward(&Tensor::cat(&[&batch.next_obs, &next_a], 1))); // [batch, N_C, N_A]
+        let pred = n.critic.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, N_C, N_A]
         let (target, mask, u_raw, u_cal, drop) = tch::no_grad(|| {
             let u_raw = match (&self.uncertainty, &dist) {
                 (Some(u), Some(r)) => Some(u.raw_from_distances(r, batch.obs.device())),
@@ -127,5 +148,89 @@ impl Agent for Darl {
     fn load_state(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
         self.last_actor = super::load_last_actor(t);
         self.nets.load_state(t)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::UncertaintyConfig;
+
+    #[test]
+    fn floored_query_gives_the_exact_drop_counts() {
+        tch::manual_seed(4);
+        let cpu = (Kind::Float, Device::Cpu);
+        let s = Tensor::randn([5000, 4], cpu);
+        let a = Tensor::rand([5000, 2], cpu) * 2.0 - 1.0;
+        let u = DistanceUncertainty::fit(&s, &a, &UncertaintyConfig::default(), 2).unwrap();
+        let (eta, c_min, c_max) = (10.0, 10, 60);
+        let floor_sq = drop_floor_sq(&u, eta, c_min, c_max);
+        assert!(floor_sq > 0.0);
+        // Query actions from in-distribution to far outside, so every drop count range occurs.
+        let qs = s.narrow(0, 0, 600);
+        let qa = &a.narrow(0, 0, 600) * Tensor::linspace(0.0, 6.0, 600, cpu).unsqueeze(1);
+        let points = u.features(&qs, &qa);
+        let drops = |r: Vec<f32>| drop_counts(&u.calibrate(&u.raw_from_distances(&r, Device::Cpu)), eta, c_min, c_max);
+        let exact = drops(u.index.kth_distance(&points));
+        let floored = drops(u.index.kth_distance_floored(&points, floor_sq));
+        assert_eq!(Vec::<i64>::try_from(&exact).unwrap(), Vec::<i64>::try_from(&floored).unwrap());
+        let at_min = exact.eq(c_min).sum(Kind::Int64).int64_value(&[]);
+        assert!(at_min > 50 && at_min < 550, "{at_min} of 600 queries at C_min");
+        // The floor is tight: 1 % above it the count is already C_min + 1.
+        assert_eq!(drops(vec![floor_sq.sqrt() * 1.01]).int64_value(&[0]), c_min + 1);
+        // η = 0 drops C_min whatever U is: the floor is as large as it can be.
+        assert!(drop_floor_sq(&u, 0.0, c_min, c_max) > 1e30);
+    }
+}
+
+#[cfg(test)]
+mod equivalence {
+    use super::*;
+
+    /// The floored k-NN query is an optimisation only: an agent that queries every R_k exactly
+    /// ends up with bit-identical parameters.
+    #[test]
+    fn training_with_the_floored_query_is_bit_identical() {
+        let yaml = "algo: darl\ntask: hopper-medium-v2\nseed: 0\n\
+            train: {steps: 40, batch_size: 64}\n\
+            actor: {hidden: [32, 32]}\ncritic: {n_critics: 3, n_quantiles: 5, hidden: [32, 32]}\n\
+            truncation: {eta: 10.0, c_min: 2, c_max: 12}\n";
+        let cfg = Config::from_yaml(yaml, std::path::Path::new("t.yaml")).unwrap();
+        let cpu = (Kind::Float, Device::Cpu);
+        tch::manual_seed(9);
+        let (m, od, ad) = (4000, 5, 2);
+        let s = Tensor::randn([m, od], cpu);
+        // Narrow behaviour actions, so a fresh policy's actions are partly out of distribution.
+        let a = Tensor::randn([m, ad], cpu) * 0.1;
+        let make = || {
+            tch::manual_seed(1);
+            let u = DistanceUncertainty::fit(&s, &a, &cfg.uncertainty, 0).unwrap();
+            Darl::new(&cfg, od, ad, 1.0, Some(u), Device::Cpu)
+        };
+        let (mut fast, mut exact) = (make(), make());
+        assert!(fast.floor_sq > 0.0);
+        exact.floor_sq = 0.0;
+        let mut drops = Vec::new();
+        for step in 0..40u64 {
+            let idx = Tensor::randint(m, [64], (Kind::Int64, Device::Cpu));
+            let batch = Batch {
+                obs: s.index_select(0, &idx),
+                actions: a.index_select(0, &idx),
+                reward: Tensor::randn([64], cpu),
+                next_obs: s.index_select(0, &idx.roll([1], [0])),
+                terminal: Tensor::zeros([64], cpu),
+                noise: Tensor::randn([64, ad], cpu),
+            };
+            let _ = fast.update(&batch, step, false);
+            if let Some(st) = exact.update(&batch, step, step % 5 == 0) {
+                drops.push((st.drop_mean, st.u_p50));
+            }
+        }
+        for ((name, x), (_, y)) in fast.state().iter().zip(exact.state().iter()) {
+            assert!(x.equal(y), "{name} differs");
+        }
+        // Not vacuous: in one batch, most targets at C_min (U_c below (C_min + ½)/η: floor hits)
+        // and some above it (full searches).
+        assert!(drops.iter().any(|(d, p50)| *d > 2.0 && *p50 < 0.25), "(drop mean, U_c median) {drops:?}");
     }
 }

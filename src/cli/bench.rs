@@ -102,12 +102,17 @@ fn suite(a: &BenchArgs) -> Result<Vec<BenchResult>> {
         }
     }
     push(check);
-    push(bench::uncertainty_case("uncertainty-hopper", &sizes(a, 11, 3), 1_000_000, 20)?);
+    let mut unc = vec![bench::uncertainty_case("uncertainty-hopper", &sizes(a, 11, 3), 1_000_000, 20)?];
     // The same on real states: the default dataset of `make run` (hopper random, 1M).
     let real = std::path::PathBuf::from(env!("DARL_BUILD_ROOT")).join("data/hopper-random-gen-v2.hdf5");
     if real.exists() {
         let s = Sizes { dataset: Some(real), ..sizes(a, 11, 3) };
-        push(bench::uncertainty_case("uncertainty-hopper-random-gen", &s, 1_000_000, 20)?);
+        unc.push(bench::uncertainty_case("uncertainty-hopper-random-gen", &s, 1_000_000, 20)?);
+    }
+    for r in unc {
+        let train = bench::train_path_row(&r);
+        push(r);
+        train.into_iter().for_each(&mut push);
     }
     push(bench::kd_build_case(1_000_000)?);
     push(bench::env_case("hopper", 1, 5_000)?);

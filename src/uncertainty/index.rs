@@ -79,9 +79,46 @@ impl KnnIndex {
         self.nth_distance(queries, self.k)
     }
 
-    /// R_k on the calling thread only (for a query that overlaps libtorch's own threads).
-    pub fn kth_distance_serial(&self, queries: &[Point]) -> Vec<f32> {
-        self.nth_distance_with(queries, self.k, &Executor::serial())
+    /// max(R_k, √floor_sq) per query, exactly, and much faster than [`Self::kth_distance`]
+    /// when most queries have R_k ≤ √floor_sq: for those a radius search stops as soon as it
+    /// has counted k points inside the floor (it needs no ranking), and only the others get
+    /// the full k-NN search. The training step uses it with the largest R_k whose drop count
+    /// is still C_min (see `agents::darl::drop_floor`), so the drop counts are unchanged.
+    pub fn kth_distance_floored(&self, queries: &[Point], floor_sq: f32) -> Vec<f32> {
+        if !(floor_sq > 0.0) {
+            return self.kth_distance(queries);
+        }
+        let floor = floor_sq.sqrt();
+        if floor.is_infinite() {
+            return vec![floor; queries.len()];
+        }
+        let mut out = vec![floor; queries.len()];
+        let (mut rest, mut rest_at) = (Vec::new(), Vec::new());
+        for (i, q) in queries.iter().enumerate() {
+            if !self.has_k_within(q, floor_sq) {
+                rest.push(*q);
+                rest_at.push(i);
+            }
+        }
+        // A few stragglers are not worth the thread pool's start-up.
+        let ex = if rest.len() < 64 { Executor::serial() } else { Executor::parallel().with_default_static_chunking() };
+        for (i, r) in rest_at.into_iter().zip(self.nth_distance_with(&rest, self.k, &ex)) {
+            out[i] = r;
+        }
+        out
+    }
+
+    /// Whether at least k dataset points (counting multiplicities) lie within √r_sq of `q`;
+    /// stops at the k-th one found.
+    fn has_k_within(&self, q: &Point, r_sq: f32) -> bool {
+        let mut seen = 0usize;
+        for nb in self.tree.query(q).within::<SquaredEuclidean<f32>>(r_sq).unsorted().iter() {
+            seen += self.counts[nb.item as usize] as usize;
+            if seen >= self.k {
+                return true;
+            }
+        }
+        false
     }
 
     /// Leave-one-out R_k for dataset points (their nearest neighbour is themselves).
@@ -141,6 +178,44 @@ mod tests {
             let loo = idx.kth_distance_loo(&pts[..60]);
             for (p, g) in pts[..60].iter().zip(&loo) {
                 assert!((g - brute_kth(&pts, p, k + 1)).abs() <= 1e-5, "k={k}");
+            }
+        }
+    }
+
+    #[test]
+    fn floored_query_is_max_of_brute_force_and_floor() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let base: Vec<Point> = (0..2000).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0))).collect();
+        let pts: Vec<Point> = base.iter().enumerate().flat_map(|(i, p)| std::iter::repeat_n(*p, 1 + i % 3)).collect();
+        // Queries near the data and far from it, so both branches run.
+        let qs: Vec<Point> =
+            (0..300).map(|i| std::array::from_fn(|_| rng.random_range(-1.0..1.0) * (1.0 + (i % 3) as f32))).collect();
+        for k in [1usize, 5] {
+            let idx = KnnIndex::build(&pts, k).unwrap();
+            let exact: Vec<f32> = qs.iter().map(|q| brute_kth(&pts, q, k)).collect();
+            let mut sorted = exact.clone();
+            sorted.sort_by(|a, b| a.total_cmp(b));
+            let quantile = |f: f64| sorted[((sorted.len() - 1) as f64 * f) as usize];
+            for (i, floor) in [0.0, quantile(0.2), quantile(0.5), quantile(0.8), f32::INFINITY].into_iter().enumerate()
+            {
+                let got = idx.kth_distance_floored(&qs, floor * floor);
+                let (mut below, mut above) = (0, 0);
+                for (e, g) in exact.iter().zip(&got) {
+                    let want = e.max(floor);
+                    if want.is_infinite() {
+                        assert_eq!(*g, want);
+                        continue;
+                    }
+                    assert!((g - want).abs() <= 1e-5 * want.max(1.0), "k={k} floor={floor}: {g} vs {want}");
+                    if *e <= floor {
+                        below += 1
+                    } else {
+                        above += 1
+                    }
+                }
+                if (1..=3).contains(&i) {
+                    assert!(below >= 50 && above >= 50, "floor {floor}: {below} below, {above} above");
+                }
             }
         }
     }
