@@ -159,7 +159,60 @@ pub fn update_case(name: &str, algo: Algo, sizes: &Sizes, seconds: f64, repeats:
     extra.insert("fit_s".into(), fit_s.into());
     extra.insert("peak_rss_mib".into(), peak_rss_mib().into());
     extra.insert("threads".into(), tch::get_num_threads().into());
+    extra.insert("gflop_per_step".into(), (update_flops(&cfg, od, ad, sizes.batch) / 1e9).into());
     Ok(BenchResult { case: name.into(), steps_per_s: Some(median(rates)), extra, ..Default::default() })
+}
+
+/// Matrix-multiply FLOPs of one update as the reference algorithms define it (TD3: the actor
+/// step needs Q1 only): target actor + target critics + critics forward, critics backward (dX
+/// and dW, 2×), and every `policy_delay` steps actor forward, critic forward, critic dX and
+/// actor backward. Elementwise work, the loss and the k-NN query are not counted.
+pub fn update_flops(cfg: &Config, obs_dim: i64, act_dim: i64, batch: i64) -> f64 {
+    let mlp = |input: i64, hidden: &[i64], out: i64| -> f64 {
+        let mut dims = vec![input];
+        dims.extend_from_slice(hidden);
+        dims.push(out);
+        dims.windows(2).map(|w| 2.0 * (batch * w[0] * w[1]) as f64).sum()
+    };
+    let actor = mlp(obs_dim, &cfg.actor.hidden, act_dim);
+    match cfg.algo {
+        Algo::Bc => 3.0 * actor,
+        algo => {
+            let n_out = if algo == Algo::Td3bc { 1 } else { cfg.critic.n_quantiles };
+            let critic = mlp(obs_dim + act_dim, &cfg.critic.hidden, n_out); // one member
+            let critics = critic * cfg.critic.n_critics as f64;
+            let actor_critic = if algo == Algo::Td3bc { critic } else { critics };
+            let delayed = actor + 2.0 * actor_critic + 2.0 * actor;
+            actor + 4.0 * critics + delayed / cfg.actor.policy_delay as f64
+        }
+    }
+}
+
+/// Single-precision matrix-multiply rate of libtorch on this machine, GFLOP/s: the best of
+/// several timed `[5, 256, 256] × [5, 256, 256]` batched products (the critic ensemble's
+/// hidden layer at batch 256) and of 1024² products.
+pub fn gemm_case() -> Result<BenchResult> {
+    let opts = (tch::Kind::Float, Device::Cpu);
+    let rate = |a: &tch::Tensor, b: &tch::Tensor, flop: f64| -> f64 {
+        let mut best = 0.0f64;
+        for _ in 0..7 {
+            let t0 = Instant::now();
+            for _ in 0..20 {
+                let _ = a.matmul(b);
+            }
+            best = best.max(20.0 * flop / t0.elapsed().as_secs_f64() / 1e9);
+        }
+        best
+    };
+    let (a, b) = (tch::Tensor::randn([5, 256, 256], opts), tch::Tensor::randn([5, 256, 256], opts));
+    let ens = rate(&a, &b, 2.0 * 5.0 * 256f64.powi(3));
+    let (a, b) = (tch::Tensor::randn([1024, 1024], opts), tch::Tensor::randn([1024, 1024], opts));
+    let big = rate(&a, &b, 2.0 * 1024f64.powi(3));
+    let mut extra = serde_json::Map::new();
+    extra.insert("gflops_ensemble_5x256".into(), ens.into());
+    extra.insert("gflops_1024".into(), big.into());
+    extra.insert("threads".into(), tch::get_num_threads().into());
+    Ok(BenchResult { case: "gemm".into(), extra, ..Default::default() })
 }
 
 /// The uncertainty path alone: features + k-th-NN query for `batch` targets against `m` points.
@@ -393,7 +446,7 @@ pub fn algo_of(case: &str) -> Result<Algo> {
         "tqc" => Algo::Tqc,
         "td3bc" => Algo::Td3bc,
         "bc" => Algo::Bc,
-        other => bail!("unknown bench case '{other}': darl, n-darl, tqc, td3bc, bc, uncertainty, kd-build, env, eval, train-memory"),
+        other => bail!("unknown bench case '{other}': darl, n-darl, tqc, td3bc, bc, uncertainty, gemm, kd-build, env, eval, train-memory"),
     })
 }
 
@@ -468,7 +521,59 @@ pub fn compare_markdown(ours: &[BenchResult], peer: &[BenchResult]) -> String {
     s
 }
 
+/// The update cases against the matrix-multiply bound: GFLOP per step ([`update_flops`]) at the
+/// measured ensemble GEMM rate (the `gemm` case) gives the steps/s no implementation of the
+/// same algorithm can exceed here; darl's and the peer's fractions of it.
+pub fn bound_markdown(ours: &[BenchResult], peer: &[BenchResult]) -> Option<String> {
+    let gemm = ours.iter().find(|r| r.case == "gemm")?.extra.get("gflops_ensemble_5x256")?.as_f64()?;
+    let mut s = format!(
+        "\n## Fraction of the matrix-multiply bound\n\nBound = measured GEMM rate ({gemm:.0} GFLOP/s, \
+         `[5,256,256]` batched products, {} threads) / the update's GEMM FLOPs (forward, backward, delayed actor; \
+         elementwise work and the k-NN query not counted).\n\n\
+         | case | GFLOP/step | bound | darl | darl / bound | peer / bound |\n| --- | ---: | ---: | ---: | ---: | ---: |\n",
+        tch::get_num_threads()
+    );
+    for o in ours {
+        let (Some(v), Some(g)) = (o.steps_per_s, o.extra.get("gflop_per_step").and_then(|g| g.as_f64())) else {
+            continue;
+        };
+        let bound = gemm / g;
+        let p = peer.iter().find(|p| p.case == o.case).and_then(|p| p.steps_per_s);
+        let pf = p.map_or("—".into(), |p| format!("{:.0} %", 100.0 * p / bound));
+        s += &format!(
+            "| {} | {g:.2} | {bound:.0} steps/s | {v:.1} steps/s | {:.0} % | {pf} |\n",
+            o.case,
+            100.0 * v / bound
+        );
+    }
+    Some(s)
+}
+
 pub fn read_results(path: &std::path::Path) -> Result<Vec<BenchResult>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("{}: not a JSON list of bench results", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn update_flops_by_hand() {
+        // TD3+BC at Hopper sizes, batch 256, policy delay 2 (by hand):
+        //   actor  = 2·256·(11·256 + 256·256 + 256·3)  = 35,389,440
+        //   critic = 2·256·(14·256 + 256·256 + 256·1)  = 35,520,512 per member, 2 members
+        //   step   = actor + 4·critics + (3·actor + 2·critic) / 2 = 408,158,208
+        let yaml = "algo: td3bc\ntask: hopper-medium-v2\n\
+            actor: {hidden: [256, 256], policy_delay: 2}\ncritic: {n_critics: 2, n_quantiles: 1, hidden: [256, 256]}\n";
+        let cfg = Config::from_yaml(yaml, std::path::Path::new("t.yaml")).unwrap();
+        assert_eq!(update_flops(&cfg, 11, 3, 256), 408_158_208.0);
+        // DARL 5 × 25 atoms, 3×256 critics: the actor step backpropagates through all critics.
+        //   critic = 2·256·(14·256 + 2·256·256 + 256·25) = 72,220,672 per member, 5 members
+        //   step   = 35,389,440 + 4·361,103,360 + (3·35,389,440 + 2·361,103,360) / 2 = 1,893,990,400
+        let yaml = "algo: darl\ntask: hopper-medium-v2\n\
+            actor: {hidden: [256, 256], policy_delay: 2}\ncritic: {n_critics: 5, n_quantiles: 25, hidden: [256, 256, 256]}\n";
+        let cfg = Config::from_yaml(yaml, std::path::Path::new("t.yaml")).unwrap();
+        assert_eq!(update_flops(&cfg, 11, 3, 256), 1_893_990_400.0);
+    }
 }

@@ -8,7 +8,7 @@ use crate::bench::{self, BenchResult, Sizes};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
-    /// One case: darl, n-darl, tqc, td3bc, bc (an update), uncertainty, kd-build, env, eval,
+    /// One case: darl, n-darl, tqc, td3bc, bc (an update), uncertainty, gemm, kd-build, env, eval,
     /// train-memory. Without it: the whole suite at Hopper and HalfCheetah sizes.
     #[arg(long)]
     pub case: Option<String>,
@@ -78,6 +78,7 @@ fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
         "eval" => bench::eval_case(&a.task, 10),
         "train-memory" => bench::memory_case(a.dataset_size, 300),
         "loss-check" => bench::loss_check_case(),
+        "gemm" => bench::gemm_case(),
         algo => bench::update_case(algo, bench::algo_of(algo)?, &s, a.seconds, a.repeats),
     }
 }
@@ -114,6 +115,7 @@ fn suite(a: &BenchArgs) -> Result<Vec<BenchResult>> {
         push(r);
         train.into_iter().for_each(&mut push);
     }
+    push(bench::gemm_case()?);
     push(bench::kd_build_case(1_000_000)?);
     push(bench::env_case("hopper", 1, 5_000)?);
     push(bench::env_case("hopper", 10, 20_000)?);
@@ -146,7 +148,8 @@ pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
         Some(p) => bench::read_results(p)?,
         None => Vec::new(),
     };
-    let table = format!("{}\n{}", machine_header(), bench::compare_markdown(&results, &peer));
+    let bound = bench::bound_markdown(&results, &peer).unwrap_or_default();
+    let table = format!("{}\n{}{bound}", machine_header(), bench::compare_markdown(&results, &peer));
     if !a.json {
         print!("{table}");
     }
@@ -173,7 +176,10 @@ fn machine_header() -> String {
          `target/release/darl bench --json --peer results/bench-peer.json --out results/bench.md`). Update cases: \
          batch 256, dataset 200,000 synthetic transitions, the shipped configs' networks, median of 5 windows \
          after warm-up; for steps/s higher is better, for ms and s lower is better (the ratio is always \
-         darl's speed-up).\n",
+         darl's speed-up). `uncertainty-*`: features + exact R_k for 256 targets against 1M pairs; \
+         `*-train-path`: what DARL's unlogged update computes instead, max(R_k, floor) with the floor at the \
+         largest R_k whose drop count is still C_min (a radius search that stops at the k-th point inside, the \
+         full k-NN search only for the rest), which gives the same drop counts (tested bit-identical).\n",
         env!("DARL_BUILD_TORCH_VERSION"),
         tch::get_num_threads()
     )
