@@ -203,11 +203,14 @@ mod equivalence {
         // Narrow behaviour actions, so a fresh policy's actions are partly out of distribution.
         let a = Tensor::randn([m, ad], cpu) * 0.1;
         let make = || {
-            tch::manual_seed(1);
             let u = DistanceUncertainty::fit(&s, &a, &cfg.uncertainty, 0).unwrap();
             Darl::new(&cfg, od, ad, 1.0, Some(u), Device::Cpu)
         };
+        // Same start: the second agent loads the first one's state (the global libtorch
+        // generator is shared with tests running on other threads).
         let (mut fast, mut exact) = (make(), make());
+        let start: BTreeMap<String, Tensor> = fast.state().into_iter().collect();
+        exact.load_state(&start).unwrap();
         assert!(fast.floor_sq > 0.0);
         exact.floor_sq = 0.0;
         let mut drops = Vec::new();
