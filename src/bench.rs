@@ -525,13 +525,14 @@ pub fn compare_markdown(ours: &[BenchResult], peer: &[BenchResult]) -> String {
 /// measured ensemble GEMM rate (the `gemm` case) gives the steps/s no implementation of the
 /// same algorithm can exceed here; darl's and the peer's fractions of it.
 pub fn bound_markdown(ours: &[BenchResult], peer: &[BenchResult]) -> Option<String> {
-    let gemm = ours.iter().find(|r| r.case == "gemm")?.extra.get("gflops_ensemble_5x256")?.as_f64()?;
+    let g = &ours.iter().find(|r| r.case == "gemm")?.extra;
+    let (gemm, threads) = (g.get("gflops_ensemble_5x256")?.as_f64()?, g.get("threads")?.as_i64()?);
     let mut s = format!(
         "\n## Fraction of the matrix-multiply bound\n\nBound = measured GEMM rate ({gemm:.0} GFLOP/s, \
          `[5,256,256]` batched products, {} threads) / the update's GEMM FLOPs (forward, backward, delayed actor; \
          elementwise work and the k-NN query not counted).\n\n\
          | case | GFLOP/step | bound | darl | darl / bound | peer / bound |\n| --- | ---: | ---: | ---: | ---: | ---: |\n",
-        tch::get_num_threads()
+        threads
     );
     for o in ours {
         let (Some(v), Some(g)) = (o.steps_per_s, o.extra.get("gflop_per_step").and_then(|g| g.as_f64())) else {

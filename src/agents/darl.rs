@@ -31,8 +31,7 @@ pub struct Darl {
 /// The floor sits 0.1 % inside that bound and is checked through the pipeline itself
 /// (Eq. 3 → calibration → f(U)); if the check fails, 0 (every query exact).
 pub fn drop_floor_sq(u: &DistanceUncertainty, eta: f64, c_min: i64, c_max: i64) -> f32 {
-    let log_r = u.u_ref / u.l_h + (c_min as f64 + 0.5) / eta - 1e-3;
-    let floor = (log_r.exp() as f32).min(f32::MAX.sqrt() / 2.0);
+    let floor = (u.distance_at((c_min as f64 + 0.5) / eta - 1e-3) as f32).min(f32::MAX.sqrt() / 2.0);
     let floor_sq = floor * floor;
     let r = floor_sq.sqrt(); // what the floored query returns for a query inside the floor
     let drop = drop_counts(&u.calibrate(&u.raw_from_distances(&[r], Device::Cpu)), eta, c_min, c_max);
@@ -55,10 +54,7 @@ impl Darl {
         let nets = ActorCritic::new(cfg, obs_dim, act_dim, max_action, cfg.critic.n_quantiles, device);
         let taus = quantile_midpoints(cfg.critic.n_quantiles, device);
         let (c_min, c_max) = cfg.drop_range();
-        let floor_sq = match (&uncertainty, cfg.algo) {
-            (Some(u), Algo::Darl) => drop_floor_sq(u, cfg.truncation.eta, c_min, c_max),
-            _ => 0.0,
-        };
+        let floor_sq = uncertainty.as_ref().map_or(0.0, |u| drop_floor_sq(u, cfg.truncation.eta, c_min, c_max));
         Darl { cfg: cfg.clone(), nets, taus, uncertainty, last_actor: None, floor_sq }
     }
 }

@@ -83,7 +83,7 @@ impl KnnIndex {
     /// when most queries have R_k ≤ √floor_sq: for those a radius search stops as soon as it
     /// has counted k points inside the floor (it needs no ranking), and only the others get
     /// the full k-NN search. The training step uses it with the largest R_k whose drop count
-    /// is still C_min (see `agents::darl::drop_floor`), so the drop counts are unchanged.
+    /// is still C_min (see `agents::darl::drop_floor_sq`), so the drop counts are unchanged.
     pub fn kth_distance_floored(&self, queries: &[Point], floor_sq: f32) -> Vec<f32> {
         if !(floor_sq > 0.0) {
             return self.kth_distance(queries);

@@ -84,6 +84,12 @@ impl DistanceUncertainty {
         ((raw - self.u_ref) / self.l_h).clamp_min(0.0)
     }
 
+    /// The inverse of [`Self::calibrate`] above 0: the R_k whose calibrated uncertainty is `u_c`,
+    /// R_ref·exp(u_c).
+    pub fn distance_at(&self, u_c: f64) -> f64 {
+        (self.u_ref / self.l_h + u_c).exp()
+    }
+
     /// Eq. 2: the set-level estimate (1/n) Σ_i l_H log R_k(y_i) for samples y_i ~ μ.
     pub fn set_level(&self, states: &Tensor, actions: &Tensor) -> f64 {
         self.raw(states, actions).mean(Kind::Float).double_value(&[])
@@ -109,6 +115,12 @@ mod tests {
         let cn = u.calibrate(&near).mean(Kind::Float).double_value(&[]);
         let cf = u.calibrate(&far).mean(Kind::Float).double_value(&[]);
         assert!(cn < 0.5 && cf > 1.0, "calibrated near {cn} far {cf}");
+        // distance_at inverts calibrate.
+        for uc in [0.5, 1.05, 3.0] {
+            let r = u.distance_at(uc) as f32;
+            let back = u.calibrate(&u.raw_from_distances(&[r], Device::Cpu)).double_value(&[0]);
+            assert!((back - uc).abs() < 1e-5, "{uc} -> {r} -> {back}");
+        }
         // Eq. 2 agrees with the mean of Eq. 3.
         assert!((u.set_level(&s.narrow(0, 0, 200), &(a.narrow(0, 0, 200) + 1.0)) - f).abs() < 1e-6);
     }
