@@ -159,7 +159,7 @@ pub struct TruncationConfig {
 
 impl Default for TruncationConfig {
     fn default() -> Self {
-        TruncationConfig { eta: 10.0, c_min: 10, c_max: 60 }
+        TruncationConfig { eta: 100.0, c_min: 10, c_max: 60 }
     }
 }
 
@@ -175,9 +175,38 @@ pub struct UncertaintyConfig {
     pub power_iters: usize,
     /// k of the k-th nearest neighbour.
     pub k: usize,
-    /// R_ref = this quantile of leave-one-out R_k over dataset points (calibration of U).
+    /// How R_k becomes the calibrated U_c that the drop function f(U) sees (docs/DEVIATIONS.md).
+    pub calibration: Calibration,
+    /// R_0, the zero point of U_c: this quantile of leave-one-out R_k over dataset points.
     pub reference_quantile: f64,
     pub reference_samples: usize,
+    /// `two-point`: the out-of-distribution reference moves the sampled dataset actions by
+    /// b·N(0, 1) with this b (as in Fig. 2), unclipped.
+    pub ood_noise: f64,
+    /// Where U is measured: `policy` = U(s', π(s')) (Algorithm 1, line 6), `target` = U at the
+    /// smoothed target action a' whose atoms are truncated.
+    pub query: QueryPoint,
+}
+
+/// The calibrations of U that darl supports. Each is affine in log R_k, clamped at 0:
+/// U_c = max(0, gain · log(R_k / R_0)), R_0 at `reference_quantile` of the leave-one-out R_k.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Calibration {
+    /// gain 1: U_c = max(0, log(R_k / R_0)).
+    Reference,
+    /// U_c = 0 at R_0 and 1 at R_ood, the median R_k of dataset states with actions moved by
+    /// b·N(0, 1): gain = 1 / log(R_ood / R_0).
+    TwoPoint,
+    /// The paper's raw U = l_H · log R_k, shifted to 0 at R_0: gain = l_H.
+    Shifted,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QueryPoint {
+    Policy,
+    Target,
 }
 
 impl Default for UncertaintyConfig {
@@ -188,8 +217,11 @@ impl Default for UncertaintyConfig {
             spectral_bound: 0.9,
             power_iters: 50,
             k: 5,
+            calibration: Calibration::TwoPoint,
             reference_quantile: 0.5,
             reference_samples: 10_000,
+            ood_noise: 1.0,
+            query: QueryPoint::Policy,
         }
     }
 }
@@ -353,8 +385,11 @@ impl Config {
         if !(u.spectral_bound > 0.0) || u.power_iters == 0 || u.layers == 0 {
             return bad("uncertainty", "spectral_bound > 0, power_iters ≥ 1 and layers ≥ 1 are required".into());
         }
-        if !(u.reference_quantile > 0.0 && u.reference_quantile < 1.0) || u.reference_samples < 2 {
-            return bad("uncertainty.reference_quantile", "must be in (0, 1), with reference_samples ≥ 2".into());
+        if !(u.reference_quantile >= 0.0 && u.reference_quantile < 1.0) || u.reference_samples < 2 {
+            return bad("uncertainty.reference_quantile", "must be in [0, 1), with reference_samples ≥ 2".into());
+        }
+        if u.calibration == Calibration::TwoPoint && !(u.ood_noise > 0.0 && u.ood_noise.is_finite()) {
+            return bad("uncertainty.ood_noise", format!("two-point calibration needs b > 0, got {}", u.ood_noise));
         }
         Ok(())
     }

@@ -25,7 +25,47 @@ use crate::eval::{evaluate, ActorPolicy};
 use crate::scores::{self, Family};
 
 pub const METRICS_HEADER: &str =
-    "step,critic_loss,actor_loss,q_mean,lambda,u_mean,u_p50,u_p95,u_raw_mean,drop_mean,eval_return,eval_score";
+    "step,critic_loss,actor_loss,q_mean,lambda,u_mean,u_p50,u_p95,u_p99,u_raw_mean,drop_mean,drop_p05,drop_p50,\
+drop_p95,drop_max,drop_at_min,drop_at_max,eval_return,eval_score";
+
+/// Progress as plain lines (one every 30 s and at each evaluation) for logs that are not a
+/// terminal: step, steps/s since the start of this process, ETA and the latest score.
+pub struct PlainProgress {
+    prefix: String,
+    enabled: bool,
+    t0: Instant,
+    last: Instant,
+    start_step: u64,
+}
+
+impl PlainProgress {
+    pub fn new(prefix: String, start_step: u64, enabled: bool) -> Self {
+        let now = Instant::now();
+        PlainProgress { prefix, enabled, t0: now, last: now, start_step }
+    }
+
+    /// Whether a line is due now (and if so, restarts the 30 s clock).
+    pub fn due(&mut self, evaluated: bool) -> bool {
+        if !self.enabled || !(evaluated || self.last.elapsed().as_secs_f64() >= 30.0) {
+            return false;
+        }
+        self.last = Instant::now();
+        true
+    }
+
+    pub fn line(&self, step: u64, total: u64, eval: Option<&EvalRecord>) -> String {
+        let rate = (step - self.start_step) as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
+        let eta = (total - step) as f64 / rate.max(1e-9);
+        let score = match eval {
+            Some(e) => match e.score_mean {
+                Some(s) => format!(", score {s:.1} at step {}", e.step),
+                None => format!(", return {:.1} at step {}", e.return_mean, e.step),
+            },
+            None => String::new(),
+        };
+        format!("{}: step {step}/{total}, {rate:.1} steps/s, ETA {:.0} min{score}", self.prefix, eta / 60.0)
+    }
+}
 
 /// Resolves `cpu|cuda|auto` against what this libtorch can use.
 pub fn pick_device(choice: DeviceChoice) -> Result<Device> {
@@ -183,7 +223,7 @@ pub(crate) struct DeviceData {
     pub(crate) obs: Tensor,
     pub(crate) actions: Tensor,
     reward: Tensor,
-    next_obs: Tensor,
+    pub(crate) next_obs: Tensor,
     terminal: Tensor,
     n: usize,
 }
@@ -252,16 +292,27 @@ fn metrics_line(step: u64, s: &UpdateStats, eval: Option<&EvalRecord>) -> String
         None => (String::new(), String::new()),
     };
     format!(
-        "{step},{},{},{},{},{},{},{},{},{},{er},{es}\n",
-        fmt(s.critic_loss),
-        fmt(s.actor_loss),
-        fmt(s.q_mean),
-        fmt(s.lambda),
-        fmt(s.u_mean),
-        fmt(s.u_p50),
-        fmt(s.u_p95),
-        fmt(s.u_raw_mean),
-        fmt(s.drop_mean)
+        "{step},{},{er},{es}\n",
+        [
+            s.critic_loss,
+            s.actor_loss,
+            s.q_mean,
+            s.lambda,
+            s.u_mean,
+            s.u_p50,
+            s.u_p95,
+            s.u_p99,
+            s.u_raw_mean,
+            s.drop_mean,
+            s.drop_p05,
+            s.drop_p50,
+            s.drop_p95,
+            s.drop_max,
+            s.drop_at_min,
+            s.drop_at_max
+        ]
+        .map(fmt)
+        .join(",")
     )
 }
 
@@ -502,6 +553,11 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
         bail!("{}: the checkpoint is at step {start}, past train.steps = {}", run_dir.display(), cfg.train.steps);
     }
     let stopped = || inp.stop.as_ref().is_some_and(|f| f.load(Ordering::SeqCst));
+    let mut plain = PlainProgress::new(
+        format!("darl train {} {} s{}", cfg.label.as_deref().unwrap_or(cfg.algo.name()), cfg.task, cfg.seed),
+        start,
+        !std::io::IsTerminal::is_terminal(&std::io::stderr()),
+    );
     for step in start + 1..=cfg.train.steps {
         let batch = data.sample(&mut rng, cfg.train.batch_size, ad);
         let is_eval = step % cfg.train.eval_every == 0 || step == cfg.train.steps;
@@ -544,6 +600,10 @@ pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
             });
             evals.push(rec.clone());
             eval_rec = Some(rec);
+        }
+        // Without a terminal (nohup, sweeps, Slurm) the bar is hidden: a plain line instead.
+        if plain.due(eval_rec.is_some()) {
+            eprintln!("{}", plain.line(step, cfg.train.steps, evals.last()));
         }
         if let Some(s) = &stats {
             // One write per whole line: a kill leaves at most a torn last line, cut on resume.

@@ -9,7 +9,7 @@ use super::losses::{
     drop_counts, quantile_huber_loss, quantile_huber_surrogate, quantile_midpoints, td3bc_actor_loss, truncated_target,
 };
 use super::{percentile, Actor, ActorCritic, Agent, Batch, UpdateStats};
-use crate::config::{Algo, Config};
+use crate::config::{Algo, Config, QueryPoint};
 use crate::uncertainty::DistanceUncertainty;
 
 pub struct Darl {
@@ -68,13 +68,17 @@ impl Agent for Darl {
         // --- Critic loss (Eq. 4) against the adaptive truncated target ---
         let next_a =
             tch::no_grad(|| n.smoothed_target_action(&batch.next_obs, &batch.noise, a.policy_noise, a.noise_clip));
-        // U(s', a') for each target pair (Algorithm 1, line 6): features on the device, the
-        // k-NN query on the host. Unlogged steps need only max(R_k, floor): same drop counts.
+        // U(s', π(s')) for each target (Algorithm 1, line 6; `query: target` uses a' instead):
+        // features on the device, the k-NN query on the host. Unlogged steps need only
+        // max(R_k, floor): the same drop counts.
         let floor_sq = if log { 0.0 } else { self.floor_sq };
-        let dist = self
-            .uncertainty
-            .as_ref()
-            .map(|u| u.index.kth_distance_floored(&tch::no_grad(|| u.features(&batch.next_obs, &next_a)), floor_sq));
+        let dist = self.uncertainty.as_ref().map(|u| {
+            let query_a = match self.cfg.uncertainty.query {
+                QueryPoint::Policy => tch::no_grad(|| n.actor.forward(&batch.next_obs)),
+                QueryPoint::Target => next_a.shallow_clone(),
+            };
+            u.index.kth_distance_floored(&tch::no_grad(|| u.features(&batch.next_obs, &query_a)), floor_sq)
+        });
         let next_atoms = tch::no_grad(|| n.critic_target.forward(&Tensor::cat(&[&batch.next_obs, &next_a], 1))); // [batch, N_C, N_A]
         let pred = n.critic.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, N_C, N_A]
         let (target, mask, u_raw, u_cal, drop) = tch::no_grad(|| {
@@ -114,12 +118,20 @@ impl Agent for Darl {
             return None;
         }
         let critic_loss = tch::no_grad(|| quantile_huber_loss(&pred, &target, &mask, &self.taus, c.kappa));
+        let d = drop.to_kind(Kind::Float);
+        let share = |t: Tensor| t.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
         let mut s = UpdateStats {
             critic_loss: critic_loss.double_value(&[]),
             actor_loss: self.last_actor.as_ref().map_or(f64::NAN, |(l, _)| l.double_value(&[])),
             q_mean: pred.mean(Kind::Float).double_value(&[]),
             lambda: self.last_actor.as_ref().map_or(f64::NAN, |(_, l)| l.double_value(&[])),
-            drop_mean: drop.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]),
+            drop_mean: d.mean(Kind::Float).double_value(&[]),
+            drop_p05: percentile(&d, 0.05),
+            drop_p50: percentile(&d, 0.5),
+            drop_p95: percentile(&d, 0.95),
+            drop_max: d.max().double_value(&[]),
+            drop_at_min: share(drop.eq(c_min)),
+            drop_at_max: share(drop.eq(c_max)),
             ..UpdateStats::nan()
         };
         if let (Some(raw), Some(cal)) = (&u_raw, &u_cal) {
@@ -127,6 +139,7 @@ impl Agent for Darl {
             s.u_mean = cal.mean(Kind::Float).double_value(&[]);
             s.u_p50 = percentile(cal, 0.5);
             s.u_p95 = percentile(cal, 0.95);
+            s.u_p99 = percentile(cal, 0.99);
         }
         Some(s)
     }

@@ -34,13 +34,22 @@ pub struct UpdateStats {
     pub actor_loss: f64,
     pub q_mean: f64,
     pub lambda: f64,
-    /// Calibrated uncertainty U_c of the target pairs (mean, median, 95th percentile).
+    /// Calibrated uncertainty U_c of the target pairs (mean, median, 95th/99th percentile).
     pub u_mean: f64,
     pub u_p50: f64,
     pub u_p95: f64,
+    pub u_p99: f64,
     /// Eq. 3's raw U = l_H log R_k, mean over the batch.
     pub u_raw_mean: f64,
+    /// Atoms dropped per target f(U): mean, 5th/50th/95th percentile and maximum over the batch.
     pub drop_mean: f64,
+    pub drop_p05: f64,
+    pub drop_p50: f64,
+    pub drop_p95: f64,
+    pub drop_max: f64,
+    /// Shares (0–1) of the batch's targets at C_min and at C_max.
+    pub drop_at_min: f64,
+    pub drop_at_max: f64,
 }
 
 pub trait Agent {
@@ -153,8 +162,15 @@ impl UpdateStats {
             u_mean: n,
             u_p50: n,
             u_p95: n,
+            u_p99: n,
             u_raw_mean: n,
             drop_mean: n,
+            drop_p05: n,
+            drop_p50: n,
+            drop_p95: n,
+            drop_max: n,
+            drop_at_min: n,
+            drop_at_max: n,
         }
     }
 }

@@ -47,6 +47,9 @@ pub struct BenchArgs {
     /// A peer's results (bench/peer_pytorch.py --json): print darl / peer ratios.
     #[arg(long)]
     pub peer: Option<PathBuf>,
+    /// The compiled peer's results (bench/peer_pytorch.py --compile --json): a second ratio.
+    #[arg(long)]
+    pub peer_compiled: Option<PathBuf>,
     /// Write the ratio table (markdown) here.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -144,12 +147,10 @@ pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
     if a.json {
         println!("{}", serde_json::to_string_pretty(&results)?);
     }
-    let peer = match &a.peer {
-        Some(p) => bench::read_results(p)?,
-        None => Vec::new(),
-    };
-    let bound = bench::bound_markdown(&results, &peer).unwrap_or_default();
-    let table = format!("{}\n{}{bound}", machine_header(), bench::compare_markdown(&results, &peer));
+    let read = |p: &Option<PathBuf>| p.as_ref().map_or(Ok(Vec::new()), |p| bench::read_results(p));
+    let (peer, compiled) = (read(&a.peer)?, read(&a.peer_compiled)?);
+    let bound = bench::bound_markdown(&results, &peer, &compiled).unwrap_or_default();
+    let table = format!("{}\n{}{bound}", machine_header(), bench::compare_markdown(&results, &peer, &compiled));
     if !a.json {
         print!("{table}");
     }
@@ -172,8 +173,9 @@ fn machine_header() -> String {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     format!(
         "# darl bench\n\nMachine: {cpu}, {cores} cores; libtorch {} (CPU), {} intra-op threads. Written by `make bench` \
-         (`.venv/bin/python bench/peer_pytorch.py --json > results/bench-peer.json`, then \
-         `target/release/darl bench --json --peer results/bench-peer.json --out results/bench.md`). Update cases: \
+         (`.venv/bin/python bench/peer_pytorch.py --json > results/bench-peer.json`, the same with `--compile` \
+         > results/bench-peer-compiled.json, then `target/release/darl bench --json --peer results/bench-peer.json \
+         --peer-compiled results/bench-peer-compiled.json --out results/bench.md`). Update cases: \
          batch 256, dataset 200,000 synthetic transitions, the shipped configs' networks, median of 5 windows \
          after warm-up; for steps/s higher is better, for ms and s lower is better (the ratio is always \
          darl's speed-up). `uncertainty-*`: features + exact R_k for 256 targets against 1M pairs; \

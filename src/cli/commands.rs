@@ -1,7 +1,7 @@
 //! The `darl train|eval --checkpoint|rollout|collect` commands: flags → library calls.
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 
 use super::*;
 
@@ -221,33 +221,13 @@ pub(super) fn eval_checkpoint(a: EvalArgs) -> Result<()> {
 }
 
 pub(super) fn collect_cmd(a: CollectArgs) -> Result<()> {
-    let task = resolve_task(&a.task)?;
-    if a.size == 0 || a.eval_every == 0 || a.checkpoint_every == 0 || a.eval_episodes == 0 {
-        bail!("--size, --eval-every, --checkpoint-every and --eval-episodes must be ≥ 1");
+    if let Some(r) = &a.recipe {
+        return recipe_cmd(r, &a);
     }
-    let sac = crate::agents::sac::SacConfig {
-        warmup_steps: a.warmup,
-        buffer_size: a.steps as usize,
-        critic_lr: a.critic_lr,
-        init_alpha: a.init_alpha,
-        ..Default::default()
+    let (Some(task), Some(level)) = (&a.task, a.level) else {
+        bail!("darl collect needs --task and --level (or --recipe)")
     };
-    let o = crate::collect::CollectOptions {
-        task,
-        level: a.level,
-        size: a.size,
-        seed: a.seed,
-        steps: a.steps,
-        eval_every: a.eval_every,
-        eval_episodes: a.eval_episodes,
-        checkpoint_every: a.checkpoint_every,
-        out: a.out,
-        force: a.force,
-        sac,
-        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
-        data_dir: a.data_dir.unwrap_or_else(|| PathBuf::from(env!("DARL_BUILD_ROOT")).join("data")),
-        threads: a.threads,
-    };
+    let o = collect_options(&a, task, level)?;
     let t0 = std::time::Instant::now();
     let path = crate::collect::collect(&o)?;
     let ds = data::load(&path)?;
@@ -263,5 +243,123 @@ pub(super) fn collect_cmd(a: CollectArgs) -> Result<()> {
         s.score_mean.map(|m| format!("{m:.1}")).unwrap_or_else(|| "n/a".into()),
         t0.elapsed().as_secs_f64()
     );
+    Ok(())
+}
+
+/// The library's options from the command line (`task` / `level` given separately, as the
+/// recipe supplies them too).
+fn collect_options(
+    a: &CollectArgs,
+    task: &str,
+    level: crate::collect::Level,
+) -> Result<crate::collect::CollectOptions> {
+    let task = resolve_task(task)?;
+    if a.size == 0 || a.eval_every == 0 || a.checkpoint_every == 0 || a.eval_episodes == 0 {
+        bail!("--size, --eval-every, --checkpoint-every and --eval-episodes must be ≥ 1");
+    }
+    let sac = crate::agents::sac::SacConfig {
+        warmup_steps: a.warmup,
+        buffer_size: a.steps as usize,
+        critic_lr: a.critic_lr,
+        init_alpha: a.init_alpha,
+        ..Default::default()
+    };
+    Ok(crate::collect::CollectOptions {
+        task,
+        level,
+        size: a.size,
+        seed: a.seed,
+        steps: a.steps,
+        eval_every: a.eval_every,
+        eval_episodes: a.eval_episodes,
+        checkpoint_every: a.checkpoint_every,
+        out: a.out.clone(),
+        force: a.force,
+        sac,
+        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        data_dir: a.data_dir.clone().unwrap_or_else(|| PathBuf::from(env!("DARL_BUILD_ROOT")).join("data")),
+        threads: a.threads,
+    })
+}
+
+/// `darl collect --recipe FILE [--only NAME…]`: each selected set in order, made when missing
+/// (with the recipe's settings in place of the command line's), then recorded.
+fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
+    use crate::collect::recipe::{self, DatasetRecord, Recipe};
+    let r = Recipe::from_file(path)?;
+    let results = a.records_dir.clone().unwrap_or_else(|| PathBuf::from(env!("DARL_BUILD_ROOT")).join("results"));
+    std::fs::create_dir_all(&results).with_context(|| format!("cannot create {}", results.display()))?;
+    let (json_path, md_path) = (results.join("datasets.json"), results.join("datasets.md"));
+    let mut recs = recipe::read_records(&json_path)?;
+    for set in r.select(&a.only)? {
+        let args = CollectArgs {
+            task: None,
+            level: None,
+            recipe: None,
+            only: vec![],
+            records_dir: None,
+            size: set.size,
+            seed: set.seed,
+            steps: set.steps,
+            eval_every: set.eval_every,
+            eval_episodes: set.eval_episodes,
+            checkpoint_every: a.checkpoint_every,
+            warmup: set.warmup,
+            init_alpha: set.init_alpha,
+            critic_lr: set.critic_lr,
+            out: None,
+            force: false,
+            data_dir: a.data_dir.clone(),
+            threads: a.threads,
+        };
+        let mut o = collect_options(&args, &set.task, set.level)?;
+        let out = recipe::set_path(&o.data_dir, set);
+        if crate::collect::default_out(&o, set.level) != out {
+            bail!(
+                "{}: set {}: the file would be {}, but collect names a {} {} set {}",
+                path.display(),
+                set.name,
+                out.display(),
+                set.task,
+                set.level.name(),
+                crate::collect::default_out(&o, set.level).display()
+            );
+        }
+        let existed = out.exists();
+        eprintln!("darl collect: set {} ({})", set.name, if existed { "exists" } else { "making it" });
+        let t0 = std::time::Instant::now();
+        o.out = Some(out.clone());
+        crate::collect::collect(&o)?;
+        let wall = t0.elapsed().as_secs_f64();
+        let ds = data::load(&out)?;
+        let spec = crate::env::make_vec(&o.task, 1)?.spec().clone();
+        let tr = ds.transitions(crate::data::TimeLimits::Drop, spec.max_episode_steps)?;
+        let rets: Vec<f64> = ds.episodes().iter().map(|e| e.ret).collect();
+        let s = summarize(&rets, o.task.family);
+        let sac_env_steps = ds.metadata.get("training_steps").and_then(|v| v.trim().parse().ok()).unwrap_or(0);
+        let previous = recs.get(&set.name).and_then(|p| if p.recipe == *set { p.wall_s } else { None });
+        let rec = DatasetRecord {
+            name: set.name.clone(),
+            transitions: tr.len(),
+            rows: ds.rows(),
+            episodes: rets.len(),
+            return_mean: s.return_mean,
+            score_mean: s.score_mean,
+            sac_env_steps,
+            wall_s: if existed { previous } else { Some(wall) },
+            recipe: set.clone(),
+        };
+        println!(
+            "{}: {} transitions, {} episodes, score {} (SAC env steps {})",
+            set.name,
+            rec.transitions,
+            rec.episodes,
+            rec.score_mean.map_or("n/a".into(), |m| format!("{m:.1}")),
+            sac_env_steps
+        );
+        recs.insert(set.name.clone(), rec);
+        recipe::write_records(&json_path, &md_path, &r, &recs)?;
+    }
+    println!("{}\n{}", json_path.display(), md_path.display());
     Ok(())
 }

@@ -92,3 +92,65 @@ pub(super) fn ood_cmd(
     }
     Ok(())
 }
+
+pub(super) fn calibrate_cmd(
+    ck: &Path,
+    samples: usize,
+    etas: &[f64],
+    seed: u64,
+    out: Option<&Path>,
+    json: bool,
+) -> Result<()> {
+    use crate::experiments::calibration;
+    if samples == 0 || etas.is_empty() || etas.iter().any(|e| !(*e >= 0.0)) {
+        anyhow::bail!("--samples must be ≥ 1 and every --eta ≥ 0");
+    }
+    let (cfg, st, actor, device) = super::commands::load_actor(ck)?;
+    let task = crate::env::gym::resolve_task(&cfg.task)?;
+    let ds = data::load(&data::resolve_path(cfg.dataset.as_deref().unwrap_or(&cfg.task))?)?;
+    let spec = crate::env::make_vec(&task, 1)?.spec().clone();
+    let tr = ds.transitions(cfg.train.time_limits, spec.max_episode_steps)?;
+    let d = crate::train::DeviceData::new(&tr, &st.norm, device);
+    let cands = calibration::candidates(&cfg.uncertainty);
+    let pairs = calibration::Pairs { obs: &d.obs, actions: &d.actions, next_obs: &d.next_obs };
+    let r = calibration::run(&cfg, pairs, &actor, &cands, etas, samples, seed)?;
+    if let Some(p) = out {
+        std::fs::write(p, calibration::to_csv(&r)).with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!(
+        "{} at step {}: {} transitions sampled, C_min {} C_max {}",
+        ck.display(),
+        st.step,
+        r.samples,
+        r.c_min,
+        r.c_max
+    );
+    for (name, s, gain) in &r.references {
+        println!("{name:<14} R_0 {:.4}  median R_k {:.4}  R_ood {:.4}  gain {gain:.3}", s.r0, s.r_median, s.r_ood);
+    }
+    println!(
+        "{:<14} {:<7} {:>6} {:>7} {:>7} {:>6} {:>5} {:>5} {:>5} {:>7} {:>7}",
+        "calibration", "query", "eta", "U_p50", "U_p95", "mean", "p05", "p50", "p95", "at_min", "at_max"
+    );
+    for x in &r.rows {
+        println!(
+            "{:<14} {:<7} {:>6} {:>7.3} {:>7.3} {:>6.1} {:>5} {:>5} {:>5} {:>7.3} {:>7.3}",
+            x.calibration,
+            x.query,
+            x.eta,
+            x.u_p50,
+            x.u_p95,
+            x.drop_mean,
+            x.drop_p05,
+            x.drop_p50,
+            x.drop_p95,
+            x.at_min,
+            x.at_max
+        );
+    }
+    Ok(())
+}

@@ -94,6 +94,10 @@ pub enum Command {
         /// Fig. 3 instead of curves: bars of each variant's % difference to this one (e.g. n-darl).
         #[arg(long)]
         ablation: Option<String>,
+        /// Drop diagnostics instead: per task, f(U)'s quantiles and the shares at C_min / C_max
+        /// over training (`drops-<task>.png`), and `drops.csv` (second-half means per run).
+        #[arg(long, conflicts_with = "ablation")]
+        drops: bool,
     },
     /// Benchmarks: update steps/s per agent and size, uncertainty path, KD build, env, eval, memory.
     Bench(BenchArgs),
@@ -113,6 +117,26 @@ pub enum Command {
         samples: usize,
         #[command(flatten)]
         common: experiments::EstimatorArgs,
+    },
+    /// Drop counts f(U) under each calibration of U and each η, for a trained run's policy:
+    /// dataset pairs, (s', π(s')) and the smoothed target actions (the calibration evidence).
+    Calibrate {
+        /// A run directory or checkpoint directory (its actor, config and dataset are used).
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Dataset transitions sampled.
+        #[arg(long, default_value_t = 10_000)]
+        samples: usize,
+        /// η values, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,10,100,1000")]
+        eta: Vec<f64>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Also write the rows as CSV here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
     },
     /// Anomaly detection with DARL's estimator (the paper's Tables 1 and 2).
     Ood {
@@ -146,11 +170,22 @@ pub enum Command {
 #[derive(clap::Args, Debug)]
 pub struct CollectArgs {
     /// hopper, halfcheetah, walker2d (or their D4RL names), or any gymnasium Box-space id.
-    #[arg(long)]
-    pub task: String,
+    #[arg(long, required_unless_present = "recipe")]
+    pub task: Option<String>,
     /// random, medium, expert, medium-replay or medium-expert.
-    #[arg(long, value_enum)]
-    pub level: crate::collect::Level,
+    #[arg(long, value_enum, required_unless_present = "recipe")]
+    pub level: Option<crate::collect::Level>,
+    /// Make every missing set of a dataset recipe (configs/datasets.yaml) with its own settings,
+    /// reusing finished SAC runs and resuming interrupted ones; records them in
+    /// results/datasets.json and results/datasets.md. Rerun it until every set exists.
+    #[arg(long, conflicts_with_all = ["task", "level", "out"])]
+    pub recipe: Option<PathBuf>,
+    /// With --recipe: only these sets (repeatable).
+    #[arg(long, requires = "recipe")]
+    pub only: Vec<String>,
+    /// With --recipe: where datasets.json and datasets.md go (default <project>/results).
+    #[arg(long, requires = "recipe")]
+    pub records_dir: Option<PathBuf>,
     /// Transitions to write (medium-replay: the SAC buffer up to the medium policy instead).
     #[arg(long, default_value_t = 1_000_000)]
     pub size: usize,
@@ -347,12 +382,21 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(a) => bench::bench_cmd(a),
         Command::Toy { common } => experiments::toy_cmd(common),
         Command::Noise { dataset, samples, common } => experiments::noise_cmd(&dataset, samples, common),
+        Command::Calibrate { checkpoint, samples, eta, seed, out, json } => {
+            experiments::calibrate_cmd(&checkpoint, samples, &eta, seed, out.as_deref(), json)
+        }
         Command::Ood { data, splits, seed, k, scale, anomaly_share, out, json } => {
             experiments::ood_cmd(&data, splits, seed, k, scale, anomaly_share, out, json)
         }
-        Command::Plot { runs_dir, out, ablation } => {
+        Command::Plot { runs_dir, out, ablation, drops } => {
             let runs = crate::report::find_runs(&runs_dir)?;
             let out = out.unwrap_or_else(|| runs_dir.join("plots"));
+            if drops {
+                for f in crate::report::drops::plot_drops(&runs, &out)? {
+                    println!("{}", f.display());
+                }
+                return Ok(());
+            }
             if let Some(base) = ablation {
                 std::fs::create_dir_all(&out)?;
                 let file = out.join(format!("ablation-vs-{base}.png"));

@@ -37,6 +37,13 @@ pub struct SweepArgs {
     /// List the runs and their commands without running anything.
     #[arg(long)]
     pub dry_run: bool,
+    /// Only these runs (repeatable), in the grid's order: a run name, or a pattern with `*`
+    /// wildcards (`'darl-*-s0'`).
+    #[arg(long)]
+    pub only: Vec<String>,
+    /// libtorch threads per local run (default: cores / jobs).
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -80,7 +87,16 @@ pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
         return status_cmd(&file, &common, json);
     }
     let Some(file) = a.file else { bail!("darl sweep needs a sweep FILE (see configs/sweeps/)") };
-    let (spec, layout, runs) = load(&file, &a.common)?;
+    let (spec, layout, mut runs) = load(&file, &a.common)?;
+    if !a.only.is_empty() {
+        runs.retain(|r| a.only.iter().any(|o| sweep::name_matches(o, &r.name)));
+        if runs.is_empty() {
+            bail!("--only {:?}: no run of {} matches", a.only, file.display());
+        }
+    }
+    if a.threads == Some(0) || a.jobs == 0 {
+        bail!("--jobs and --threads must be ≥ 1");
+    }
     if a.dry_run {
         for r in &runs {
             println!("{:<48} darl {}", r.name, sweep::train_args(&layout, r).join(" "));
@@ -93,7 +109,8 @@ pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
     match a.launcher {
         Launcher::Local => {
             let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-            let opt = local::LocalOptions { jobs: a.jobs, threads_per_job: (cores / a.jobs.max(1)).max(1) };
+            let threads_per_job = a.threads.unwrap_or((cores / a.jobs).max(1));
+            let opt = local::LocalOptions { jobs: a.jobs, threads_per_job };
             let done = local::run(&layout, &runs, &opt)?;
             let failed: Vec<&String> =
                 done.iter().filter(|(_, s)| !matches!(s, RunStatus::Done)).map(|(n, _)| n).collect();

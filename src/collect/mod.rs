@@ -1,6 +1,7 @@
 //! Dataset generation with D4RL's recipe: online SAC in Rust drives the env bridge, its
 //! policies at "medium" and "expert" level are rolled out with sampled actions, and its replay
 //! buffer up to the medium policy is the "medium-replay" set. Files use the D4RL layout.
+pub mod recipe;
 pub mod rows;
 pub mod sac_run;
 

@@ -1,6 +1,7 @@
 //! The paper's uncertainty experiments as commands: the 1-D toy of Fig. 1 (`toy`), the noise
 //! scales of Fig. 2 / Table A7 (`noise`) and the anomaly benchmarks of Tables 1–2 (`ood`);
 //! shared helpers (AUROC, a colour map, fitting all four estimators).
+pub mod calibration;
 pub mod noise;
 pub mod ood;
 pub mod toy;

@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tch::{Device, Kind, Tensor};
 
-use crate::config::UncertaintyConfig;
+use crate::config::{Calibration, UncertaintyConfig};
 use crate::uncertainty::DistanceUncertainty;
 
 /// A labelled table: `x` row-major `[n, d]`, `y` true for anomalies.
@@ -162,7 +162,9 @@ fn one_split(t: &Table, opt: &OodOptions, split: usize, share: f64) -> Result<Sp
     let (center, scale) = column_stats(&t.x, t.d, &normal, opt.scale);
     let xs = gather(t, &normal, &center, &scale);
     let none = |n: i64| Tensor::zeros([n, 0], (Kind::Float, Device::Cpu));
-    let u = DistanceUncertainty::fit(&xs, &none(xs.size()[0]), &opt.uncertainty, opt.seed.wrapping_add(split as u64))
+    // Rows have no actions, so there is no two-point reference; only the raw R_k is used here.
+    let cfg = UncertaintyConfig { calibration: Calibration::Reference, ..opt.uncertainty.clone() };
+    let u = DistanceUncertainty::fit(&xs, &none(xs.size()[0]), &cfg, opt.seed.wrapping_add(split as u64))
         .map_err(anyhow::Error::msg)?;
     let xt = gather(t, test, &center, &scale);
     let raw = u.raw(&xt, &none(xt.size()[0]));

@@ -6,14 +6,15 @@ pub mod features;
 pub mod index;
 
 use rand::seq::index::sample;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 use tch::{Device, Kind, Tensor};
 
 pub use features::FeatureNet;
 pub use index::{KnnIndex, Point, FEATURE_DIM};
 
-use crate::config::UncertaintyConfig;
+use crate::config::{Calibration, UncertaintyConfig};
 
 /// Smallest distance fed to the logarithm (two identical points would give −∞).
 const MIN_DISTANCE: f64 = 1e-6;
@@ -21,9 +22,25 @@ const MIN_DISTANCE: f64 = 1e-6;
 pub struct DistanceUncertainty {
     pub net: FeatureNet,
     pub index: KnnIndex,
-    /// l_H · log R_ref, R_ref the `reference_quantile` of leave-one-out R_k over dataset points.
-    pub u_ref: f64,
+    /// log R_0: the zero point of U_c (`reference_quantile` of leave-one-out R_k).
+    pub log_r0: f64,
+    /// U_c = max(0, gain · (log R_k − log R_0)); set by the calibration (config::Calibration).
+    pub gain: f64,
     pub l_h: f64,
+    /// What the calibration measured, kept for diagnostics and the run log.
+    pub reference: CalibrationStats,
+}
+
+/// The reference distances a calibration was fitted on.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct CalibrationStats {
+    pub calibration: Calibration,
+    /// R_0.
+    pub r0: f64,
+    /// Median leave-one-out R_k of the sampled dataset pairs.
+    pub r_median: f64,
+    /// Median R_k of the out-of-distribution reference (two-point only; NaN otherwise).
+    pub r_ood: f64,
 }
 
 fn to_points(f: &Tensor) -> Vec<Point> {
@@ -53,13 +70,37 @@ impl DistanceUncertainty {
         // Reference scale: leave-one-out R_k of a seeded sample of dataset points.
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
         let n_ref = cfg.reference_samples.min(points.len());
-        let picks: Vec<Point> = sample(&mut rng, points.len(), n_ref).iter().map(|i| points[i]).collect();
+        let pick_idx: Vec<i64> = sample(&mut rng, points.len(), n_ref).iter().map(|i| i as i64).collect();
+        let picks: Vec<Point> = pick_idx.iter().map(|&i| points[i as usize]).collect();
         let mut r = index.kth_distance_loo(&picks);
         r.sort_by(|a, b| a.total_cmp(b));
-        let q = ((r.len() - 1) as f64 * cfg.reference_quantile).round() as usize;
-        let r_ref = (r[q] as f64).max(MIN_DISTANCE);
+        let at = |r: &[f32], q: f64| (r[((r.len() - 1) as f64 * q).round() as usize] as f64).max(MIN_DISTANCE);
+        let (r0, r_median) = (at(&r, cfg.reference_quantile), at(&r, 0.5));
         let l_h = FEATURE_DIM as f64;
-        Ok(DistanceUncertainty { net, index, u_ref: l_h * r_ref.ln(), l_h })
+        let (gain, r_ood) = match cfg.calibration {
+            Calibration::Reference => (1.0, f64::NAN),
+            Calibration::Shifted => (l_h, f64::NAN),
+            Calibration::TwoPoint => {
+                // The same sampled states, actions moved by b·N(0, 1) (seeded from the same stream).
+                let idx = Tensor::from_slice(&pick_idx).to_device(device);
+                let a = actions.index_select(0, &idx);
+                let noise: Vec<f32> = (0..a.numel()).map(|_| rng.sample::<f32, _>(StandardNormal)).collect();
+                let moved = &a + Tensor::from_slice(&noise).view(a.size().as_slice()).to_device(device) * cfg.ood_noise;
+                let mut ro = index
+                    .kth_distance(&to_points(&net.forward(&Tensor::cat(&[states.index_select(0, &idx), moved], 1))));
+                ro.sort_by(|a, b| a.total_cmp(b));
+                let r_ood = at(&ro, 0.5);
+                if !(r_ood > r0 * 1.01) {
+                    return Err(format!(
+                        "two-point calibration: the out-of-distribution reference (actions + {}·N(0,1), median R_k {r_ood:.4}) is not farther from the data than R_0 = {r0:.4}; raise uncertainty.ood_noise or use calibration: reference",
+                        cfg.ood_noise
+                    ));
+                }
+                (1.0 / (r_ood / r0).ln(), r_ood)
+            }
+        };
+        let reference = CalibrationStats { calibration: cfg.calibration, r0, r_median, r_ood };
+        Ok(DistanceUncertainty { net, index, log_r0: r0.ln(), gain, l_h, reference })
     }
 
     /// h(s, a) of a batch as host points: the first half of the uncertainty path (the only
@@ -78,16 +119,17 @@ impl DistanceUncertainty {
         self.raw_from_distances(&self.index.kth_distance(&self.features(states, actions)), states.device())
     }
 
-    /// The scale-free uncertainty that the drop function sees: max(0, (U − U_ref) / l_H) =
-    /// max(0, log(R_k / R_ref)); 0 for pairs as close to the data as a typical dataset point.
+    /// The uncertainty that the drop function sees, from Eq. 3's U = l_H log R_k:
+    /// U_c = max(0, gain · (U / l_H − log R_0)) = max(0, gain · log(R_k / R_0)); 0 for pairs at
+    /// least as close to the data as the reference dataset point.
     pub fn calibrate(&self, raw: &Tensor) -> Tensor {
-        ((raw - self.u_ref) / self.l_h).clamp_min(0.0)
+        ((raw / self.l_h - self.log_r0) * self.gain).clamp_min(0.0)
     }
 
     /// The inverse of [`Self::calibrate`] above 0: the R_k whose calibrated uncertainty is `u_c`,
-    /// R_ref·exp(u_c).
+    /// R_0·exp(u_c / gain).
     pub fn distance_at(&self, u_c: f64) -> f64 {
-        (self.u_ref / self.l_h + u_c).exp()
+        (self.log_r0 + u_c / self.gain).exp()
     }
 
     /// Eq. 2: the set-level estimate (1/n) Σ_i l_H log R_k(y_i) for samples y_i ~ μ.
@@ -123,5 +165,42 @@ mod tests {
         }
         // Eq. 2 agrees with the mean of Eq. 3.
         assert!((u.set_level(&s.narrow(0, 0, 200), &(a.narrow(0, 0, 200) + 1.0)) - f).abs() < 1e-6);
+    }
+
+    /// Each calibration puts U_c = 0 at R_0 and has its own gain: two-point reaches 1 at the
+    /// out-of-distribution reference's median R_k, shifted grows l_H times faster than reference.
+    #[test]
+    fn calibrations_have_their_zero_points_and_gains() {
+        tch::manual_seed(1);
+        let s = Tensor::randn([3000, 3], (Kind::Float, Device::Cpu));
+        let a = (Tensor::randn([3000, 2], (Kind::Float, Device::Cpu)) * 0.1).clamp(-1.0, 1.0);
+        let fit = |calibration, q| {
+            let cfg = UncertaintyConfig { calibration, reference_quantile: q, ..Default::default() };
+            DistanceUncertainty::fit(&s, &a, &cfg, 1).unwrap()
+        };
+        let uc = |u: &DistanceUncertainty, r: f64| {
+            u.calibrate(&u.raw_from_distances(&[r as f32], Device::Cpu)).double_value(&[0])
+        };
+        let two = fit(Calibration::TwoPoint, 0.5);
+        let st = two.reference;
+        assert!(st.r_ood > 2.0 * st.r0, "{st:?}");
+        assert!((uc(&two, st.r0 * 0.5)).abs() < 1e-9, "below R_0 is 0");
+        assert!((uc(&two, st.r_ood) - 1.0).abs() < 1e-4, "R_ood maps to 1: {}", uc(&two, st.r_ood));
+        assert!((two.distance_at(1.0) / st.r_ood - 1.0).abs() < 1e-9);
+        let (refm, sh) = (fit(Calibration::Reference, 0.5), fit(Calibration::Shifted, 0.5));
+        assert_eq!(refm.reference.r0, sh.reference.r0);
+        let r = st.r0 * 3.0;
+        assert!((uc(&sh, r) - 8.0 * uc(&refm, r)).abs() < 1e-4);
+        // A higher reference quantile moves the zero point out.
+        assert!(fit(Calibration::Reference, 0.95).reference.r0 > refm.reference.r0);
+    }
+
+    #[test]
+    fn two_point_refuses_a_reference_that_is_not_farther() {
+        let s = Tensor::randn([500, 3], (Kind::Float, Device::Cpu));
+        let a = Tensor::zeros([500, 2], (Kind::Float, Device::Cpu));
+        let cfg = UncertaintyConfig { ood_noise: 1e-9, reference_samples: 200, ..Default::default() };
+        let e = DistanceUncertainty::fit(&s, &a, &cfg, 0).err().expect("must refuse");
+        assert!(e.contains("ood_noise"), "{e}");
     }
 }

@@ -79,3 +79,55 @@ fn a_killed_write_leaves_no_file_under_the_final_name() {
     let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).map(|e| e.file_name()).collect();
     assert!(leftovers.iter().all(|n| n.to_string_lossy().contains(".tmp-")), "{leftovers:?}");
 }
+
+#[test]
+fn recipe_makes_missing_sets_once_and_records_them() {
+    let dir = scratch("collect-recipe");
+    let recipe = dir.join("datasets.yaml");
+    std::fs::write(
+        &recipe,
+        format!(
+            "sets:\n  - {{name: darl_pointmass-v0-random-gen-v2, task: {TASK}, level: random, size: 500, seed: 2}}\n"
+        ),
+    )
+    .unwrap();
+    let (data, recs) = (dir.join("data"), dir.join("records"));
+    let args = [
+        "collect",
+        "--recipe",
+        recipe.to_str().unwrap(),
+        "--data-dir",
+        data.to_str().unwrap(),
+        "--records-dir",
+        recs.to_str().unwrap(),
+    ];
+    let r = darl(&args);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(data.join("darl_pointmass-v0-random-gen-v2.hdf5").exists());
+    let read = || -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(recs.join("datasets.json")).unwrap()).unwrap()
+    };
+    let v = read();
+    assert_eq!(v[0]["name"], "darl_pointmass-v0-random-gen-v2");
+    assert_eq!(v[0]["rows"], 500);
+    assert_eq!(v[0]["recipe"]["seed"], 2);
+    let wall = v[0]["wall_s"].as_f64().expect("a made set records its time");
+    assert!(std::fs::read_to_string(recs.join("datasets.md"))
+        .unwrap()
+        .contains("| darl_pointmass-v0-random-gen-v2 | "));
+    // A rerun reuses the file and keeps the recorded time.
+    let again = darl(&args);
+    assert_eq!(again.code, 0, "{}", again.stderr);
+    assert!(again.stderr.contains("exists"), "{}", again.stderr);
+    assert_eq!(read()[0]["wall_s"].as_f64(), Some(wall));
+    // A set whose name is not the file collect makes is refused, naming both.
+    std::fs::write(&recipe, format!("sets:\n  - {{name: wrong-name, task: {TASK}, level: random, size: 500}}\n"))
+        .unwrap();
+    let bad = darl(&args);
+    assert_eq!(bad.code, 1);
+    assert!(
+        bad.stderr.contains("wrong-name") && bad.stderr.contains("darl_pointmass-v0-random-gen-v2"),
+        "{}",
+        bad.stderr
+    );
+}

@@ -73,10 +73,21 @@ fn every_algorithm_trains_and_writes_a_complete_run_dir() {
         assert_eq!(lines.len(), 1 + 6, "{algo}: rows at 20, 40, …, 120");
         if algo == "darl" {
             // U columns and the number of dropped atoms are filled for darl only.
-            let row: Vec<&str> = lines[1].split(',').collect();
-            let drop: f64 = row[9].parse().unwrap();
-            assert!((1.0..=8.0).contains(&drop), "drop_mean {drop}");
-            assert!(!row[5].is_empty());
+            let head: Vec<&str> = lines[0].split(',').collect();
+            for line in &lines[1..] {
+                let row: Vec<&str> = line.split(',').collect();
+                let col = |name: &str| -> f64 {
+                    let i = head.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+                    row[i].parse().unwrap_or_else(|_| panic!("{name} = {:?}", row[i]))
+                };
+                let drop = col("drop_mean");
+                assert!((1.0..=8.0).contains(&drop), "drop_mean {drop}");
+                let q = [col("drop_p05"), col("drop_p50"), col("drop_p95"), col("drop_max")];
+                assert!(q[0] >= 1.0 && q.windows(2).all(|w| w[0] <= w[1]) && q[3] <= 8.0, "drop quantiles {q:?}");
+                let (at_min, at_max) = (col("drop_at_min"), col("drop_at_max"));
+                assert!((0.0..=1.0).contains(&at_min) && (0.0..=1.0).contains(&at_max) && at_min + at_max <= 1.0);
+                assert!(col("u_p99") >= col("u_p95") && col("u_p95") >= col("u_p50"));
+            }
         }
         // The resolved config is written and parses again.
         let yaml = std::fs::read_to_string(format!("{out}/config.yaml")).unwrap();
@@ -107,7 +118,14 @@ fn bad_train_inputs_fail_cleanly() {
     let out = scratch("bad").join("r").display().to_string();
     let r = train("darl", &out, &["--device", "cuda"]);
     if r.code != 0 {
+        assert_eq!(r.code, 1, "{}", r.stderr);
         assert!(r.stderr.contains("CUDA is not usable"), "{}", r.stderr);
+        assert!(!std::path::Path::new(&out).join("metrics.csv").exists(), "nothing started");
+    } else {
+        // Where CUDA works, the run trained on it and says so in its resolved config.
+        let cfg = std::fs::read_to_string(format!("{out}/config.yaml")).unwrap();
+        assert!(cfg.contains("device: cuda"), "{cfg}");
+        assert!(std::path::Path::new(&out).join("eval.json").exists());
     }
     let p = scratch("bad").join("unknown.yaml");
     std::fs::write(&p, "algo: darl\ntask: darl/PointMass-v0\ntruncation: {etaa: 1}\n").unwrap();

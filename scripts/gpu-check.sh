@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# GPU readiness check: set-up and build, `darl info`, the tests that exercise --device cuda, a
+# short DARL update benchmark on the GPU through a real training run, and a 100,000-step darl
+# run on a generated hopper-random set. Writes results/gpu/ (or $OUT/gpu when OUT is set).
+# Needs what `make setup` needs (PyPI for the pinned torch 2.13 wheel, cargo); ≈ 10 min on one
+# H100 once the venv and build exist.
+#
+#   bash scripts/gpu-check.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+DEST=${OUT:-results}/gpu
+mkdir -p "$DEST"
+B=target/release/darl
+log() { echo "[gpu-check $(date +%T)] $*" | tee -a "$DEST/check.log"; }
+
+make setup 2>&1 | tail -3
+$B info --json | tee "$DEST/info.json"
+grep -q '"cuda_available": true' "$DEST/info.json" || { log "libtorch sees no CUDA device: stop"; exit 1; }
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$DEST/check.log" || true
+
+log "tests (train --device cuda runs inside bad_train_inputs_fail_cleanly)"
+LIBTORCH_USE_PYTORCH=1 PYO3_PYTHON=$PWD/.venv/bin/python \
+  cargo test --release --test integration -- --test-threads=2 train:: 2>&1 | tee "$DEST/tests.log" | tail -3
+
+log "dataset (generated hopper random, 1M rows)"
+$B collect --task hopper --level random --size 1000000 --seed 0
+
+log "darl on cuda: 100,000 steps, evaluation every 10,000"
+rm -rf "$DEST/run-darl-cuda"
+$B train --config configs/darl/hopper-random-gen-v2.yaml --device cuda --steps 100000 --eval-every 10000 \
+  --checkpoint-every 50000 --out "$DEST/run-darl-cuda" 2>&1 | tee "$DEST/train.log" | tail -5
+python3 - "$DEST" <<'PY'
+import json, sys
+d = sys.argv[1]
+e = json.load(open(f"{d}/run-darl-cuda/eval.json"))
+print(json.dumps({"steps": e["steps"], "steps_per_s": e["steps_per_s"], "wall_s": e["wall_s"],
+                  "last10_score": e["last10_score"], "best_score": e["best_score"]}, indent=2))
+PY
+cp "$DEST/run-darl-cuda/eval.json" "$DEST/eval-darl-cuda.json"
+cp "$DEST/run-darl-cuda/metrics.csv" "$DEST/metrics-darl-cuda.csv"
+rm -rf "$DEST/run-darl-cuda/checkpoints"
+log "done: $DEST"

@@ -1,0 +1,240 @@
+//! The dataset recipe (`configs/datasets.yaml`, `darl collect --recipe FILE [--only NAME…]`):
+//! every generated set with the exact `collect` settings that make it. Rerunning makes the sets
+//! that are missing, reusing finished SAC runs and resuming interrupted ones, and records each
+//! set in `results/datasets.json` and `results/datasets.md`.
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+
+use super::Level;
+
+/// One generated set. Defaults are `darl collect`'s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SetRecipe {
+    /// The file is `<data_dir>/<name>.hdf5`; must be `<env>-<level>-gen-v2`.
+    pub name: String,
+    pub task: String,
+    pub level: Level,
+    #[serde(default = "d_size")]
+    pub size: usize,
+    #[serde(default)]
+    pub seed: u64,
+    /// SAC env-step budget (medium / medium-replay stop at the medium policy).
+    #[serde(default = "d_steps")]
+    pub steps: u64,
+    #[serde(default = "d_warmup")]
+    pub warmup: usize,
+    #[serde(default = "d_critic_lr")]
+    pub critic_lr: f64,
+    #[serde(default = "d_alpha")]
+    pub init_alpha: f64,
+    #[serde(default = "d_eval_every")]
+    pub eval_every: u64,
+    #[serde(default = "d_eval_episodes")]
+    pub eval_episodes: usize,
+}
+
+fn d_size() -> usize {
+    1_000_000
+}
+fn d_steps() -> u64 {
+    1_000_000
+}
+fn d_warmup() -> usize {
+    10_000
+}
+fn d_critic_lr() -> f64 {
+    3e-4
+}
+fn d_alpha() -> f64 {
+    1.0
+}
+fn d_eval_every() -> u64 {
+    5_000
+}
+fn d_eval_episodes() -> usize {
+    5
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Recipe {
+    pub sets: Vec<SetRecipe>,
+}
+
+impl Recipe {
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let r: Recipe =
+            serde_yaml::from_str(&text).with_context(|| format!("{}: not a dataset recipe", path.display()))?;
+        let mut seen = std::collections::BTreeSet::new();
+        for s in &r.sets {
+            if !seen.insert(&s.name) {
+                bail!("{}: set {} is listed twice", path.display(), s.name);
+            }
+            if s.size == 0 || s.steps == 0 || s.eval_every == 0 || s.eval_episodes == 0 {
+                bail!("{}: set {}: size, steps, eval_every and eval_episodes must be ≥ 1", path.display(), s.name);
+            }
+        }
+        Ok(r)
+    }
+
+    /// The sets `only` names (all when empty), in the file's order; an unknown name is an error.
+    pub fn select(&self, only: &[String]) -> Result<Vec<&SetRecipe>> {
+        for o in only {
+            if !self.sets.iter().any(|s| &s.name == o) {
+                let names: Vec<&str> = self.sets.iter().map(|s| s.name.as_str()).collect();
+                bail!("--only {o}: no such set in the recipe (sets: {})", names.join(", "));
+            }
+        }
+        Ok(self.sets.iter().filter(|s| only.is_empty() || only.contains(&s.name)).collect())
+    }
+}
+
+/// What `results/datasets.json` keeps per set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DatasetRecord {
+    pub name: String,
+    pub transitions: usize,
+    pub rows: usize,
+    pub episodes: usize,
+    pub return_mean: f64,
+    pub score_mean: Option<f64>,
+    /// SAC env steps of the behaviour policy (0 for random sets).
+    pub sac_env_steps: u64,
+    /// Generation time on the machine that made it (SAC included); null when the file existed
+    /// before the recipe first recorded it.
+    pub wall_s: Option<f64>,
+    pub recipe: SetRecipe,
+}
+
+/// Reads `results/datasets.json` (empty when missing).
+pub fn read_records(path: &Path) -> Result<BTreeMap<String, DatasetRecord>> {
+    match std::fs::read_to_string(path) {
+        Ok(t) => {
+            let v: Vec<DatasetRecord> =
+                serde_json::from_str(&t).with_context(|| format!("{}: not a datasets record list", path.display()))?;
+            Ok(v.into_iter().map(|r| (r.name.clone(), r)).collect())
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(BTreeMap::new()),
+        Err(e) => Err(e).with_context(|| format!("cannot read {}", path.display())),
+    }
+}
+
+/// Writes the records as JSON (in the recipe's order, then any others) and as a markdown table.
+pub fn write_records(
+    json_path: &Path,
+    md_path: &Path,
+    recipe: &Recipe,
+    recs: &BTreeMap<String, DatasetRecord>,
+) -> Result<()> {
+    let mut ordered: Vec<&DatasetRecord> = recipe.sets.iter().filter_map(|s| recs.get(&s.name)).collect();
+    ordered.extend(recs.values().filter(|r| !recipe.sets.iter().any(|s| s.name == r.name)));
+    let tmp = json_path.with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&ordered)?)
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, json_path).with_context(|| format!("cannot write {}", json_path.display()))?;
+    let mut md = String::from(
+        "# Generated datasets\n\nMade by `darl collect --recipe configs/datasets.yaml` (D4RL's recipe; settings per set in \
+         that file). Scores are D4RL-normalised means over the set's episodes. Wall time is on the machine that made \
+         the set (2 cores), SAC included.\n\n\
+         | set | transitions | rows | episodes | return | score | SAC env steps | wall |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n",
+    );
+    for r in &ordered {
+        md += &format!(
+            "| {} | {} | {} | {} | {:.1} | {} | {} | {} |\n",
+            r.name,
+            r.transitions,
+            r.rows,
+            r.episodes,
+            r.return_mean,
+            r.score_mean.map_or("—".into(), |s| format!("{s:.1}")),
+            r.sac_env_steps,
+            r.wall_s.map_or("—".into(), |w| format!("{:.0} min", w / 60.0))
+        );
+    }
+    std::fs::write(md_path, md).with_context(|| format!("cannot write {}", md_path.display()))?;
+    Ok(())
+}
+
+/// The data file of a set.
+pub fn set_path(data_dir: &Path, s: &SetRecipe) -> PathBuf {
+    data_dir.join(format!("{}.hdf5", s.name))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn recipe_parses_with_defaults_and_selects() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("d.yaml");
+        std::fs::write(
+            &p,
+            "sets:\n  - {name: hopper-random-gen-v2, task: hopper, level: random}\n  \
+             - {name: hopper-medium-replay-gen-v2, task: hopper, level: medium-replay, seed: 1, steps: 100000, critic_lr: 0.001, warmup: 5000}\n",
+        )
+        .unwrap();
+        let r = Recipe::from_file(&p).unwrap();
+        assert_eq!(r.sets[0].size, 1_000_000);
+        assert_eq!((r.sets[1].seed, r.sets[1].critic_lr, r.sets[1].warmup), (1, 0.001, 5000));
+        assert_eq!(r.select(&[]).unwrap().len(), 2);
+        assert_eq!(r.select(&["hopper-medium-replay-gen-v2".into()]).unwrap()[0].level, Level::MediumReplay);
+        let e = r.select(&["nope".into()]).unwrap_err().to_string();
+        assert!(e.contains("hopper-random-gen-v2"), "{e}");
+        // Unknown keys and duplicates are refused.
+        std::fs::write(&p, "sets:\n  - {name: a, task: hopper, level: random, sise: 3}\n").unwrap();
+        assert!(format!("{:#}", Recipe::from_file(&p).unwrap_err()).contains("sise"));
+        std::fs::write(
+            &p,
+            "sets:\n  - {name: a, task: hopper, level: random}\n  - {name: a, task: hopper, level: random}\n",
+        )
+        .unwrap();
+        assert!(Recipe::from_file(&p).unwrap_err().to_string().contains("twice"));
+    }
+
+    #[test]
+    fn records_round_trip_in_recipe_order() {
+        let dir = tempfile::tempdir().unwrap();
+        let set = |name: &str| SetRecipe {
+            name: name.into(),
+            task: "hopper".into(),
+            level: Level::Random,
+            size: 10,
+            seed: 0,
+            steps: 1,
+            warmup: 1,
+            critic_lr: 3e-4,
+            init_alpha: 1.0,
+            eval_every: 1,
+            eval_episodes: 1,
+        };
+        let recipe = Recipe { sets: vec![set("b"), set("a")] };
+        let rec = |name: &str, w: Option<f64>| DatasetRecord {
+            name: name.into(),
+            transitions: 9,
+            rows: 10,
+            episodes: 1,
+            return_mean: 1.5,
+            score_mean: Some(0.5),
+            sac_env_steps: 0,
+            wall_s: w,
+            recipe: set(name),
+        };
+        let recs: BTreeMap<String, DatasetRecord> =
+            [("a".to_string(), rec("a", Some(120.0))), ("b".to_string(), rec("b", None))].into_iter().collect();
+        let (j, m) = (dir.path().join("datasets.json"), dir.path().join("datasets.md"));
+        write_records(&j, &m, &recipe, &recs).unwrap();
+        let back = read_records(&j).unwrap();
+        assert_eq!(back, recs);
+        let text = std::fs::read_to_string(&j).unwrap();
+        assert!(text.find("\"b\"").unwrap() < text.find("\"a\"").unwrap(), "recipe order");
+        let md = std::fs::read_to_string(&m).unwrap();
+        assert!(md.contains("| a | 9 | 10 | 1 | 1.5 | 0.5 | 0 | 2 min |"), "{md}");
+        assert!(read_records(&dir.path().join("missing.json")).unwrap().is_empty());
+    }
+}

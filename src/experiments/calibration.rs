@@ -1,0 +1,209 @@
+//! `darl calibrate`: how each calibration of U (config::Calibration) turns a trained policy's
+//! departure from the data into drop counts f(U) for a range of η. This is the measurement
+//! behind the default calibration (docs/DEVIATIONS.md, "Calibration of U").
+//!
+//! For a checkpoint's actor π and `samples` dataset transitions it measures R_k exactly at three
+//! query points: the dataset pairs themselves (leave-one-out), (s', π(s')) (Algorithm 1, line 6)
+//! and (s', a') with a' the smoothed target action (π(s') + clip(σ·ε, ±c)). Every candidate is
+//! fitted as training fits it (same features, same seed), so the candidates differ only in R_0
+//! and the gain.
+use rand::seq::index::sample;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use tch::{Device, Kind, Tensor};
+
+use crate::agents::losses::drop_counts;
+use crate::agents::{percentile, Actor};
+use crate::config::{Algo, Calibration, Config, TruncationConfig, UncertaintyConfig};
+use crate::uncertainty::DistanceUncertainty;
+
+/// One calibration to measure.
+#[derive(Debug, Clone)]
+pub struct Candidate {
+    pub name: String,
+    pub cfg: UncertaintyConfig,
+}
+
+/// The candidates of the truncation issue, from a run's own uncertainty settings: the median
+/// reference (the old default), a 95th-percentile reference, the two-point scale with its zero
+/// at the median and at the 10th percentile, and the paper's raw U shifted to 0 at the 1st
+/// percentile.
+pub fn candidates(base: &UncertaintyConfig) -> Vec<Candidate> {
+    let with = |name: &str, calibration: Calibration, q: f64| Candidate {
+        name: name.into(),
+        cfg: UncertaintyConfig { calibration, reference_quantile: q, ..base.clone() },
+    };
+    vec![
+        with("reference-p50", Calibration::Reference, 0.5),
+        with("reference-p95", Calibration::Reference, 0.95),
+        with("two-point", Calibration::TwoPoint, 0.5),
+        with("two-point-p10", Calibration::TwoPoint, 0.1),
+        with("shifted-p01", Calibration::Shifted, 0.01),
+    ]
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DropRow {
+    pub calibration: String,
+    /// `data` (dataset pairs, leave-one-out), `policy` (s', π(s')) or `target` (s', a').
+    pub query: String,
+    pub eta: f64,
+    pub u_p50: f64,
+    pub u_p95: f64,
+    pub drop_mean: f64,
+    pub drop_p05: f64,
+    pub drop_p50: f64,
+    pub drop_p95: f64,
+    /// Shares of the queries at C_min and at C_max.
+    pub at_min: f64,
+    pub at_max: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct CalibrationReport {
+    pub samples: usize,
+    pub c_min: i64,
+    pub c_max: i64,
+    /// Per candidate: R_0, the dataset's median leave-one-out R_k, R_ood (two-point), gain.
+    pub references: Vec<(String, crate::uncertainty::CalibrationStats, f64)>,
+    pub rows: Vec<DropRow>,
+}
+
+/// Inputs as training sees them: normalised states, actions and next states of the dataset's
+/// transitions, `[m, obs_dim]` / `[m, act_dim]` / `[m, obs_dim]`.
+pub struct Pairs<'a> {
+    pub obs: &'a Tensor,
+    pub actions: &'a Tensor,
+    pub next_obs: &'a Tensor,
+}
+
+pub fn run(
+    cfg: &Config,
+    data: Pairs<'_>,
+    actor: &Actor,
+    cands: &[Candidate],
+    etas: &[f64],
+    samples: usize,
+    seed: u64,
+) -> anyhow::Result<CalibrationReport> {
+    let m = data.obs.size()[0] as usize;
+    let n = samples.min(m);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xca1b);
+    let idx: Vec<i64> = sample(&mut rng, m, n).iter().map(|i| i as i64).collect();
+    let device = data.obs.device();
+    let idx = Tensor::from_slice(&idx).to_device(device);
+    let (s, a, s2) =
+        (data.obs.index_select(0, &idx), data.actions.index_select(0, &idx), data.next_obs.index_select(0, &idx));
+    let (pi, target_a) = tch::no_grad(|| {
+        let pi = actor.forward(&s2);
+        tch::manual_seed(seed as i64);
+        let eps = Tensor::randn(pi.size(), (Kind::Float, device));
+        let noise = (eps * cfg.actor.policy_noise).clamp(-cfg.actor.noise_clip, cfg.actor.noise_clip);
+        let t = (&pi + noise).clamp(-actor.max_action, actor.max_action);
+        (pi, t)
+    });
+    // A tqc / n-darl run's policy is measured against darl's default drop range.
+    let tr = if cfg.algo == Algo::Darl { cfg.truncation.clone() } else { TruncationConfig::default() };
+    let (c_min, c_max) = (tr.c_min, tr.c_max);
+    let mut rows = Vec::new();
+    let mut references = Vec::new();
+    for c in cands {
+        let u = DistanceUncertainty::fit(data.obs, data.actions, &c.cfg, cfg.seed).map_err(anyhow::Error::msg)?;
+        references.push((c.name.clone(), u.reference, u.gain));
+        let r_data = u.index.kth_distance_loo(&u.features(&s, &a));
+        let r_pol = u.index.kth_distance(&u.features(&s2, &pi));
+        let r_tgt = u.index.kth_distance(&u.features(&s2, &target_a));
+        for (query, r) in [("data", &r_data), ("policy", &r_pol), ("target", &r_tgt)] {
+            let cal = u.calibrate(&u.raw_from_distances(r, Device::Cpu));
+            for &eta in etas {
+                let d = drop_counts(&cal, eta, c_min, c_max);
+                let df = d.to_kind(Kind::Float);
+                let share = |t: Tensor| t.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+                rows.push(DropRow {
+                    calibration: c.name.clone(),
+                    query: query.into(),
+                    eta,
+                    u_p50: percentile(&cal, 0.5),
+                    u_p95: percentile(&cal, 0.95),
+                    drop_mean: df.mean(Kind::Float).double_value(&[]),
+                    drop_p05: percentile(&df, 0.05),
+                    drop_p50: percentile(&df, 0.5),
+                    drop_p95: percentile(&df, 0.95),
+                    at_min: share(d.eq(c_min)),
+                    at_max: share(d.eq(c_max)),
+                });
+            }
+        }
+    }
+    Ok(CalibrationReport { samples: n, c_min, c_max, references, rows })
+}
+
+/// The report as CSV (one row per calibration × query × η).
+pub fn to_csv(r: &CalibrationReport) -> String {
+    let mut out =
+        String::from("calibration,query,eta,u_p50,u_p95,drop_mean,drop_p05,drop_p50,drop_p95,at_min,at_max\n");
+    for x in &r.rows {
+        out.push_str(&format!(
+            "{},{},{},{:.4},{:.4},{:.3},{},{},{},{:.4},{:.4}\n",
+            x.calibration,
+            x.query,
+            x.eta,
+            x.u_p50,
+            x.u_p95,
+            x.drop_mean,
+            x.drop_p05,
+            x.drop_p50,
+            x.drop_p95,
+            x.at_min,
+            x.at_max
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A policy far from narrow behaviour actions gets more atoms dropped than the data, and
+    /// every candidate keeps the dataset pairs mostly at C_min at η = 1.
+    #[test]
+    fn far_policies_are_truncated_more_than_the_data() {
+        tch::manual_seed(3);
+        let cpu = (Kind::Float, Device::Cpu);
+        let (m, od, ad) = (3000, 4, 2);
+        let obs = Tensor::randn([m, od], cpu);
+        let actions = Tensor::randn([m, ad], cpu) * 0.1;
+        let next_obs = obs.roll([1], [0]);
+        let cfg = Config::from_yaml(
+            "algo: darl\ntask: t\ntruncation: {eta: 100.0, c_min: 2, c_max: 20}\nuncertainty: {reference_samples: 500}\n",
+            std::path::Path::new("t.yaml"),
+        )
+        .unwrap();
+        // A fresh actor: its actions are not the behaviour's.
+        let actor = Actor::new(od, ad, &[16], 1.0, Device::Cpu);
+        let cands = candidates(&cfg.uncertainty);
+        let r = run(
+            &cfg,
+            Pairs { obs: &obs, actions: &actions, next_obs: &next_obs },
+            &actor,
+            &cands,
+            &[1.0, 100.0],
+            400,
+            0,
+        )
+        .unwrap();
+        assert_eq!(r.rows.len(), cands.len() * 3 * 2);
+        let get = |c: &str, q: &str, eta: f64| {
+            r.rows.iter().find(|x| x.calibration == c && x.query == q && x.eta == eta).unwrap().clone()
+        };
+        for c in &cands {
+            let (data, pol) = (get(&c.name, "data", 100.0), get(&c.name, "policy", 100.0));
+            assert!(pol.drop_mean > data.drop_mean, "{}: policy {} vs data {}", c.name, pol.drop_mean, data.drop_mean);
+        }
+        // Two-point at η = 1: at most one atom per unit of U_c, so the data stay at C_min.
+        assert!(get("two-point", "data", 1.0).at_min > 0.99);
+        assert!(to_csv(&r).lines().count() == r.rows.len() + 1);
+    }
+}
