@@ -53,11 +53,13 @@ test: setup
 	cargo test --release -- --test-threads=2
 
 # Benchmarks (never part of `make test`): the PyTorch peer, then darl, same cases and sizes;
-# prints darl / peer per case and writes results/bench.md (+ both JSON files).
+# prints darl / eager peer and darl / torch.compile peer per case and writes results/bench.md (+ the JSON files).
 bench: setup
 	$(BIN) collect --task hopper --level random --size 1000000 --seed 0
 	$(PY) bench/peer_pytorch.py --json > results/bench-peer.json
-	$(BIN) bench --json --peer results/bench-peer.json --out results/bench.md > results/bench-darl.json
+	$(PY) bench/peer_pytorch.py --compile --json > results/bench-peer-compiled.json
+	$(BIN) bench --json --peer results/bench-peer.json --peer-compiled results/bench-peer-compiled.json \
+	  --out results/bench.md > results/bench-darl.json
 	@cat results/bench.md
 
 # The smoke sweep on a real one-node Slurm cluster on localhost (installs slurm-wlm and munge

@@ -6,6 +6,13 @@ the same JSON (`case`, `steps_per_s` or `ms_per_batch`).
     .venv/bin/python bench/peer_pytorch.py --json > results/bench-peer.json
     .venv/bin/python bench/peer_pytorch.py --case darl --obs-dim 11 --act-dim 3 --json
     .venv/bin/python bench/peer_pytorch.py --check-loss inputs.npz   # loss values, for darl to compare
+    .venv/bin/python bench/peer_pytorch.py --compile --json > results/bench-peer-compiled.json
+
+`--compile` is the strongest PyTorch a user would write in 2026: the critic loss (target, truncated
+target, quantile Huber), the actor loss, both Adam steps and the Polyak update go through
+`torch.compile` (inductor's C++ code on CPU; AOTAutograd compiles forward and backward together).
+Only the k-NN query (SciPy) and the random draws stay eager. Compile time is measured on its own
+(`extra.compile_s`, the warm-up) and not counted in steps/s.
 """
 import argparse
 import copy
@@ -29,7 +36,7 @@ DEFAULTS = {
     "td3bc": dict(critics=2, quantiles=1, critic_hidden=[256, 256], c_min=0, c_max=0),
 }
 GAMMA, TAU, POLICY_NOISE, NOISE_CLIP, POLICY_FREQ, ALPHA, LR, KAPPA, ETA, K = (
-    0.99, 0.005, 0.2, 0.5, 2, 2.5, 3e-4, 1.0, 10.0, 5)
+    0.99, 0.005, 0.2, 0.5, 2, 2.5, 3e-4, 1.0, 100.0, 5)
 
 
 def mlp(inp, hidden, out):
@@ -121,16 +128,23 @@ class DistanceUncertainty:
         self.tree = cKDTree(feats)
         self.k = k
         rng = np.random.default_rng(seed)
-        pick = feats[rng.choice(len(feats), min(10_000, len(feats)), replace=False)]
-        r, _ = self.tree.query(pick, k=k + 1, workers=-1)
+        pick = rng.choice(len(feats), min(10_000, len(feats)), replace=False)
+        r, _ = self.tree.query(feats[pick], k=k + 1, workers=-1)
         self.r_ref = float(np.median(r[:, -1]))
+        # darl's default two-point calibration: U_c = 1 at dataset states with actions + N(0, 1).
+        idx = torch.from_numpy(pick)
+        moved = actions[idx] + torch.randn(len(pick), actions.shape[1], generator=torch.Generator().manual_seed(seed))
+        with torch.no_grad():
+            fo = self.h(torch.cat([states[idx], moved], 1)).numpy()
+        ro, _ = self.tree.query(fo, k=k, workers=-1)
+        self.gain = 1.0 / math.log(float(np.median(ro[:, -1])) / self.r_ref)
 
     def calibrated(self, s, a):
         with torch.no_grad():
             f = self.h(torch.cat([s, a], 1)).numpy()
         r, _ = self.tree.query(f, k=self.k, workers=-1)
         r = torch.from_numpy(np.maximum(r[:, -1], 1e-6)).float()
-        return torch.clamp(torch.log(r / self.r_ref), min=0.0)
+        return torch.clamp(self.gain * torch.log(r / self.r_ref), min=0.0)
 
 
 class Agent:
@@ -149,45 +163,72 @@ class Agent:
         self.unc = DistanceUncertainty(data["obs"], data["actions"]) if algo == "darl" else None
         self.it = 0
 
-    def update(self, s, a, r, s2, not_done):
-        self.it += 1
+    def drops(self, s2, a2):
+        c_min, c_max = self.cfg["c_min"], self.cfg["c_max"]
+        if self.unc is None:
+            return torch.full((s2.shape[0],), c_min, dtype=torch.long)
+        # U(s', pi(s')) (Algorithm 1, line 6), as darl's default query.
+        return (self.unc.calibrated(s2, self.actor(s2)) * ETA).round().clamp(c_min, c_max).long()
+
+    def critic_loss(self, s, a, r, s2, a2, not_done, drop):
         with torch.no_grad():
-            noise = (torch.randn_like(a) * POLICY_NOISE).clamp(-NOISE_CLIP, NOISE_CLIP)
-            a2 = (self.actor_target(s2) + noise).clamp(-1.0, 1.0)
             if self.algo == "td3bc":
                 x2 = torch.cat([s2, a2], 1)
                 q_next = torch.min(self.critic_target[0](x2), self.critic_target[1](x2))
                 y = r[:, None] + not_done[:, None] * GAMMA * q_next
             else:
-                c_min, c_max = self.cfg["c_min"], self.cfg["c_max"]
-                if self.unc is not None:
-                    drop = (self.unc.calibrated(s2, a2) * ETA).round().clamp(c_min, c_max).long()
-                else:
-                    drop = torch.full((s.shape[0],), c_min, dtype=torch.long)
-                y, mask = truncated_target(self.critic_target(s2, a2), drop, r, not_done, c_min)
+                y, mask = truncated_target(self.critic_target(s2, a2), drop, r, not_done, self.cfg["c_min"])
         if self.algo == "td3bc":
             x = torch.cat([s, a], 1)
-            critic_loss = F.mse_loss(self.critic[0](x), y) + F.mse_loss(self.critic[1](x), y)
+            return F.mse_loss(self.critic[0](x), y) + F.mse_loss(self.critic[1](x), y)
+        return quantile_huber_loss(self.critic(s, a), y, mask, self.taus, KAPPA)
+
+    def actor_loss(self, s, a):
+        pi = self.actor(s)
+        if self.algo == "td3bc":
+            q = self.critic[0](torch.cat([s, pi], 1)).squeeze(-1)
         else:
-            critic_loss = quantile_huber_loss(self.critic(s, a), y, mask, self.taus, KAPPA)
-        self.critic_opt.zero_grad()
-        critic_loss.backward()
+            q = self.critic(s, pi).mean(dim=(1, 2))
+        return td3bc_actor_loss(q, pi, a, ALPHA)[0]
+
+    def polyak(self):
+        with torch.no_grad():
+            for src, dst in ((self.critic, self.critic_target), (self.actor, self.actor_target)):
+                ps, tps = list(src.parameters()), list(dst.parameters())
+                torch._foreach_mul_(tps, 1 - TAU)
+                torch._foreach_add_(tps, ps, alpha=TAU)
+
+    def compile(self):
+        """Route every dense part of the update through torch.compile."""
+        self.critic_loss = torch.compile(self.critic_loss)
+        self.actor_loss = torch.compile(self.actor_loss)
+        critic_opt, actor_opt = self.critic_opt, self.actor_opt
+        self.critic_step = torch.compile(lambda: critic_opt.step())
+        self.actor_step = torch.compile(lambda: actor_opt.step())
+        self.polyak = torch.compile(self.polyak)
+
+    def critic_step(self):
         self.critic_opt.step()
+
+    def actor_step(self):
+        self.actor_opt.step()
+
+    def update(self, s, a, r, s2, not_done):
+        self.it += 1
+        with torch.no_grad():
+            noise = (torch.randn_like(a) * POLICY_NOISE).clamp(-NOISE_CLIP, NOISE_CLIP)
+            a2 = (self.actor_target(s2) + noise).clamp(-1.0, 1.0)
+            drop = self.drops(s2, a2) if self.algo != "td3bc" else None
+        loss = self.critic_loss(s, a, r, s2, a2, not_done, drop)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_step()
         if self.it % POLICY_FREQ == 0:
-            pi = self.actor(s)
-            if self.algo == "td3bc":
-                q = self.critic[0](torch.cat([s, pi], 1)).squeeze(-1)
-            else:
-                q = self.critic(s, pi).mean(dim=(1, 2))
-            actor_loss, _ = td3bc_actor_loss(q, pi, a, ALPHA)
-            self.actor_opt.zero_grad()
+            actor_loss = self.actor_loss(s, a)
+            self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
-            self.actor_opt.step()
-            with torch.no_grad():
-                for p, tp in zip(self.critic.parameters(), self.critic_target.parameters()):
-                    tp.mul_(1 - TAU).add_(TAU * p)
-                for p, tp in zip(self.actor.parameters(), self.actor_target.parameters()):
-                    tp.mul_(1 - TAU).add_(TAU * p)
+            self.actor_step()
+            self.polyak()
 
 
 def synthetic(m, od, ad, seed=0):
@@ -219,6 +260,13 @@ def update_case(name, algo, args, od, ad):
     torch.manual_seed(0)
     data = synthetic(args.dataset_size, od, ad)
     agent = Agent(algo, od, ad, cfg, data)
+    compile_s = None
+    if args.compile:
+        agent.compile()
+        t0 = time.perf_counter()
+        for _ in range(4):  # both branches (with and without the actor step) compiled
+            agent.update(*sample(data, args.batch))
+        compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < max(0.5, args.seconds * 0.1) or agent.it < 10:
         agent.update(*sample(data, args.batch))
@@ -232,6 +280,7 @@ def update_case(name, algo, args, od, ad):
     rates_sorted = sorted(rates)
     return {"case": name, "steps_per_s": rates_sorted[len(rates) // 2],
             "extra": {"repeats": [round(r, 1) for r in rates], "threads": torch.get_num_threads(),
+                      "peer": "compiled" if args.compile else "eager", "compile_s": compile_s,
                       "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, **cfg}}
 
 
@@ -295,6 +344,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--check-loss")
+    ap.add_argument("--compile", action="store_true", help="torch.compile the update (see the module doc)")
     args = ap.parse_args()
     if args.check_loss:
         return check_loss(args.check_loss)
@@ -312,6 +362,9 @@ def main():
         for algo in ["darl", "n-darl", "tqc", "td3bc"]:
             out.append(update_case(f"{algo}-{env}", algo, args, od, ad))
             print(json.dumps(out[-1]), file=sys.stderr)
+    if args.compile:  # the non-update cases do not change under --compile
+        print(json.dumps(out, indent=2))
+        return
     out.append(uncertainty_case("uncertainty-hopper", args, 11, 3, 1_000_000))
     print(json.dumps(out[-1]), file=sys.stderr)
     real = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "data", "hopper-random-gen-v2.hdf5")
