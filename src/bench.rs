@@ -229,6 +229,7 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
     let fit_s = tb.elapsed().as_secs_f64();
     let tr = &cfg.truncation;
     let floor_sq = crate::agents::darl::drop_floor_sq(&u, tr.eta, tr.c_min, tr.c_max);
+    let ceil_sq = crate::agents::darl::drop_ceil_sq(&u, tr.eta, tr.c_min, tr.c_max);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let (mut times, mut train_times, mut searched, mut queried) = (Vec::new(), Vec::new(), 0usize, 0usize);
     for i in 0..repeats.max(5) + 3 {
@@ -238,14 +239,15 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
         let r = u.raw(&b.next_obs, &a);
         let _ = r.double_value(&[0]);
         let exact_ms = t0.elapsed().as_secs_f64() * 1e3;
-        // The training step's path: the same features, R_k floored where f(U) = C_min.
+        // The training step's path: the same features, R_k clamped to [floor, ceiling] (where
+        // f(U) is C_min below and C_max above).
         let t0 = Instant::now();
-        let r = u.index.kth_distance_floored(&u.features(&b.next_obs, &a), floor_sq);
+        let r = u.index.kth_distance_clamped(&u.features(&b.next_obs, &a), floor_sq, ceil_sq);
         let train_ms = t0.elapsed().as_secs_f64() * 1e3;
         if i >= 3 {
             times.push(exact_ms);
             train_times.push(train_ms);
-            searched += r.iter().filter(|&&x| x * x > floor_sq).count();
+            searched += r.iter().filter(|&&x| x * x > floor_sq && x * x < ceil_sq).count();
             queried += r.len();
         }
     }
@@ -253,6 +255,7 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
     extra.insert("train_path_ms_per_batch".into(), median(train_times).into());
     extra.insert("train_path_full_search_share".into(), (searched as f64 / queried.max(1) as f64).into());
     extra.insert("train_path_floor".into(), (floor_sq as f64).sqrt().into());
+    extra.insert("train_path_ceiling".into(), (ceil_sq as f64).sqrt().into());
     extra.insert("m".into(), t.len().into());
     extra.insert(
         "data".into(),
@@ -268,7 +271,7 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
 pub fn train_path_row(r: &BenchResult) -> Option<BenchResult> {
     let ms = r.extra.get("train_path_ms_per_batch")?.as_f64()?;
     let mut extra = serde_json::Map::new();
-    for k in ["m", "k", "batch", "train_path_full_search_share", "train_path_floor"] {
+    for k in ["m", "k", "batch", "train_path_full_search_share", "train_path_floor", "train_path_ceiling"] {
         if let Some(v) = r.extra.get(k) {
             extra.insert(k.into(), v.clone());
         }

@@ -23,6 +23,8 @@ pub struct Darl {
     last_actor: Option<(Tensor, Tensor)>,
     /// Squared R_k below which f(U) = C_min ([`drop_floor_sq`]); 0 = always query exactly.
     floor_sq: f32,
+    /// Squared R_k above which f(U) = C_max ([`drop_ceil_sq`]); ∞ = no ceiling.
+    ceil_sq: f32,
 }
 
 /// The squared k-th-neighbour distance below which the drop count is C_min. f(U) is monotone
@@ -42,6 +44,24 @@ pub fn drop_floor_sq(u: &DistanceUncertainty, eta: f64, c_min: i64, c_max: i64) 
     }
 }
 
+/// The squared k-th-neighbour distance above which the drop count is C_max: f(U) reaches
+/// C_max at U_c = (C_max − ½)/η, so an unlogged step only needs min(R_k, ceiling), and a far
+/// target is settled by a radius search over the few points near it. The ceiling sits 0.1 %
+/// outside that bound and is checked through the pipeline like the floor; ∞ if the check fails.
+pub fn drop_ceil_sq(u: &DistanceUncertainty, eta: f64, c_min: i64, c_max: i64) -> f32 {
+    if !(eta > 0.0) || c_max <= c_min {
+        return f32::INFINITY;
+    }
+    let ceil = u.distance_at((c_max as f64 - 0.5) / eta + 1e-3) as f32;
+    let ceil_sq = ceil * ceil;
+    let drop = drop_counts(&u.calibrate(&u.raw_from_distances(&[ceil_sq.sqrt()], Device::Cpu)), eta, c_min, c_max);
+    if ceil_sq.is_finite() && ceil_sq > 0.0 && drop.int64_value(&[0]) == c_max {
+        ceil_sq
+    } else {
+        f32::INFINITY
+    }
+}
+
 impl Darl {
     pub fn new(
         cfg: &Config,
@@ -55,7 +75,8 @@ impl Darl {
         let taus = quantile_midpoints(cfg.critic.n_quantiles, device);
         let (c_min, c_max) = cfg.drop_range();
         let floor_sq = uncertainty.as_ref().map_or(0.0, |u| drop_floor_sq(u, cfg.truncation.eta, c_min, c_max));
-        Darl { cfg: cfg.clone(), nets, taus, uncertainty, last_actor: None, floor_sq }
+        let ceil_sq = uncertainty.as_ref().map_or(f32::INFINITY, |u| drop_ceil_sq(u, cfg.truncation.eta, c_min, c_max));
+        Darl { cfg: cfg.clone(), nets, taus, uncertainty, last_actor: None, floor_sq, ceil_sq }
     }
 }
 
@@ -71,13 +92,13 @@ impl Agent for Darl {
         // U(s', π(s')) for each target (Algorithm 1, line 6; `query: target` uses a' instead):
         // features on the device, the k-NN query on the host. Unlogged steps need only
         // max(R_k, floor): the same drop counts.
-        let floor_sq = if log { 0.0 } else { self.floor_sq };
+        let (floor_sq, ceil_sq) = if log { (0.0, f32::INFINITY) } else { (self.floor_sq, self.ceil_sq) };
         let dist = self.uncertainty.as_ref().map(|u| {
             let query_a = match self.cfg.uncertainty.query {
                 QueryPoint::Policy => tch::no_grad(|| n.actor.forward(&batch.next_obs)),
                 QueryPoint::Target => next_a.shallow_clone(),
             };
-            u.index.kth_distance_floored(&tch::no_grad(|| u.features(&batch.next_obs, &query_a)), floor_sq)
+            u.index.kth_distance_clamped(&tch::no_grad(|| u.features(&batch.next_obs, &query_a)), floor_sq, ceil_sq)
         });
         let next_atoms = tch::no_grad(|| n.critic_target.forward(&Tensor::cat(&[&batch.next_obs, &next_a], 1))); // [batch, N_C, N_A]
         let pred = n.critic.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, N_C, N_A]
@@ -183,6 +204,14 @@ mod tests {
         let exact = drops(u.index.kth_distance(&points));
         let floored = drops(u.index.kth_distance_floored(&points, floor_sq));
         assert_eq!(Vec::<i64>::try_from(&exact).unwrap(), Vec::<i64>::try_from(&floored).unwrap());
+        let ceil_sq = drop_ceil_sq(&u, eta, c_min, c_max);
+        assert!(ceil_sq.is_finite() && ceil_sq > floor_sq);
+        let clamped = drops(u.index.kth_distance_clamped(&points, floor_sq, ceil_sq));
+        assert_eq!(Vec::<i64>::try_from(&exact).unwrap(), Vec::<i64>::try_from(&clamped).unwrap());
+        let at_max = exact.eq(c_max).sum(Kind::Int64).int64_value(&[]);
+        assert!(at_max > 20, "{at_max} of 600 queries at C_max");
+        // The ceiling is tight: 1 % below it the count is C_max − 1.
+        assert_eq!(drops(vec![ceil_sq.sqrt() * 0.99]).int64_value(&[0]), c_max - 1);
         let at_min = exact.eq(c_min).sum(Kind::Int64).int64_value(&[]);
         assert!(at_min > 50 && at_min < 550, "{at_min} of 600 queries at C_min");
         // The floor is tight: 1 % above it the count is already C_min + 1.
@@ -220,8 +249,9 @@ mod equivalence {
         let (mut fast, mut exact) = (make(), make());
         let start: BTreeMap<String, Tensor> = fast.state().into_iter().collect();
         exact.load_state(&start).unwrap();
-        assert!(fast.floor_sq > 0.0);
+        assert!(fast.floor_sq > 0.0 && fast.ceil_sq.is_finite());
         exact.floor_sq = 0.0;
+        exact.ceil_sq = f32::INFINITY;
         let mut drops = Vec::new();
         for step in 0..40u64 {
             let idx = Tensor::randint(m, [64], (Kind::Int64, Device::Cpu));
@@ -235,7 +265,7 @@ mod equivalence {
             };
             let _ = fast.update(&batch, step, false);
             if let Some(st) = exact.update(&batch, step, step % 5 == 0) {
-                drops.push((st.drop_mean, st.u_p50));
+                drops.push((st.drop_mean, st.u_p50, st.drop_at_max));
             }
         }
         for ((name, x), (_, y)) in fast.state().iter().zip(exact.state().iter()) {
@@ -243,6 +273,8 @@ mod equivalence {
         }
         // Not vacuous: in one batch, most targets at C_min (U_c below (C_min + ½)/η: floor hits)
         // and some above it (full searches).
-        assert!(drops.iter().any(|(d, p50)| *d > 2.0 && *p50 < 0.25), "(drop mean, U_c median) {drops:?}");
+        assert!(drops.iter().any(|(d, p50, _)| *d > 2.0 && *p50 < 0.25), "(drop mean, U_c median, at C_max) {drops:?}");
+        // ... and some at C_max (ceiling hits).
+        assert!(drops.iter().any(|(_, _, m)| *m > 0.0), "{drops:?}");
     }
 }

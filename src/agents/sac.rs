@@ -139,6 +139,20 @@ pub fn alpha_loss(log_alpha: &Tensor, log_prob: &Tensor, target_entropy: f64) ->
     -(log_alpha * (log_prob.detach() + target_entropy)).mean(Kind::Float)
 }
 
+/// SAC's soft clipped double-Q target y = r + γ(1 − d)(min_c Q'_c − α log π'), `[batch]`;
+/// `q_next` `[batch, n_critics, 1]`, the rest `[batch]` (α `[1]`).
+pub fn soft_target(
+    q_next: &Tensor,
+    reward: &Tensor,
+    terminal: &Tensor,
+    alpha: &Tensor,
+    next_logp: &Tensor,
+    gamma: f64,
+) -> Tensor {
+    let soft = alpha * next_logp * -gamma * (terminal.neg() + 1.0);
+    twin_min_target(q_next, reward, terminal, gamma) + soft
+}
+
 /// The soft actor loss: mean(α·log π − min_c Q_c(s, a)). `q` `[batch, n_critics, 1]`.
 pub fn soft_actor_loss(alpha: &Tensor, log_prob: &Tensor, q: &Tensor) -> Tensor {
     let (b, nc, _) = q.size3().expect("q is [batch, n_critics, 1]");
@@ -181,9 +195,7 @@ impl Sac {
         let y = tch::no_grad(|| {
             let (next_a, next_logp) = self.actor.sample(&b.next_obs, &b.eps_next);
             let q_next = self.critic_target.forward(&Tensor::cat(&[&b.next_obs, &next_a], 1)); // [batch, 2, 1]
-                                                                                               // Soft value: min_c Q'_c − α log π, folded into the reward term of the twin target.
-            let soft = &alpha * &next_logp * -(self.cfg.gamma) * (b.terminal.neg() + 1.0);
-            twin_min_target(&q_next, &b.reward, &b.terminal, self.cfg.gamma) + soft
+            soft_target(&q_next, &b.reward, &b.terminal, &alpha, &next_logp, self.cfg.gamma)
         });
         let q = self.critic.forward(&Tensor::cat(&[&b.obs, &b.actions], 1));
         let critic_loss = twin_mse_loss(&q, &y);
@@ -260,8 +272,8 @@ mod tests {
         let d = Tensor::from_slice(&[0.0f32, 1.0]);
         let alpha = Tensor::from_slice(&[0.5f32]);
         let logp = Tensor::from_slice(&[-2.0f32, -2.0]);
-        let y = twin_min_target(&q_next, &r, &d, 0.9) + &alpha * &logp * -0.9 * (d.neg() + 1.0);
-        let y = Vec::<f32>::try_from(&y).unwrap();
+        let y = Vec::<f32>::try_from(&soft_target(&q_next, &r, &d, &alpha, &logp, 0.9)).unwrap();
+        // Sample 0: min(2, 3) = 2, minus α log π = +1: 1 + 0.9·3. Sample 1 is terminal: r alone.
         assert!((y[0] - (1.0 + 0.9 * (2.0 + 1.0))).abs() < 1e-6, "{y:?}");
         assert!((y[1] - 1.0).abs() < 1e-6, "{y:?}");
     }

@@ -179,9 +179,10 @@ fn machine_header() -> String {
          batch 256, dataset 200,000 synthetic transitions, the shipped configs' networks, median of 5 windows \
          after warm-up; for steps/s higher is better, for ms and s lower is better (the ratio is always \
          darl's speed-up). `uncertainty-*`: features + exact R_k for 256 targets against 1M pairs; \
-         `*-train-path`: what DARL's unlogged update computes instead, max(R_k, floor) with the floor at the \
-         largest R_k whose drop count is still C_min (a radius search that stops at the k-th point inside, the \
-         full k-NN search only for the rest), which gives the same drop counts (tested bit-identical).\n",
+         `*-train-path`: what DARL's unlogged update computes instead, clamp(R_k, floor, ceiling) with the floor at the \
+         largest R_k whose drop count is still C_min and the ceiling at the smallest whose count is C_max (radius \
+         searches settle the queries outside that band, the full k-NN search runs only for the rest), which gives the \
+         same drop counts (tested bit-identical).\n",
         env!("DARL_BUILD_TORCH_VERSION"),
         tch::get_num_threads()
     )

@@ -72,8 +72,11 @@ pub(super) fn ood_cmd(
     out: Option<PathBuf>,
     json: bool,
 ) -> Result<()> {
+    if splits == 0 || k == 0 {
+        anyhow::bail!("--splits and --k must be ≥ 1 (got --splits {splits}, --k {k})");
+    }
     let opt = crate::experiments::ood::OodOptions {
-        splits: splits.max(1),
+        splits,
         seed,
         scale,
         anomaly_share,

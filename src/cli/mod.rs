@@ -363,6 +363,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => eval_baseline(a),
         Command::Train(a) => train_cmd(a),
         Command::Rollout { checkpoint, episodes, seed, video, fps } => {
+            if episodes == 0 || fps == 0 {
+                bail!("--episodes and --fps must be ≥ 1");
+            }
             rollout_cmd(&checkpoint, episodes, seed, video.as_deref(), fps)
         }
         Command::Collect(a) => collect_cmd(a),
@@ -390,6 +393,9 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Plot { runs_dir, out, ablation, drops } => {
             let runs = crate::report::find_runs(&runs_dir)?;
+            if runs.is_empty() {
+                bail!("no eval.json under {}: nothing to plot", runs_dir.display());
+            }
             let out = out.unwrap_or_else(|| runs_dir.join("plots"));
             if drops {
                 for f in crate::report::drops::plot_drops(&runs, &out)? {

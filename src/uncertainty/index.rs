@@ -79,28 +79,52 @@ impl KnnIndex {
         self.nth_distance(queries, self.k)
     }
 
-    /// max(R_k, √floor_sq) per query, exactly, and much faster than [`Self::kth_distance`]
-    /// when most queries have R_k ≤ √floor_sq: for those a radius search stops as soon as it
-    /// has counted k points inside the floor (it needs no ranking), and only the others get
-    /// the full k-NN search. The training step uses it with the largest R_k whose drop count
-    /// is still C_min (see `agents::darl::drop_floor_sq`), so the drop counts are unchanged.
+    /// max(R_k, floor) per query: `kth_distance_clamped` with no ceiling.
     pub fn kth_distance_floored(&self, queries: &[Point], floor_sq: f32) -> Vec<f32> {
-        if !(floor_sq > 0.0) {
+        self.kth_distance_clamped(queries, floor_sq, f32::INFINITY)
+    }
+
+    /// clamp(R_k, floor, ceiling) per query, exactly, where `floor_sq` / `ceil_sq` are the
+    /// squared bounds (0 / ∞ = none). A query with ≥ k points within the floor gets the floor
+    /// (a radius search that stops at the k-th point); one with fewer than k points within the
+    /// ceiling gets the ceiling (a radius search over the few points near a far query); only
+    /// the rest get the full k-NN search. The radius tests run on all cores (libtorch's
+    /// threads are idle at this point of an update).
+    pub fn kth_distance_clamped(&self, queries: &[Point], floor_sq: f32, ceil_sq: f32) -> Vec<f32> {
+        let use_floor = floor_sq > 0.0;
+        let use_ceil = ceil_sq.is_finite() && ceil_sq > floor_sq.max(0.0);
+        if !use_floor && !use_ceil {
             return self.kth_distance(queries);
         }
-        let floor = floor_sq.sqrt();
+        let (floor, ceil) = (floor_sq.max(0.0).sqrt(), ceil_sq.sqrt());
         if floor.is_infinite() {
             return vec![floor; queries.len()];
         }
-        let mut out = vec![floor; queries.len()];
-        let (mut rest, mut rest_at) = (Vec::new(), Vec::new());
-        for (i, q) in queries.iter().enumerate() {
-            if !self.has_k_within(q, floor_sq) {
-                rest.push(*q);
-                rest_at.push(i);
+        // Per query: Some(bound) when a radius test settles it, None when it needs the search.
+        let settle = |q: &Point| -> Option<f32> {
+            if use_floor && self.count_within(q, floor_sq) >= self.k {
+                Some(floor)
+            } else if use_ceil && self.count_within(q, ceil_sq) < self.k {
+                Some(ceil)
+            } else {
+                None
             }
-        }
-        // A few stragglers are not worth the thread pool's start-up.
+        };
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(queries.len().max(1));
+        let chunk = queries.len().div_ceil(threads.max(1)).max(1);
+        let settled: Vec<Option<f32>> = if threads > 1 && queries.len() >= 32 {
+            std::thread::scope(|sc| {
+                let hs: Vec<_> =
+                    queries.chunks(chunk).map(|c| sc.spawn(move || c.iter().map(settle).collect::<Vec<_>>())).collect();
+                hs.into_iter().flat_map(|h| h.join().unwrap_or_default()).collect()
+            })
+        } else {
+            queries.iter().map(settle).collect()
+        };
+        let rest_at: Vec<usize> = (0..queries.len()).filter(|&i| settled.get(i).copied().flatten().is_none()).collect();
+        let rest: Vec<Point> = rest_at.iter().map(|&i| queries[i]).collect();
+        let mut out: Vec<f32> = settled.into_iter().map(|s| s.unwrap_or(f32::NAN)).collect();
+        out.resize(queries.len(), f32::NAN);
         let ex = if rest.len() < 64 { Executor::serial() } else { Executor::parallel().with_default_static_chunking() };
         for (i, r) in rest_at.into_iter().zip(self.nth_distance_with(&rest, self.k, &ex)) {
             out[i] = r;
@@ -108,17 +132,16 @@ impl KnnIndex {
         out
     }
 
-    /// Whether at least k dataset points (counting multiplicities) lie within √r_sq of `q`;
-    /// stops at the k-th one found.
-    fn has_k_within(&self, q: &Point, r_sq: f32) -> bool {
+    /// The number of indexed points (with multiplicity) within `r_sq` of `q`, counted up to k.
+    fn count_within(&self, q: &Point, r_sq: f32) -> usize {
         let mut seen = 0usize;
         for nb in self.tree.query(q).within::<SquaredEuclidean<f32>>(r_sq).unsorted().iter() {
             seen += self.counts[nb.item as usize] as usize;
             if seen >= self.k {
-                return true;
+                break;
             }
         }
-        false
+        seen
     }
 
     /// Leave-one-out R_k for dataset points (their nearest neighbour is themselves).
@@ -216,6 +239,37 @@ mod tests {
                 if (1..=3).contains(&i) {
                     assert!(below >= 50 && above >= 50, "floor {floor}: {below} below, {above} above");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn clamped_query_is_brute_force_clamped_to_floor_and_ceiling() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let base: Vec<Point> = (0..2000).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0))).collect();
+        let pts: Vec<Point> = base.iter().enumerate().flat_map(|(i, p)| std::iter::repeat_n(*p, 1 + i % 3)).collect();
+        let qs: Vec<Point> =
+            (0..300).map(|i| std::array::from_fn(|_| rng.random_range(-1.0..1.0) * (1.0 + (i % 3) as f32))).collect();
+        for k in [1usize, 5] {
+            let idx = KnnIndex::build(&pts, k).unwrap();
+            let exact: Vec<f32> = qs.iter().map(|q| brute_kth(&pts, q, k)).collect();
+            let mut sorted = exact.clone();
+            sorted.sort_by(|a, b| a.total_cmp(b));
+            let quantile = |f: f64| sorted[((sorted.len() - 1) as f64 * f) as usize];
+            for (lo, hi) in [(0.0, quantile(0.6)), (quantile(0.3), quantile(0.7)), (quantile(0.5), f32::INFINITY)] {
+                let got = idx.kth_distance_clamped(&qs, lo * lo, hi * hi);
+                let (mut low, mut mid, mut high) = (0, 0, 0);
+                for (e, g) in exact.iter().zip(&got) {
+                    let want = e.clamp(lo, hi);
+                    assert!((g - want).abs() <= 1e-5 * want.max(1.0), "k={k} [{lo}, {hi}]: {g} vs {want} (exact {e})");
+                    match (*e <= lo, *e >= hi) {
+                        (true, _) => low += 1,
+                        (_, true) => high += 1,
+                        _ => mid += 1,
+                    }
+                }
+                assert!(mid >= 30, "[{lo}, {hi}]: {low} / {mid} / {high}");
+                assert!((lo == 0.0 || low >= 30) && (hi.is_infinite() || high >= 30), "{low} / {mid} / {high}");
             }
         }
     }

@@ -24,10 +24,9 @@ fn ood_finds_separated_anomalies_in_both_layouts() {
 #[test]
 fn ood_on_the_shared_thyroid_file_writes_the_paper_table() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/ood/thyroid_odds.npz");
-    if !data.exists() {
-        eprintln!("skipped: {} is not here", data.display());
-        return;
-    }
+    // The project's shared data sit beside the checkout (CI copies them there too): a missing
+    // file is a broken set-up, not a reason to pass.
+    assert!(data.exists(), "{} is missing: the Thyroid test needs the shared OOD data", data.display());
     let md = scratch("ood").join("thyroid.md");
     let r = darl(&["ood", "--data", data.to_str().unwrap(), "--splits", "2", "--out", md.to_str().unwrap(), "--json"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
@@ -69,4 +68,28 @@ fn toy_separates_near_from_far_for_darl() {
     let csv = std::fs::read_to_string(out.join("toy_grid.csv")).unwrap();
     assert!(csv.starts_with("state,action,region,darl,mc_dropout,ensemble,vae"), "{}", &csv[..80]);
     assert_eq!(csv.lines().count(), 1 + 101 * 61);
+}
+
+/// Counts of zero are refused with exit 1 and a message naming the flag, before any work.
+#[test]
+fn zero_counts_and_empty_inputs_are_errors() {
+    let smoke = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/sweeps/smoke.yaml").display().to_string();
+    let empty = scratch("empty-runs");
+    let missing_run = scratch("no-run").join("r").display().to_string();
+    let xy = fixture("ood_xy.npz");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["ood", "--data", &xy, "--k", "0"], "--k"),
+        (vec!["ood", "--data", &xy, "--splits", "0"], "--splits"),
+        (vec!["sweep", &smoke, "--jobs", "0", "--dry-run"], "--jobs"),
+        (vec!["rollout", "--checkpoint", &missing_run, "--episodes", "0"], "--episodes"),
+        (vec!["plot", empty.to_str().unwrap()], "no eval.json"),
+        (vec!["plot", empty.to_str().unwrap(), "--drops"], "no eval.json"),
+        (vec!["sweep", &smoke, "--only", "nothing-*", "--dry-run"], "no run"),
+    ];
+    for (args, phrase) in cases {
+        let r = darl(&args);
+        assert_eq!(r.code, 1, "{args:?}: {}", r.stderr);
+        assert!(r.stderr.contains(phrase), "{args:?}: {}", r.stderr);
+        assert!(!r.stderr.contains("panicked"), "{args:?}: {}", r.stderr);
+    }
 }
