@@ -88,8 +88,7 @@ impl KnnIndex {
     /// squared bounds (0 / ∞ = none). A query with ≥ k points within the floor gets the floor
     /// (a radius search that stops at the k-th point); one with fewer than k points within the
     /// ceiling gets the ceiling (a radius search over the few points near a far query); only
-    /// the rest get the full k-NN search. The radius tests run on all cores (libtorch's
-    /// threads are idle at this point of an update).
+    /// the rest get the full k-NN search.
     pub fn kth_distance_clamped(&self, queries: &[Point], floor_sq: f32, ceil_sq: f32) -> Vec<f32> {
         let use_floor = floor_sq > 0.0;
         let use_ceil = ceil_sq.is_finite() && ceil_sq > floor_sq.max(0.0);
@@ -110,21 +109,12 @@ impl KnnIndex {
                 None
             }
         };
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(queries.len().max(1));
-        let chunk = queries.len().div_ceil(threads.max(1)).max(1);
-        let settled: Vec<Option<f32>> = if threads > 1 && queries.len() >= 32 {
-            std::thread::scope(|sc| {
-                let hs: Vec<_> =
-                    queries.chunks(chunk).map(|c| sc.spawn(move || c.iter().map(settle).collect::<Vec<_>>())).collect();
-                hs.into_iter().flat_map(|h| h.join().unwrap_or_default()).collect()
-            })
-        } else {
-            queries.iter().map(settle).collect()
-        };
-        let rest_at: Vec<usize> = (0..queries.len()).filter(|&i| settled.get(i).copied().flatten().is_none()).collect();
+        // Serial: running the radius tests on both cores measured no faster here (43–45 vs
+        // 43–47 DARL steps/s, back to back on 2 cores).
+        let settled: Vec<Option<f32>> = queries.iter().map(settle).collect();
+        let rest_at: Vec<usize> = (0..queries.len()).filter(|&i| settled[i].is_none()).collect();
         let rest: Vec<Point> = rest_at.iter().map(|&i| queries[i]).collect();
         let mut out: Vec<f32> = settled.into_iter().map(|s| s.unwrap_or(f32::NAN)).collect();
-        out.resize(queries.len(), f32::NAN);
         let ex = if rest.len() < 64 { Executor::serial() } else { Executor::parallel().with_default_static_chunking() };
         for (i, r) in rest_at.into_iter().zip(self.nth_distance_with(&rest, self.k, &ex)) {
             out[i] = r;
