@@ -114,14 +114,7 @@ pub fn plot_drops(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec
     if by_task.is_empty() {
         anyhow::bail!("no run below has drop columns in its metrics.csv (darl runs log them)");
     }
-    let palette = [
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
-        RGBColor(148, 103, 189),
-        RGBColor(140, 86, 75),
-    ];
+    let palette = super::PALETTE;
     let mut files = Vec::new();
     for (task, labels) in &by_task {
         let mean_at = |per: &BTreeMap<u64, Vec<[f64; 6]>>, i: usize| -> Vec<(f64, f64)> {

@@ -249,6 +249,16 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
     out
 }
 
+/// Line colours of every plot, in series order (matplotlib's first six).
+pub(crate) const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
 /// Registers a system sans-serif font for plot text; without one, plots are drawn without text.
 pub(crate) fn font_available() -> bool {
     static OK: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
@@ -284,13 +294,7 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
     for (_, s) in runs {
         by_task.entry(s.task.clone()).or_default().entry(s.algo.clone()).or_default().push(s);
     }
-    let palette = [
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
-        RGBColor(148, 103, 189),
-    ];
+    let palette = PALETTE;
     let mut files = Vec::new();
     for (task, algos) in &by_task {
         // (algo, [(step, mean, std)])

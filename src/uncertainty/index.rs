@@ -195,14 +195,20 @@ mod tests {
         }
     }
 
+    /// 2,000 points in the unit cube, each 1–3 times, and 300 queries near the data and far
+    /// from it (so every branch of the bounded queries runs).
+    fn near_and_far(seed: u64) -> (Vec<Point>, Vec<Point>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let base: Vec<Point> = (0..2000).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0))).collect();
+        let pts = base.iter().enumerate().flat_map(|(i, p)| std::iter::repeat_n(*p, 1 + i % 3)).collect();
+        let qs =
+            (0..300).map(|i| std::array::from_fn(|_| rng.random_range(-1.0..1.0) * (1.0 + (i % 3) as f32))).collect();
+        (pts, qs)
+    }
+
     #[test]
     fn floored_query_is_max_of_brute_force_and_floor() {
-        let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let base: Vec<Point> = (0..2000).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0))).collect();
-        let pts: Vec<Point> = base.iter().enumerate().flat_map(|(i, p)| std::iter::repeat_n(*p, 1 + i % 3)).collect();
-        // Queries near the data and far from it, so both branches run.
-        let qs: Vec<Point> =
-            (0..300).map(|i| std::array::from_fn(|_| rng.random_range(-1.0..1.0) * (1.0 + (i % 3) as f32))).collect();
+        let (pts, qs) = near_and_far(11);
         for k in [1usize, 5] {
             let idx = KnnIndex::build(&pts, k).unwrap();
             let exact: Vec<f32> = qs.iter().map(|q| brute_kth(&pts, q, k)).collect();
@@ -235,11 +241,7 @@ mod tests {
 
     #[test]
     fn clamped_query_is_brute_force_clamped_to_floor_and_ceiling() {
-        let mut rng = ChaCha8Rng::seed_from_u64(12);
-        let base: Vec<Point> = (0..2000).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0))).collect();
-        let pts: Vec<Point> = base.iter().enumerate().flat_map(|(i, p)| std::iter::repeat_n(*p, 1 + i % 3)).collect();
-        let qs: Vec<Point> =
-            (0..300).map(|i| std::array::from_fn(|_| rng.random_range(-1.0..1.0) * (1.0 + (i % 3) as f32))).collect();
+        let (pts, qs) = near_and_far(12);
         for k in [1usize, 5] {
             let idx = KnnIndex::build(&pts, k).unwrap();
             let exact: Vec<f32> = qs.iter().map(|q| brute_kth(&pts, q, k)).collect();
