@@ -397,7 +397,10 @@ pub fn prepare(cfg: &Config, run_dir: &Path, resume: bool, force: bool) -> Resul
             plan.checkpoint = Some((step, dir));
         }
         Err(e) => {
-            plan.warnings.push(format!("{e}; starting from step 0"));
+            // A run that never started (a sweep's first call) has nothing to warn about.
+            if has_ckpt || has_metrics {
+                plan.warnings.push(format!("{e}; starting from step 0"));
+            }
             plan.wipe = true;
         }
     }

@@ -106,6 +106,9 @@ pub fn plot_drops(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec
     let mut by_task: BTreeMap<String, BTreeMap<String, BTreeMap<u64, Vec<[f64; 6]>>>> = BTreeMap::new();
     for (p, s) in runs {
         let Ok(rows) = read_drops(&metrics_of(p)) else { continue };
+        if rows.is_empty() {
+            continue; // td3bc / bc: the columns exist but are empty
+        }
         let per = by_task.entry(s.task.clone()).or_default().entry(s.algo.clone()).or_default();
         for (st, v) in rows {
             per.entry(st).or_default().push(v);

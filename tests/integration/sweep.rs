@@ -49,6 +49,9 @@ fn local_sweep_survives_a_kill_and_aggregates() {
     assert!(r.stdout.contains("3 of 3 runs done"), "{}", r.stdout);
     let log = std::fs::read_to_string(out.join("logs/darl-darl_PointMass-v0-s0.log")).unwrap();
     assert!(log.contains("resuming from step") || log.contains("starting from step 0"), "{log}");
+    // A run that had never started logs no checkpoint warning.
+    let fresh = std::fs::read_to_string(out.join("logs/bc-darl_PointMass-v0-s0.log")).unwrap();
+    assert!(!fresh.contains("no valid checkpoint") && !fresh.contains("warning"), "{fresh}");
     let st = darl(&["sweep", "status", &smoke(), "--out", &outs, "--json"]);
     let v = st.json();
     assert_eq!(v.as_array().unwrap().len(), 3);
