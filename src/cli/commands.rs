@@ -29,6 +29,17 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
             false => d.clone(),
         });
     }
+    for (flag, v) in [
+        ("--steps", a.steps),
+        ("--eval-every", a.eval_every),
+        ("--log-every", a.log_every),
+        ("--checkpoint-every", a.checkpoint_every),
+        ("--eval-episodes", a.eval_episodes.map(|v| v as u64)),
+    ] {
+        if v == Some(0) {
+            bail!("{flag} must be ≥ 1 (got 0 on the command line)");
+        }
+    }
     if let Some(v) = a.steps {
         cfg.train.steps = v;
     }
@@ -113,6 +124,14 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
 
 /// The checkpoint a path names: a checkpoint directory, or a run directory's newest valid one.
 pub fn checkpoint_dir(p: &Path) -> Result<PathBuf> {
+    if !p.join("model.pt").exists() && p.join("checkpoints").is_dir() {
+        // A run directory: its newest valid checkpoint, saying which ones were skipped and why.
+        let (_, dir, warnings) = crate::checkpoint::newest_valid(p)?;
+        for w in warnings {
+            eprintln!("darl: warning: {w}");
+        }
+        return Ok(dir);
+    }
     Ok(crate::checkpoint::resolve(p)?)
 }
 

@@ -70,13 +70,15 @@ fn toy_separates_near_from_far_for_darl() {
     assert_eq!(csv.lines().count(), 1 + 101 * 61);
 }
 
-/// Counts of zero are refused with exit 1 and a message naming the flag, before any work.
+/// Counts of zero are refused with exit 1 and a message naming the flag (not a config file),
+/// before any work.
 #[test]
 fn zero_counts_and_empty_inputs_are_errors() {
     let smoke = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/sweeps/smoke.yaml").display().to_string();
     let empty = scratch("empty-runs");
     let missing_run = scratch("no-run").join("r").display().to_string();
     let xy = fixture("ood_xy.npz");
+    let pm = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/pointmass/darl.yaml").display().to_string();
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (vec!["ood", "--data", &xy, "--k", "0"], "--k"),
         (vec!["ood", "--data", &xy, "--splits", "0"], "--splits"),
@@ -85,6 +87,10 @@ fn zero_counts_and_empty_inputs_are_errors() {
         (vec!["plot", empty.to_str().unwrap()], "no eval.json"),
         (vec!["plot", empty.to_str().unwrap(), "--drops"], "no eval.json"),
         (vec!["sweep", &smoke, "--only", "nothing-*", "--dry-run"], "no run"),
+        (
+            vec!["train", "--config", &pm, "--steps", "0", "--out", &missing_run],
+            "--steps must be ≥ 1 (got 0 on the command line)",
+        ),
     ];
     for (args, phrase) in cases {
         let r = darl(&args);

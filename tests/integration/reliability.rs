@@ -126,6 +126,10 @@ fn a_damaged_newest_checkpoint_falls_back_to_the_previous_one() {
     let n = b.len();
     b[n / 3] ^= 0x5a;
     std::fs::write(&newest, b).unwrap();
+    // `eval --checkpoint` falls back too, and says so.
+    let e = darl(&["eval", "--checkpoint", out.to_str().unwrap(), "--episodes", "1", "--json"]);
+    assert_eq!(e.code, 0, "{}", e.stderr);
+    assert!(e.stderr.contains("warning") && e.stderr.contains("skipping checkpoint"), "{}", e.stderr);
     let r = resume_and_compare(&out);
     assert!(r.stderr.contains("skipping checkpoint") && r.stderr.contains("does not match"), "{}", r.stderr);
     assert!(r.stderr.contains(&format!("resuming from step {}", STEPS - 100)), "{}", r.stderr);
