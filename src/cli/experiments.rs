@@ -135,25 +135,6 @@ pub(super) fn calibrate_cmd(
     for (name, s, gain) in &r.references {
         println!("{name:<14} R_0 {:.4}  median R_k {:.4}  R_ood {:.4}  gain {gain:.3}", s.r0, s.r_median, s.r_ood);
     }
-    println!(
-        "{:<14} {:<7} {:>6} {:>7} {:>7} {:>6} {:>5} {:>5} {:>5} {:>7} {:>7}",
-        "calibration", "query", "eta", "U_p50", "U_p95", "mean", "p05", "p50", "p95", "at_min", "at_max"
-    );
-    for x in &r.rows {
-        println!(
-            "{:<14} {:<7} {:>6} {:>7.3} {:>7.3} {:>6.1} {:>5} {:>5} {:>5} {:>7.3} {:>7.3}",
-            x.calibration,
-            x.query,
-            x.eta,
-            x.u_p50,
-            x.u_p95,
-            x.drop_mean,
-            x.drop_p05,
-            x.drop_p50,
-            x.drop_p95,
-            x.at_min,
-            x.at_max
-        );
-    }
+    print!("{}", calibration::to_text(&r));
     Ok(())
 }

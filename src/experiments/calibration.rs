@@ -139,25 +139,60 @@ pub fn run(
     Ok(CalibrationReport { samples: n, c_min, c_max, references, rows })
 }
 
+const COLUMNS: [&str; 11] = [
+    "calibration",
+    "query",
+    "eta",
+    "u_p50",
+    "u_p95",
+    "drop_mean",
+    "drop_p05",
+    "drop_p50",
+    "drop_p95",
+    "at_min",
+    "at_max",
+];
+
+impl DropRow {
+    /// The row's cells in [`COLUMNS`] order, formatted once for both outputs.
+    fn cells(&self) -> [String; 11] {
+        [
+            self.calibration.clone(),
+            self.query.clone(),
+            self.eta.to_string(),
+            format!("{:.4}", self.u_p50),
+            format!("{:.4}", self.u_p95),
+            format!("{:.3}", self.drop_mean),
+            self.drop_p05.to_string(),
+            self.drop_p50.to_string(),
+            self.drop_p95.to_string(),
+            format!("{:.4}", self.at_min),
+            format!("{:.4}", self.at_max),
+        ]
+    }
+}
+
 /// The report as CSV (one row per calibration × query × η).
 pub fn to_csv(r: &CalibrationReport) -> String {
-    let mut out =
-        String::from("calibration,query,eta,u_p50,u_p95,drop_mean,drop_p05,drop_p50,drop_p95,at_min,at_max\n");
+    let mut out = format!("{}\n", COLUMNS.join(","));
     for x in &r.rows {
-        out.push_str(&format!(
-            "{},{},{},{:.4},{:.4},{:.3},{},{},{},{:.4},{:.4}\n",
-            x.calibration,
-            x.query,
-            x.eta,
-            x.u_p50,
-            x.u_p95,
-            x.drop_mean,
-            x.drop_p05,
-            x.drop_p50,
-            x.drop_p95,
-            x.at_min,
-            x.at_max
-        ));
+        out += &format!("{}\n", x.cells().join(","));
+    }
+    out
+}
+
+/// The same rows as an aligned text table.
+pub fn to_text(r: &CalibrationReport) -> String {
+    let line = |c: &[String]| {
+        let mut l = format!("{:<14} {:<7}", c[0], c[1]);
+        for v in &c[2..] {
+            l += &format!(" {v:>9}");
+        }
+        l + "\n"
+    };
+    let mut out = line(&COLUMNS.map(String::from));
+    for x in &r.rows {
+        out += &line(&x.cells());
     }
     out
 }
@@ -205,5 +240,6 @@ mod tests {
         // Two-point at η = 1: at most one atom per unit of U_c, so the data stay at C_min.
         assert!(get("two-point", "data", 1.0).at_min > 0.99);
         assert!(to_csv(&r).lines().count() == r.rows.len() + 1);
+        assert!(to_text(&r).lines().count() == r.rows.len() + 1 && to_text(&r).starts_with("calibration"));
     }
 }
