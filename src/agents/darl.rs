@@ -27,39 +27,33 @@ pub struct Darl {
     ceil_sq: f32,
 }
 
+/// The squared R_k whose calibrated uncertainty is `u_c`, if the real Eq. 3 → calibration →
+/// f(U) path gives it `want` atoms (the check that makes the shortcut exact); else None.
+fn checked_bound_sq(u: &DistanceUncertainty, u_c: f64, eta: f64, c_min: i64, c_max: i64, want: i64) -> Option<f32> {
+    let r = (u.distance_at(u_c) as f32).min(f32::MAX.sqrt() / 2.0);
+    let r_sq = r * r;
+    // What the clamped query returns for a target settled at this bound.
+    let drop = drop_counts(&u.calibrate(&u.raw_from_distances(&[r_sq.sqrt()], Device::Cpu)), eta, c_min, c_max);
+    (r_sq.is_finite() && r_sq > 0.0 && drop.int64_value(&[0]) == want).then_some(r_sq)
+}
+
 /// The squared k-th-neighbour distance below which the drop count is C_min. f(U) is monotone
-/// in R_k and constant (C_min) below R_ref·exp((C_min + ½)/η), so an unlogged training step only
-/// needs max(R_k, floor) (`KnnIndex::kth_distance_floored`), which is far cheaper than R_k.
-/// The floor sits 0.1 % inside that bound and is checked through the pipeline itself
-/// (Eq. 3 → calibration → f(U)); if the check fails, 0 (every query exact).
+/// in R_k and constant (C_min) below R_0·exp((C_min + ½)/(η·gain)), so an unlogged training step
+/// only needs max(R_k, floor) (`KnnIndex::kth_distance_clamped`). The floor sits 0.1 % inside
+/// that bound and is checked through the pipeline itself; if the check fails, 0 (no floor).
 pub fn drop_floor_sq(u: &DistanceUncertainty, eta: f64, c_min: i64, c_max: i64) -> f32 {
-    let floor = (u.distance_at((c_min as f64 + 0.5) / eta - 1e-3) as f32).min(f32::MAX.sqrt() / 2.0);
-    let floor_sq = floor * floor;
-    let r = floor_sq.sqrt(); // what the floored query returns for a query inside the floor
-    let drop = drop_counts(&u.calibrate(&u.raw_from_distances(&[r], Device::Cpu)), eta, c_min, c_max);
-    if floor_sq.is_finite() && floor_sq > 0.0 && drop.int64_value(&[0]) == c_min {
-        floor_sq
-    } else {
-        0.0
-    }
+    checked_bound_sq(u, (c_min as f64 + 0.5) / eta - 1e-3, eta, c_min, c_max, c_min).unwrap_or(0.0)
 }
 
 /// The squared k-th-neighbour distance above which the drop count is C_max: f(U) reaches
 /// C_max at U_c = (C_max − ½)/η, so an unlogged step only needs min(R_k, ceiling), and a far
 /// target is settled by a radius search over the few points near it. The ceiling sits 0.1 %
-/// outside that bound and is checked through the pipeline like the floor; ∞ if the check fails.
+/// outside that bound and is checked like the floor; ∞ if the check fails (no ceiling).
 pub fn drop_ceil_sq(u: &DistanceUncertainty, eta: f64, c_min: i64, c_max: i64) -> f32 {
     if !(eta > 0.0) || c_max <= c_min {
         return f32::INFINITY;
     }
-    let ceil = u.distance_at((c_max as f64 - 0.5) / eta + 1e-3) as f32;
-    let ceil_sq = ceil * ceil;
-    let drop = drop_counts(&u.calibrate(&u.raw_from_distances(&[ceil_sq.sqrt()], Device::Cpu)), eta, c_min, c_max);
-    if ceil_sq.is_finite() && ceil_sq > 0.0 && drop.int64_value(&[0]) == c_max {
-        ceil_sq
-    } else {
-        f32::INFINITY
-    }
+    checked_bound_sq(u, (c_max as f64 - 0.5) / eta + 1e-3, eta, c_min, c_max, c_max).unwrap_or(f32::INFINITY)
 }
 
 impl Darl {
@@ -91,7 +85,7 @@ impl Agent for Darl {
             tch::no_grad(|| n.smoothed_target_action(&batch.next_obs, &batch.noise, a.policy_noise, a.noise_clip));
         // U(s', π(s')) for each target (Algorithm 1, line 6; `query: target` uses a' instead):
         // features on the device, the k-NN query on the host. Unlogged steps need only
-        // max(R_k, floor): the same drop counts.
+        // clamp(R_k, floor, ceiling): the same drop counts.
         let (floor_sq, ceil_sq) = if log { (0.0, f32::INFINITY) } else { (self.floor_sq, self.ceil_sq) };
         let dist = self.uncertainty.as_ref().map(|u| {
             let query_a = match self.cfg.uncertainty.query {
