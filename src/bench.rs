@@ -10,8 +10,8 @@ use serde::{Deserialize, Serialize};
 use tch::Device;
 
 use crate::config::{Algo, Config};
+use crate::data::{DeviceData, StateNorm};
 use crate::data::{Matrix, Transitions};
-use crate::train::{DeviceData, StateNorm};
 
 /// Network and problem sizes of one update benchmark (defaults: the shipped configs').
 #[derive(Debug, Clone)]
@@ -26,6 +26,8 @@ pub struct Sizes {
     pub dataset_size: usize,
     /// A real dataset (D4RL layout) instead of synthetic transitions; its dims win.
     pub dataset: Option<std::path::PathBuf>,
+    /// Precision of the networks' matmuls (train.precision).
+    pub precision: crate::config::Precision,
 }
 
 /// The transitions a case runs on: the given dataset's, or synthetic ones of the sizes.
@@ -111,14 +113,25 @@ pub fn bench_config(algo: Algo, s: &Sizes) -> Result<Config> {
         cfg.truncation.c_max =
             if algo == Algo::Tqc { cfg.truncation.c_min } else { (c_max * atoms / 125).min(atoms - 1) };
     }
+    cfg.train.precision = s.precision;
     cfg.validate(&path)?;
     Ok(cfg)
 }
 
 /// Update steps/s of `algo` at `sizes`: `warmup` steps, then `repeats` timed windows of
 /// `seconds / repeats` each; the median window's rate.
-pub fn update_case(name: &str, algo: Algo, sizes: &Sizes, seconds: f64, repeats: usize) -> Result<BenchResult> {
+/// With `members` > 1 the runs (seeds 0..members) train packed, and the rate counts packed
+/// steps (`steps_per_s`); `member_steps_per_s` = members × that.
+pub fn update_case(
+    name: &str,
+    algo: Algo,
+    sizes: &Sizes,
+    seconds: f64,
+    repeats: usize,
+    members: usize,
+) -> Result<BenchResult> {
     let cfg = bench_config(algo, sizes)?;
+    let cfgs: Vec<_> = (0..members.max(1) as u64).map(|s| crate::config::Config { seed: s, ..cfg.clone() }).collect();
     tch::manual_seed(0);
     let t = transitions(sizes, sizes.dataset_size)?;
     let (od, ad) = (t.obs.dim as i64, t.actions.dim as i64);
@@ -126,14 +139,16 @@ pub fn update_case(name: &str, algo: Algo, sizes: &Sizes, seconds: f64, repeats:
     let data = DeviceData::new(&t, &norm, Device::Cpu);
     let tf = Instant::now();
     let mut agent =
-        crate::agents::build(&cfg, od, ad, 1.0, &data.obs, &data.actions, Device::Cpu).map_err(anyhow::Error::msg)?;
+        crate::agents::build(&cfgs, od, ad, 1.0, &data.obs, &data.actions, Device::Cpu).map_err(anyhow::Error::msg)?;
     let fit_s = tf.elapsed().as_secs_f64();
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut rngs: Vec<ChaCha8Rng> = (0..cfgs.len() as u64).map(ChaCha8Rng::seed_from_u64).collect();
+    let mut sample =
+        || crate::agents::Batch::concat(rngs.iter_mut().map(|r| data.sample(r, sizes.batch, ad)).collect());
     let mut step = 0u64;
     let warm = Instant::now();
     while warm.elapsed().as_secs_f64() < (seconds * 0.1).max(0.5) || step < 10 {
         step += 1;
-        let b = data.sample(&mut rng, sizes.batch, ad);
+        let b = sample();
         agent.update(&b, step, false);
     }
     let mut rates = Vec::new();
@@ -143,7 +158,7 @@ pub fn update_case(name: &str, algo: Algo, sizes: &Sizes, seconds: f64, repeats:
         while t0.elapsed().as_secs_f64() < seconds / repeats.max(1) as f64 || n < 2 {
             step += 1;
             n += 1;
-            let b = data.sample(&mut rng, sizes.batch, ad);
+            let b = sample();
             agent.update(&b, step, false);
         }
         rates.push(n as f64 / t0.elapsed().as_secs_f64());
@@ -159,8 +174,12 @@ pub fn update_case(name: &str, algo: Algo, sizes: &Sizes, seconds: f64, repeats:
     extra.insert("fit_s".into(), fit_s.into());
     extra.insert("peak_rss_mib".into(), peak_rss_mib().into());
     extra.insert("threads".into(), tch::get_num_threads().into());
-    extra.insert("gflop_per_step".into(), (update_flops(&cfg, od, ad, sizes.batch) / 1e9).into());
-    Ok(BenchResult { case: name.into(), steps_per_s: Some(median(rates)), extra, ..Default::default() })
+    extra.insert("gflop_per_step".into(), (update_flops(&cfg, od, ad, sizes.batch) * cfgs.len() as f64 / 1e9).into());
+    let rate = median(rates);
+    extra.insert("members".into(), cfgs.len().into());
+    extra.insert("precision".into(), format!("{:?}", cfg.train.precision).to_lowercase().into());
+    extra.insert("member_steps_per_s".into(), (rate * cfgs.len() as f64).into());
+    Ok(BenchResult { case: name.into(), steps_per_s: Some(rate), extra, ..Default::default() })
 }
 
 /// Matrix-multiply FLOPs of one update as the reference algorithms define it (TD3: the actor
@@ -206,13 +225,76 @@ pub fn gemm_case() -> Result<BenchResult> {
     };
     let (a, b) = (tch::Tensor::randn([5, 256, 256], opts), tch::Tensor::randn([5, 256, 256], opts));
     let ens = rate(&a, &b, 2.0 * 5.0 * 256f64.powi(3));
+    let bf = |t: &tch::Tensor| t.to_kind(tch::Kind::BFloat16);
+    let ens_bf16 = rate(&bf(&a), &bf(&b), 2.0 * 5.0 * 256f64.powi(3));
     let (a, b) = (tch::Tensor::randn([1024, 1024], opts), tch::Tensor::randn([1024, 1024], opts));
     let big = rate(&a, &b, 2.0 * 1024f64.powi(3));
     let mut extra = serde_json::Map::new();
     extra.insert("gflops_ensemble_5x256".into(), ens.into());
+    extra.insert("gflops_ensemble_5x256_bf16".into(), ens_bf16.into());
+    extra.insert("bf16_speedup".into(), (ens_bf16 / ens).into());
+    extra.insert("amx_bf16".into(), cpu_has_amx_bf16().into());
     extra.insert("gflops_1024".into(), big.into());
     extra.insert("threads".into(), tch::get_num_threads().into());
     Ok(BenchResult { case: "gemm".into(), extra, ..Default::default() })
+}
+
+/// Whether this CPU advertises AMX-BF16 (`amx_bf16` in /proc/cpuinfo): oneDNN then runs bf16
+/// matmuls on the tile units; without it they fall back to AVX-512-BF16 or emulation.
+pub fn cpu_has_amx_bf16() -> bool {
+    std::fs::read_to_string("/proc/cpuinfo").is_ok_and(|s| s.split_whitespace().any(|w| w == "amx_bf16"))
+}
+
+/// Packed DARL updates: steps/s per packed step and per member for S members × precision,
+/// on the Hopper sizes, back to back in this process.
+pub fn packing_table(
+    sizes: &Sizes,
+    seconds: f64,
+    repeats: usize,
+    members: &[usize],
+) -> Result<(Vec<BenchResult>, String)> {
+    let gemm = gemm_case()?;
+    let g = |k: &str| gemm.extra.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+    let mut rows = Vec::new();
+    let mut md = String::from(
+        "| members S | precision | packed steps/s | member-steps/s | vs S=1 fp32 | GFLOP/s (matmuls) | of the fp32 bound |\n| ---: | --- | ---: | ---: | ---: | ---: | ---: |\n",
+    );
+    let mut base = None;
+    for precision in [crate::config::Precision::Fp32, crate::config::Precision::Bf16] {
+        for &s in members {
+            let sz = Sizes { precision, ..sizes.clone() };
+            let r = update_case(
+                &format!("darl-packed-{s}-{precision:?}").to_lowercase(),
+                Algo::Darl,
+                &sz,
+                seconds,
+                repeats,
+                s,
+            )?;
+            let rate = r.steps_per_s.unwrap_or(f64::NAN);
+            let member = rate * s as f64;
+            let base_rate = *base.get_or_insert(member);
+            let gflop = r.extra.get("gflop_per_step").and_then(|v| v.as_f64()).unwrap_or(f64::NAN) * rate;
+            md.push_str(&format!(
+                "| {s} | {} | {rate:.1} | {member:.1} | {:.2}× | {gflop:.0} | {:.0} % |\n",
+                format!("{precision:?}").to_lowercase(),
+                member / base_rate,
+                100.0 * gflop / g("gflops_ensemble_5x256"),
+            ));
+            eprintln!("{}", serde_json::to_string(&r).unwrap_or_default());
+            rows.push(r);
+        }
+    }
+    md.push_str(&format!(
+        "\nGEMM (`[5,256,256]` batched, {} threads): fp32 {:.0} GFLOP/s, bf16 {:.0} GFLOP/s ({:.1}×); AMX-BF16 on this CPU: {}.\n",
+        tch::get_num_threads(),
+        g("gflops_ensemble_5x256"),
+        g("gflops_ensemble_5x256_bf16"),
+        g("bf16_speedup"),
+        if cpu_has_amx_bf16() { "yes" } else { "no" }
+    ));
+    rows.push(gemm);
+    Ok((rows, md))
 }
 
 /// The uncertainty path alone: features + k-th-NN query for `batch` targets against `m` points.
@@ -375,10 +457,11 @@ pub fn loss_check_case() -> Result<BenchResult> {
     let q = Tensor::randn([b], cpu) * 10.0;
     let pi = Tensor::rand([b, 3], cpu) * 2.0 - 1.0;
     let actions = Tensor::rand([b, 3], cpu) * 2.0 - 1.0;
-    let (actor, lambda) = losses::td3bc_actor_loss(&q, &pi, &actions, 2.5);
+    let (actor, lambda) = losses::td3bc_actor_loss(&q, &pi, &actions, 2.5, 1);
+    let (actor, lambda) = (actor.squeeze(), lambda.squeeze());
     let q2 = Tensor::randn([b, 2, 1], cpu);
     let y = Tensor::randn([b], cpu);
-    let twin = losses::twin_mse_loss(&q2, &y).double_value(&[]);
+    let twin = losses::twin_mse_loss(&q2, &y, 1).double_value(&[0]);
     let dir = tempfile_dir()?;
     let npz = dir.join("loss-inputs.npz");
     let scalar = |v: f64| Tensor::from(v);
@@ -466,6 +549,7 @@ pub fn memory_case(m: usize, steps: u64) -> Result<BenchResult> {
         batch: 256,
         dataset_size: m,
         dataset: None,
+        precision: crate::config::Precision::Fp32,
     };
     let cfg = bench_config(Algo::Darl, &sizes)?;
     let t0 = Instant::now();
@@ -473,8 +557,8 @@ pub fn memory_case(m: usize, steps: u64) -> Result<BenchResult> {
     let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
     let data = DeviceData::new(&t, &norm, Device::Cpu);
     drop(t);
-    let mut agent =
-        crate::agents::build(&cfg, 11, 3, 1.0, &data.obs, &data.actions, Device::Cpu).map_err(anyhow::Error::msg)?;
+    let mut agent = crate::agents::build(std::slice::from_ref(&cfg), 11, 3, 1.0, &data.obs, &data.actions, Device::Cpu)
+        .map_err(anyhow::Error::msg)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     for step in 1..=steps {
         let b = data.sample(&mut rng, 256, 3);

@@ -1,11 +1,24 @@
 //! Typed run configuration: YAML with `deny_unknown_fields`, nested sections, defaults, and
 //! validation after parsing. Every hyperparameter of training lives here.
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::data::TimeLimits;
-use crate::uncertainty::FEATURE_DIM;
+/// l_H: the feature dimension of DARL's estimator, which the KD-tree is compiled for
+/// (`uncertainty::index` re-exports it).
+pub const FEATURE_DIM: usize = 8;
+
+/// How time-limit rows are treated when building transitions (`data` re-exports it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeLimits {
+    /// D4RL's `qlearning_dataset`: next_obs = obs[i+1], time-limit rows and the last row dropped.
+    #[default]
+    Drop,
+    /// Keep time-limit rows and bootstrap through them (needs `next_observations`).
+    Bootstrap,
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -47,6 +60,21 @@ impl Algo {
     }
 }
 
+/// Precision of the networks' matrix multiplies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    #[default]
+    Fp32,
+    Bf16,
+}
+
+impl Precision {
+    pub fn is_fp32(&self) -> bool {
+        *self == Precision::Fp32
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum DeviceChoice {
@@ -74,6 +102,11 @@ pub struct TrainConfig {
     pub state_norm_eps: f64,
     /// libtorch intra-op threads (0 = all cores).
     pub threads: usize,
+    /// Matrix multiplies of the actor and critic networks in `fp32` or `bf16` (autocast-style:
+    /// weights, Adam state, targets, the losses and the k-NN features stay fp32). Left out of
+    /// the saved config when fp32, so older runs resume unchanged.
+    #[serde(skip_serializing_if = "Precision::is_fp32")]
+    pub precision: Precision,
 }
 
 impl Default for TrainConfig {
@@ -90,6 +123,7 @@ impl Default for TrainConfig {
             normalize_states: true,
             state_norm_eps: 1e-3,
             threads: 0,
+            precision: Precision::Fp32,
         }
     }
 }
@@ -254,7 +288,53 @@ pub struct Config {
     pub uncertainty: UncertaintyConfig,
 }
 
+/// The top-level keys (`section.field`) whose values differ between two configs' YAML.
+pub fn differing_keys(a: &str, b: &str) -> Vec<String> {
+    let flat = |y: &str| -> BTreeMap<String, String> {
+        let v: serde_yaml::Value = serde_yaml::from_str(y).unwrap_or(serde_yaml::Value::Null);
+        let mut out = BTreeMap::new();
+        if let serde_yaml::Value::Mapping(m) = v {
+            for (k, v) in m {
+                let k = serde_yaml::to_string(&k).unwrap_or_default().trim().to_string();
+                match v {
+                    serde_yaml::Value::Mapping(inner) => {
+                        for (k2, v2) in inner {
+                            let k2 = serde_yaml::to_string(&k2).unwrap_or_default().trim().to_string();
+                            out.insert(format!("{k}.{k2}"), serde_yaml::to_string(&v2).unwrap_or_default());
+                        }
+                    }
+                    v => {
+                        out.insert(k, serde_yaml::to_string(&v).unwrap_or_default());
+                    }
+                }
+            }
+        }
+        out
+    };
+    let (fa, fb) = (flat(a), flat(b));
+    let keys: std::collections::BTreeSet<&String> = fa.keys().chain(fb.keys()).collect();
+    keys.into_iter().filter(|k| fa.get(*k) != fb.get(*k)).cloned().collect()
+}
+
 impl Config {
+    /// Why this run and `other` cannot train as members of one packed process: the config
+    /// keys in which they differ, other than those packing allows to differ (seed, label,
+    /// η, C_min/C_max, the uncertainty settings, and the algorithm among darl / tqc / n-darl).
+    /// Empty = packable.
+    pub fn pack_conflicts(&self, other: &Config) -> Vec<String> {
+        let distributional = |a: Algo| matches!(a, Algo::Darl | Algo::Tqc | Algo::NDarl);
+        differing_keys(&self.to_yaml(), &other.to_yaml())
+            .into_iter()
+            .filter(|k| match k.as_str() {
+                "seed" | "label" | "truncation.eta" | "truncation.c_min" | "truncation.c_max" => false,
+                // Each darl member fits and queries its own estimator; the others have none.
+                k if k.starts_with("uncertainty.") || k == "uncertainty" => false,
+                "algo" => !(distributional(self.algo) && distributional(other.algo)),
+                _ => true,
+            })
+            .collect()
+    }
+
     pub fn from_yaml(text: &str, path: &Path) -> Result<Config, ConfigError> {
         let cfg: Config = serde_yaml::from_str(text)
             .map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: with_suggestion(&e.to_string()) })?;

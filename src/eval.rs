@@ -242,3 +242,61 @@ impl Policy for ActorPolicy<'_> {
         Ok(Vec::<f32>::try_from(&a)?)
     }
 }
+
+/// One evaluation during training.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize, Default)]
+pub struct EvalRecord {
+    pub step: u64,
+    pub return_mean: f64,
+    pub score_mean: Option<f64>,
+}
+
+/// `eval.json` of a run.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct EvalSummary {
+    pub task: String,
+    pub algo: String,
+    pub seed: u64,
+    pub steps: u64,
+    pub dataset: String,
+    pub final_score: Option<f64>,
+    pub last10_score: Option<f64>,
+    pub best_score: Option<f64>,
+    pub final_return: f64,
+    pub last10_return: f64,
+    pub best_return: f64,
+    pub evals: Vec<EvalRecord>,
+    pub wall_s: f64,
+    pub steps_per_s: f64,
+}
+
+impl EvalSummary {
+    pub fn from_evals(
+        cfg: &crate::config::Config,
+        dataset: &str,
+        evals: &[EvalRecord],
+        wall_s: f64,
+        steps_done: u64,
+    ) -> Self {
+        let rets: Vec<f64> = evals.iter().map(|e| e.return_mean).collect();
+        let scores: Option<Vec<f64>> = evals.iter().map(|e| e.score_mean).collect();
+        let last10 = |v: &[f64]| crate::scores::mean_std(&v[v.len().saturating_sub(10)..]).0;
+        let best = |v: &[f64]| v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        EvalSummary {
+            task: cfg.task.clone(),
+            algo: cfg.label().to_string(),
+            seed: cfg.seed,
+            steps: steps_done,
+            dataset: dataset.to_string(),
+            final_score: scores.as_ref().and_then(|s| s.last().copied()),
+            last10_score: scores.as_ref().filter(|s| !s.is_empty()).map(|s| last10(s)),
+            best_score: scores.as_ref().filter(|s| !s.is_empty()).map(|s| best(s)),
+            final_return: rets.last().copied().unwrap_or(f64::NAN),
+            last10_return: if rets.is_empty() { f64::NAN } else { last10(&rets) },
+            best_return: if rets.is_empty() { f64::NAN } else { best(&rets) },
+            evals: evals.to_vec(),
+            wall_s,
+            steps_per_s: steps_done as f64 / wall_s.max(1e-9),
+        }
+    }
+}

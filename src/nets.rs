@@ -49,6 +49,111 @@ impl Module for Mlp {
     }
 }
 
+/// S independent ReLU MLPs (the members of a packed run) evaluated with one batched matmul per
+/// layer. Weights `[S, in, out]`, biases `[S, 1, out]`; input `[S, batch, in]` (each member its
+/// own rows) → output `[S, batch, out]`. Variables are created w0, b0, w1, b1, … (the order of
+/// [`Mlp`]'s l0.weight, l0.bias, …), so optimiser state lines up with a single run's.
+#[derive(Debug)]
+pub struct PackedMlp {
+    pub members: i64,
+    ws: Vec<Tensor>,
+    bs: Vec<Tensor>,
+    /// Kind of the matrix multiplies (Float, or BFloat16 with fp32 weights: see [`matmul_in`]).
+    pub matmul: Kind,
+}
+
+impl PackedMlp {
+    pub fn new(p: nn::Path, members: i64, input: i64, hidden: &[i64], output: i64) -> Self {
+        let mut dims = vec![input];
+        dims.extend_from_slice(hidden);
+        dims.push(output);
+        let (mut ws, mut bs) = (Vec::new(), Vec::new());
+        for (i, w) in dims.windows(2).enumerate() {
+            ws.push(p.var(&format!("w{i}"), &[members, w[0], w[1]], torch_default(w[0])));
+            bs.push(p.var(&format!("b{i}"), &[members, 1, w[1]], torch_default(w[0])));
+        }
+        PackedMlp { members, ws, bs, matmul: Kind::Float }
+    }
+
+    /// `x`: `[S, batch, in]` → `[S, batch, out]` (Float).
+    pub fn forward(&self, x: &Tensor) -> Tensor {
+        let last = self.ws.len() - 1;
+        let mut h = matmul_in(x, self.matmul);
+        for (i, (w, bias)) in self.ws.iter().zip(&self.bs).enumerate() {
+            h = matmul_in(bias, self.matmul).baddbmm(&h, &matmul_in(w, self.matmul), 1.0, 1.0);
+            if i < last {
+                h = h.relu();
+            }
+        }
+        h.to_kind(Kind::Float)
+    }
+
+    /// The variables with the names a single [`Mlp`] gives them (`l{i}.weight` `[out, in]`,
+    /// `l{i}.bias` `[out]`) and how member s's copy sits in each, in creation order.
+    pub fn member_layout(&self) -> Vec<(String, Tensor, Slot)> {
+        let mut v = Vec::new();
+        for (i, (w, b)) in self.ws.iter().zip(&self.bs).enumerate() {
+            v.push((format!("l{i}.weight"), w.shallow_clone(), Slot::LinearWeight));
+            v.push((format!("l{i}.bias"), b.shallow_clone(), Slot::LinearBias));
+        }
+        v
+    }
+}
+
+/// The tensor kind a precision's matmuls run in.
+pub fn matmul_kind(p: crate::config::Precision) -> Kind {
+    match p {
+        crate::config::Precision::Fp32 => Kind::Float,
+        crate::config::Precision::Bf16 => Kind::BFloat16,
+    }
+}
+
+/// `t` in the matmul kind: itself for Float; a bf16 copy otherwise (autograd casts the
+/// gradient back, so weights and their optimiser state stay fp32, as under autocast).
+pub fn matmul_in(t: &Tensor, kind: Kind) -> Tensor {
+    if t.kind() == kind {
+        t.shallow_clone()
+    } else {
+        t.to_kind(kind)
+    }
+}
+
+/// Where member s's copy of a single run's tensor sits inside a packed tensor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Slot {
+    /// Packed `[S, in, out]` ↔ single `[out, in]` (an `nn::Linear` weight).
+    LinearWeight,
+    /// Packed `[S, 1, out]` ↔ single `[out]`.
+    LinearBias,
+    /// Packed `[S·n, …]` ↔ single `[n, …]` (n ensemble members per packed member).
+    Rows(i64),
+}
+
+impl Slot {
+    /// Member `s`'s tensor in the single run's layout (a copy).
+    pub fn get(self, packed: &Tensor, s: i64) -> Tensor {
+        match self {
+            Slot::LinearWeight => packed.get(s).transpose(0, 1).contiguous(),
+            Slot::LinearBias => packed.get(s).reshape([-1]),
+            Slot::Rows(n) => packed.narrow(0, s * n, n).contiguous(),
+        }
+    }
+
+    /// Writes a single run's tensor into member `s`'s place; the shape is checked first.
+    pub fn set(self, packed: &Tensor, s: i64, single: &Tensor) -> Result<(), String> {
+        let mut dst = match self {
+            Slot::LinearWeight => packed.get(s).transpose(0, 1),
+            Slot::LinearBias => packed.get(s).squeeze_dim(0),
+            Slot::Rows(n) => packed.narrow(0, s * n, n),
+        };
+        if dst.size() != single.size() {
+            return Err(format!("shape {:?} in checkpoint, {:?} in the model", single.size(), dst.size()));
+        }
+        tch::no_grad(|| dst.copy_(single));
+        Ok(())
+    }
+}
+
 /// N independent MLPs evaluated together. Weights `[n, in, out]`, biases `[n, 1, out]`.
 /// Input `[batch, in]` (shared by all members) → output `[batch, n, out]`.
 #[derive(Debug)]
@@ -57,6 +162,8 @@ pub struct Ensemble {
     pub output: i64,
     ws: Vec<Tensor>,
     bs: Vec<Tensor>,
+    /// Kind of the matrix multiplies in `forward_members` (see [`matmul_in`]).
+    pub matmul: Kind,
 }
 
 impl Ensemble {
@@ -69,7 +176,7 @@ impl Ensemble {
             ws.push(p.var(&format!("w{i}"), &[n, w[0], w[1]], torch_default(w[0])));
             bs.push(p.var(&format!("b{i}"), &[n, 1, w[1]], torch_default(w[0])));
         }
-        Ensemble { n, output, ws, bs }
+        Ensemble { n, output, ws, bs, matmul: Kind::Float }
     }
 
     /// `x`: `[batch, in]` → `[batch, n, out]`.
@@ -86,6 +193,41 @@ impl Ensemble {
         let out = h.permute([1, 0, 2]); // [batch, n, out]
         debug_assert_eq!(out.size(), vec![b, self.n, self.output]);
         out
+    }
+
+    /// Packed form: the ensemble holds S members × n/S critics (member-major), and member s
+    /// sees only its own rows. `x`: `[S·batch, in]` (member-major rows) → `[S·batch, n/S, out]`.
+    pub fn forward_members(&self, x: &Tensor, members: i64) -> Tensor {
+        let (rows, input) = x.size2().expect("ensemble input is [S·batch, in]");
+        let (b, nc) = (rows / members, self.n / members);
+        let x = matmul_in(x, self.matmul);
+        let mut h = x.view([members, 1, b, input]).expand([members, nc, b, input], false).reshape([self.n, b, input]);
+        let last = self.ws.len() - 1;
+        for (i, (w, bias)) in self.ws.iter().zip(&self.bs).enumerate() {
+            h = matmul_in(bias, self.matmul).baddbmm(&h, &matmul_in(w, self.matmul), 1.0, 1.0); // [S·n_c, batch, out_i]
+            if i < last {
+                h = h.relu();
+            }
+        }
+        let h = h.to_kind(Kind::Float);
+        // An identity gather whose backward writes a fresh contiguous gradient: without it the
+        // last layer's gradient arrives as a strided view when S = 1 and as a copy when S > 1,
+        // and the bias gradient (a sum over the batch) is summed in a different order, so a
+        // packed member would drift from its single run by rounding.
+        let h = h.index_select(0, &Tensor::arange(self.n, (Kind::Int64, h.device())));
+        // Contiguous for every S (a view when S = 1, a copy otherwise), so reductions over it
+        // run in one order.
+        h.view([members, nc, b, self.output]).permute([0, 2, 1, 3]).reshape([rows, nc, self.output]).contiguous()
+    }
+
+    /// The variables (`w{i}`, `b{i}`) and how member s's `n/S` critics sit in each.
+    pub fn member_layout(&self, members: i64) -> Vec<(String, Tensor, Slot)> {
+        let mut v = Vec::new();
+        for (i, (w, b)) in self.ws.iter().zip(&self.bs).enumerate() {
+            v.push((format!("w{i}"), w.shallow_clone(), Slot::Rows(self.n / members)));
+            v.push((format!("b{i}"), b.shallow_clone(), Slot::Rows(self.n / members)));
+        }
+        v
     }
 }
 
@@ -146,6 +288,41 @@ impl Adam {
             out.push((format!("{prefix}.v{i}"), v.shallow_clone()));
         }
         out
+    }
+
+    /// Member `s`'s optimiser state in a single run's layout; `slots[i]` places parameter i
+    /// (Adam's moments are elementwise, so one packed Adam is S independent ones).
+    pub fn member_state(&self, prefix: &str, slots: &[Slot], s: i64) -> Vec<(String, Tensor)> {
+        let mut out = vec![(format!("{prefix}.step"), Tensor::from(self.step))];
+        for (i, ((m, v), slot)) in self.m.iter().zip(&self.v).zip(slots).enumerate() {
+            out.push((format!("{prefix}.m{i}"), slot.get(m, s)));
+            out.push((format!("{prefix}.v{i}"), slot.get(v, s)));
+        }
+        out
+    }
+
+    /// Loads member `s`'s optimiser state from a single run's checkpoint tensors.
+    pub fn load_member_state(
+        &mut self,
+        prefix: &str,
+        slots: &[Slot],
+        s: i64,
+        t: &BTreeMap<String, Tensor>,
+    ) -> Result<(), String> {
+        let get = |k: String| t.get(&k).ok_or_else(|| format!("checkpoint lacks {k}"));
+        let step = get(format!("{prefix}.step"))?.int64_value(&[]);
+        if s > 0 && step != self.step {
+            return Err(format!(
+                "{prefix}.step is {step}, another member's is {}: members must be at one step",
+                self.step
+            ));
+        }
+        self.step = step;
+        for (i, slot) in slots.iter().enumerate() {
+            slot.set(&self.m[i], s, get(format!("{prefix}.m{i}"))?).map_err(|e| format!("{prefix}.m{i}: {e}"))?;
+            slot.set(&self.v[i], s, get(format!("{prefix}.v{i}"))?).map_err(|e| format!("{prefix}.v{i}: {e}"))?;
+        }
+        Ok(())
     }
 
     pub fn load_state(&mut self, prefix: &str, t: &BTreeMap<String, Tensor>) -> Result<(), String> {

@@ -10,18 +10,19 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use tch::{Device, Tensor};
 
 use crate::agents::{self, Agent, Batch, UpdateStats};
 use crate::checkpoint;
 use crate::config::{Config, DeviceChoice};
-use crate::data::{Dataset, Transitions};
+use crate::data::Dataset;
+use crate::data::{DeviceData, StateNorm};
 use crate::env::VecEnv;
 use crate::eval::{evaluate, ActorPolicy};
+pub use crate::eval::{EvalRecord, EvalSummary};
 use crate::scores::{self, Family};
 
 pub const METRICS_HEADER: &str =
@@ -81,58 +82,23 @@ pub fn pick_device(choice: DeviceChoice) -> Result<Device> {
     }
 }
 
-/// Dataset statistics used to normalise states, in training and at evaluation.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct StateNorm {
-    pub mean: Vec<f32>,
-    /// std + eps.
-    pub std: Vec<f32>,
+/// One run of a (possibly packed) training process: its config, directory and start.
+pub struct MemberRun {
+    pub cfg: Config,
+    pub run_dir: PathBuf,
+    /// Where the run starts: see [`prepare`].
+    pub plan: RunPlan,
 }
 
-impl StateNorm {
-    pub fn fit(t: &Transitions, enabled: bool, eps: f64) -> Self {
-        let (n, d) = (t.obs.rows, t.obs.dim);
-        if !enabled || n == 0 {
-            return StateNorm { mean: vec![0.0; d], std: vec![1.0; d] };
-        }
-        let mut mean = vec![0.0f64; d];
-        for r in 0..n {
-            for (m, x) in mean.iter_mut().zip(t.obs.row(r)) {
-                *m += *x as f64;
-            }
-        }
-        mean.iter_mut().for_each(|m| *m /= n as f64);
-        let mut var = vec![0.0f64; d];
-        for r in 0..n {
-            for ((v, m), x) in var.iter_mut().zip(&mean).zip(t.obs.row(r)) {
-                *v += (*x as f64 - m).powi(2);
-            }
-        }
-        StateNorm {
-            mean: mean.iter().map(|m| *m as f32).collect(),
-            std: var.iter().map(|v| ((v / n as f64).sqrt() + eps) as f32).collect(),
-        }
-    }
-
-    pub fn tensors(&self, device: Device) -> (Tensor, Tensor) {
-        let d = self.mean.len() as i64;
-        (
-            Tensor::from_slice(&self.mean).view([1, d]).to_device(device),
-            Tensor::from_slice(&self.std).view([1, d]).to_device(device),
-        )
-    }
-}
-
-/// Everything a run needs besides the config.
+/// Everything a training process needs: one member (a single run) or several of one shape
+/// (packed: trained as one model, each writing its own run directory).
 pub struct TrainInputs<'a> {
+    pub members: Vec<MemberRun>,
     pub dataset: &'a Dataset,
     pub env: &'a mut dyn VecEnv,
     pub family: Option<Family>,
-    pub run_dir: PathBuf,
     pub device: Device,
     pub progress: bool,
-    /// Where the run starts: see [`prepare`].
-    pub plan: RunPlan,
     /// Set by a signal handler: finish the step, checkpoint, return [`TrainError::Interrupted`].
     pub stop: Option<Arc<AtomicBool>>,
 }
@@ -165,100 +131,6 @@ pub struct RunPlan {
     pub config_changed: bool,
     /// Lines to show the user (skipped damaged checkpoints, …).
     pub warnings: Vec<String>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, Default)]
-pub struct EvalRecord {
-    pub step: u64,
-    pub return_mean: f64,
-    pub score_mean: Option<f64>,
-}
-
-/// `eval.json` of a run.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct EvalSummary {
-    pub task: String,
-    pub algo: String,
-    pub seed: u64,
-    pub steps: u64,
-    pub dataset: String,
-    pub final_score: Option<f64>,
-    pub last10_score: Option<f64>,
-    pub best_score: Option<f64>,
-    pub final_return: f64,
-    pub last10_return: f64,
-    pub best_return: f64,
-    pub evals: Vec<EvalRecord>,
-    pub wall_s: f64,
-    pub steps_per_s: f64,
-}
-
-impl EvalSummary {
-    fn from_evals(cfg: &Config, dataset: &str, evals: &[EvalRecord], wall_s: f64, steps_done: u64) -> Self {
-        let rets: Vec<f64> = evals.iter().map(|e| e.return_mean).collect();
-        let scores: Option<Vec<f64>> = evals.iter().map(|e| e.score_mean).collect();
-        let last10 = |v: &[f64]| scores::mean_std(&v[v.len().saturating_sub(10)..]).0;
-        let best = |v: &[f64]| v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-        EvalSummary {
-            task: cfg.task.clone(),
-            algo: cfg.label().to_string(),
-            seed: cfg.seed,
-            steps: steps_done,
-            dataset: dataset.to_string(),
-            final_score: scores.as_ref().and_then(|s| s.last().copied()),
-            last10_score: scores.as_ref().filter(|s| !s.is_empty()).map(|s| last10(s)),
-            best_score: scores.as_ref().filter(|s| !s.is_empty()).map(|s| best(s)),
-            final_return: rets.last().copied().unwrap_or(f64::NAN),
-            last10_return: if rets.is_empty() { f64::NAN } else { last10(&rets) },
-            best_return: if rets.is_empty() { f64::NAN } else { best(&rets) },
-            evals: evals.to_vec(),
-            wall_s,
-            steps_per_s: steps_done as f64 / wall_s.max(1e-9),
-        }
-    }
-}
-
-/// The dataset as device tensors with normalised states.
-pub(crate) struct DeviceData {
-    pub(crate) obs: Tensor,
-    pub(crate) actions: Tensor,
-    reward: Tensor,
-    pub(crate) next_obs: Tensor,
-    terminal: Tensor,
-    n: usize,
-}
-
-impl DeviceData {
-    pub(crate) fn new(t: &Transitions, norm: &StateNorm, device: Device) -> Self {
-        let (mean, std) = norm.tensors(device);
-        let obs = (crate::nets::tensor2(&t.obs.data, t.len(), t.obs.dim, device) - &mean) / &std;
-        let next_obs = (crate::nets::tensor2(&t.next_obs.data, t.len(), t.obs.dim, device) - &mean) / &std;
-        DeviceData {
-            obs,
-            next_obs,
-            actions: crate::nets::tensor2(&t.actions.data, t.len(), t.actions.dim, device),
-            reward: Tensor::from_slice(&t.rewards).to_device(device),
-            terminal: Tensor::from_slice(&t.terminals).to_device(device),
-            n: t.len(),
-        }
-    }
-
-    /// A minibatch drawn uniformly with replacement from `rng` (indices and smoothing noise
-    /// both come from it, so a run is a function of the seed alone).
-    pub(crate) fn sample(&self, rng: &mut ChaCha8Rng, batch: i64, act_dim: i64) -> Batch {
-        let device = self.obs.device();
-        let idx: Vec<i64> = (0..batch).map(|_| rng.random_range(0..self.n as i64)).collect();
-        let noise: Vec<f32> = (0..batch * act_dim).map(|_| rng.sample(StandardNormal)).collect();
-        let idx = Tensor::from_slice(&idx).to_device(device);
-        Batch {
-            obs: self.obs.index_select(0, &idx),
-            actions: self.actions.index_select(0, &idx),
-            reward: self.reward.index_select(0, &idx),
-            next_obs: self.next_obs.index_select(0, &idx),
-            terminal: self.terminal.index_select(0, &idx),
-            noise: Tensor::from_slice(&noise).view([batch, act_dim]).to_device(device),
-        }
-    }
 }
 
 /// `state.json` of a checkpoint: everything that is not a tensor.
@@ -328,34 +200,6 @@ pub fn load_checkpoint_state(dir: &Path) -> Result<CheckpointState> {
     serde_json::from_str(&text).with_context(|| format!("{}: not a darl checkpoint state", p.display()))
 }
 
-/// The top-level keys (`section.field`) whose values differ between two configs' YAML.
-fn differing_keys(a: &str, b: &str) -> Vec<String> {
-    let flat = |y: &str| -> BTreeMap<String, String> {
-        let v: serde_yaml::Value = serde_yaml::from_str(y).unwrap_or(serde_yaml::Value::Null);
-        let mut out = BTreeMap::new();
-        if let serde_yaml::Value::Mapping(m) = v {
-            for (k, v) in m {
-                let k = serde_yaml::to_string(&k).unwrap_or_default().trim().to_string();
-                match v {
-                    serde_yaml::Value::Mapping(inner) => {
-                        for (k2, v2) in inner {
-                            let k2 = serde_yaml::to_string(&k2).unwrap_or_default().trim().to_string();
-                            out.insert(format!("{k}.{k2}"), serde_yaml::to_string(&v2).unwrap_or_default());
-                        }
-                    }
-                    v => {
-                        out.insert(k, serde_yaml::to_string(&v).unwrap_or_default());
-                    }
-                }
-            }
-        }
-        out
-    };
-    let (fa, fb) = (flat(a), flat(b));
-    let keys: std::collections::BTreeSet<&String> = fa.keys().chain(fb.keys()).collect();
-    keys.into_iter().filter(|k| fa.get(*k) != fb.get(*k)).cloned().collect()
-}
-
 /// Decides how a run starts, before any data is loaded: refuses to overwrite an existing run
 /// (unless `force`), refuses to resume under a changed config (unless `force`), finds the
 /// newest valid checkpoint, and checks that the run directory is writable.
@@ -382,7 +226,7 @@ pub fn prepare(cfg: &Config, run_dir: &Path, resume: bool, force: bool) -> Resul
     }
     let saved = std::fs::read_to_string(run_dir.join("config.yaml")).ok();
     if let Some(saved) = &saved {
-        let keys = differing_keys(saved, &cfg.to_yaml());
+        let keys = crate::config::differing_keys(saved, &cfg.to_yaml());
         if !keys.is_empty() {
             if !force {
                 return Err(TrainError::ConfigChanged { run_dir: run_dir.to_path_buf(), keys: keys.join(", ") });
@@ -451,185 +295,234 @@ fn first_non_finite(tensors: &[(String, Tensor)]) -> Option<String> {
         .map(|(k, _)| k.clone())
 }
 
-/// Trains one run and writes its directory. Returns the evaluation summary.
-pub fn train(cfg: &Config, inp: TrainInputs<'_>) -> Result<EvalSummary> {
+/// A member's bookkeeping during training: its stream of minibatches, evaluations and files.
+struct Member<'m> {
+    cfg: &'m Config,
+    run_dir: &'m Path,
+    rng: ChaCha8Rng,
+    evals: Vec<EvalRecord>,
+    metrics: std::fs::File,
+    cfg_yaml: String,
+    cfg_sha: String,
+}
+
+/// Trains one run, or S packed runs as one model, and writes each run's directory. Returns
+/// one evaluation summary per member, in order.
+pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     let t0 = Instant::now();
+    let first = &inp.members.first().context("no run to train")?.cfg;
     let spec = inp.env.spec().clone();
     inp.dataset.check_dims(spec.obs_dim, spec.act_dim)?;
-    let tr = inp.dataset.transitions(cfg.train.time_limits, spec.max_episode_steps)?;
+    let tr = inp.dataset.transitions(first.train.time_limits, spec.max_episode_steps)?;
     if tr.is_empty() {
         bail!("{}: no transitions left after the time-limit rule", inp.dataset.path.display());
     }
-    if cfg.train.threads > 0 {
-        tch::set_num_threads(cfg.train.threads as i32);
+    if first.train.threads > 0 {
+        tch::set_num_threads(first.train.threads as i32);
     }
-    // Same seed, same initial networks and estimator — on resume they are then overwritten
-    // by the checkpoint (updates draw no torch randomness: minibatches and noise come from `rng`).
-    tch::manual_seed(cfg.seed as i64);
     let device = inp.device;
-    let norm = StateNorm::fit(&tr, cfg.train.normalize_states, cfg.train.state_norm_eps);
+    let norm = StateNorm::fit(&tr, first.train.normalize_states, first.train.state_norm_eps);
     let data = DeviceData::new(&tr, &norm, device);
     let (od, ad) = (spec.obs_dim as i64, spec.act_dim as i64);
     let max_action = spec.act_high.iter().fold(0.0f32, |m, v| m.max(v.abs())) as f64;
+    // Same seed, same initial networks and estimator (build seeds each member) — on resume they
+    // are then overwritten by the checkpoint (updates draw no torch randomness: minibatches and
+    // noise come from each member's `rng`).
+    let cfgs: Vec<Config> = inp.members.iter().map(|m| m.cfg.clone()).collect();
     let mut agent =
-        agents::build(cfg, od, ad, max_action, &data.obs, &data.actions, device).map_err(anyhow::Error::msg)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut evals: Vec<EvalRecord> = Vec::new();
-    let mut start = 0u64;
-    let run_dir = &inp.run_dir;
-    let cfg_yaml = cfg.to_yaml();
-    let cfg_sha = checkpoint::sha256_hex(cfg_yaml.as_bytes());
-    if let Some((step, dir)) = &inp.plan.checkpoint {
-        let st = load_checkpoint_state(dir)?;
-        if st.config_sha256 != cfg_sha && !inp.plan.config_changed {
-            return Err(TrainError::ConfigChanged {
-                run_dir: run_dir.clone(),
-                keys: differing_keys(&st.config_yaml, &cfg_yaml).join(", "),
+        agents::build(&cfgs, od, ad, max_action, &data.obs, &data.actions, device).map_err(anyhow::Error::msg)?;
+    let starts: Vec<u64> = inp.members.iter().map(|m| m.plan.checkpoint.as_ref().map_or(0, |c| c.0)).collect();
+    let start = starts[0];
+    if starts.iter().any(|s| *s != start) {
+        let at: Vec<String> =
+            inp.members.iter().zip(&starts).map(|(m, s)| format!("{} at step {s}", m.run_dir.display())).collect();
+        bail!("packed runs must continue from one step, but {}; continue them one at a time", at.join(", "));
+    }
+    let mut members = Vec::new();
+    for (i, m) in inp.members.iter().enumerate() {
+        let cfg = &m.cfg;
+        let run_dir = m.run_dir.as_path();
+        let cfg_yaml = cfg.to_yaml();
+        let cfg_sha = checkpoint::sha256_hex(cfg_yaml.as_bytes());
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let mut evals = Vec::new();
+        if let Some((_, dir)) = &m.plan.checkpoint {
+            let st = load_checkpoint_state(dir)?;
+            if st.config_sha256 != cfg_sha && !m.plan.config_changed {
+                return Err(TrainError::ConfigChanged {
+                    run_dir: run_dir.to_path_buf(),
+                    keys: crate::config::differing_keys(&st.config_yaml, &cfg_yaml).join(", "),
+                }
+                .into());
             }
-            .into());
+            if st.norm != norm {
+                bail!(
+                    "{}: the dataset's state statistics differ from the checkpoint's: not the same dataset",
+                    dir.display()
+                );
+            }
+            agent
+                .load_state(i, &load_checkpoint_tensors(dir)?)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", dir.join("model.pt").display()))?;
+            rng = ChaCha8Rng::from_seed(st.rng_seed);
+            rng.set_stream(st.rng_stream);
+            rng.set_word_pos(st.rng_word_pos.parse().context("checkpoint rng_word_pos")?);
+            evals = st.evals;
         }
-        if st.norm != norm {
-            bail!(
-                "{}: the dataset's state statistics differ from the checkpoint's: not the same dataset",
-                dir.display()
-            );
+        if m.plan.wipe {
+            for f in ["checkpoints", "checkpoint"] {
+                let _ = std::fs::remove_dir_all(run_dir.join(f));
+            }
+            let _ = std::fs::remove_file(run_dir.join("eval.json"));
         }
-        agent.load_state(&load_checkpoint_tensors(dir)?).map_err(anyhow::Error::msg)?;
-        rng = ChaCha8Rng::from_seed(st.rng_seed);
-        rng.set_stream(st.rng_stream);
-        rng.set_word_pos(st.rng_word_pos.parse().context("checkpoint rng_word_pos")?);
-        evals = st.evals;
-        start = *step;
+        std::fs::write(run_dir.join("config.yaml"), &cfg_yaml)
+            .with_context(|| format!("cannot write {}", run_dir.join("config.yaml").display()))?;
+        let metrics_path = run_dir.join("metrics.csv");
+        checkpoint::truncate_metrics(&metrics_path, METRICS_HEADER, start)?;
+        let metrics = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&metrics_path)
+            .with_context(|| format!("cannot open {}", metrics_path.display()))?;
+        members.push(Member { cfg, run_dir, rng, evals, metrics, cfg_yaml, cfg_sha });
     }
-    if inp.plan.wipe {
-        for f in ["checkpoints", "checkpoint"] {
-            let _ = std::fs::remove_dir_all(run_dir.join(f));
-        }
-        let _ = std::fs::remove_file(run_dir.join("eval.json"));
+    let steps = first.train.steps;
+    if start > steps {
+        bail!("{}: the checkpoint is at step {start}, past train.steps = {steps}", members[0].run_dir.display());
     }
-    std::fs::write(run_dir.join("config.yaml"), &cfg_yaml)
-        .with_context(|| format!("cannot write {}", run_dir.join("config.yaml").display()))?;
-    let metrics_path = run_dir.join("metrics.csv");
-    checkpoint::truncate_metrics(&metrics_path, METRICS_HEADER, start)?;
-    let mut metrics = std::fs::OpenOptions::new()
-        .append(true)
-        .open(&metrics_path)
-        .with_context(|| format!("cannot open {}", metrics_path.display()))?;
 
     let (mean_t, std_t) = norm.tensors(device);
-    let pb = if inp.progress { ProgressBar::new(cfg.train.steps) } else { ProgressBar::hidden() };
+    let seeds: Vec<String> = members.iter().map(|m| m.cfg.seed.to_string()).collect();
+    let labels: Vec<&str> = members.iter().map(|m| m.cfg.label()).collect();
+    let mut labels_dedup = labels.clone();
+    labels_dedup.dedup();
+    let name = format!("{} {} s{}", labels_dedup.join(","), first.task, seeds.join(","));
+    let pb = if inp.progress { ProgressBar::new(steps) } else { ProgressBar::hidden() };
     pb.set_style(
         ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {per_sec} ETA {eta} {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    pb.set_prefix(format!("{} {} s{}", cfg.algo.name(), cfg.task, cfg.seed));
+    pb.set_prefix(name.clone());
     pb.set_position(start);
-    let ckpt = |step: u64, rng: &ChaCha8Rng, evals: &[EvalRecord], agent: &dyn Agent| -> Result<()> {
-        let tensors = agent.state();
-        if let Some(name) = first_non_finite(&tensors) {
+    let ckpt = |step: u64, i: usize, m: &Member, agent: &dyn Agent| -> Result<()> {
+        let tensors = agent.state(i);
+        if let Some(tensor) = first_non_finite(&tensors) {
             return Err(TrainError::Diverged {
                 step,
-                what: format!("tensor {name}"),
+                what: format!("tensor {tensor}"),
                 value: "NaN/Inf".into(),
-                run_dir: run_dir.clone(),
-                last_good: checkpoint::list(run_dir).first().map(|c| c.0),
+                run_dir: m.run_dir.to_path_buf(),
+                last_good: checkpoint::list(m.run_dir).first().map(|c| c.0),
             }
             .into());
         }
         let st = CheckpointState {
             step,
-            rng_seed: rng.get_seed(),
-            rng_stream: rng.get_stream(),
-            rng_word_pos: rng.get_word_pos().to_string(),
+            rng_seed: m.rng.get_seed(),
+            rng_stream: m.rng.get_stream(),
+            rng_word_pos: m.rng.get_word_pos().to_string(),
             norm: norm.clone(),
-            config_yaml: cfg_yaml.clone(),
-            config_sha256: cfg_sha.clone(),
-            evals: evals.to_vec(),
+            config_yaml: m.cfg_yaml.clone(),
+            config_sha256: m.cfg_sha.clone(),
+            evals: m.evals.clone(),
             max_action,
             obs_dim: spec.obs_dim,
             act_dim: spec.act_dim,
         };
-        checkpoint::save(run_dir, step, &tensors, serde_json::to_string_pretty(&st)?.as_bytes())?;
+        checkpoint::save(m.run_dir, step, &tensors, serde_json::to_string_pretty(&st)?.as_bytes())?;
         Ok(())
     };
-    if start > cfg.train.steps {
-        bail!("{}: the checkpoint is at step {start}, past train.steps = {}", run_dir.display(), cfg.train.steps);
-    }
     let stopped = || inp.stop.as_ref().is_some_and(|f| f.load(Ordering::SeqCst));
-    let mut plain = PlainProgress::new(
-        format!("darl train {} {} s{}", cfg.label.as_deref().unwrap_or(cfg.algo.name()), cfg.task, cfg.seed),
-        start,
-        !std::io::IsTerminal::is_terminal(&std::io::stderr()),
-    );
-    for step in start + 1..=cfg.train.steps {
-        let batch = data.sample(&mut rng, cfg.train.batch_size, ad);
-        let is_eval = step % cfg.train.eval_every == 0 || step == cfg.train.steps;
-        let log = is_eval || step % cfg.train.log_every == 0;
+    let mut plain =
+        PlainProgress::new(format!("darl train {name}"), start, !std::io::IsTerminal::is_terminal(&std::io::stderr()));
+    let t = &first.train;
+    for step in start + 1..=steps {
+        // Member-major rows: member i owns rows i·B .. (i+1)·B, drawn from its own stream.
+        let parts: Vec<Batch> = members.iter_mut().map(|m| data.sample(&mut m.rng, t.batch_size, ad)).collect();
+        let batch = Batch::concat(parts);
+        let is_eval = step % t.eval_every == 0 || step == steps;
+        let log = is_eval || step % t.log_every == 0;
         let stats = agent.update(&batch, step, log);
-        if let Some(s) = &stats {
-            let watched = if cfg.algo == crate::config::Algo::Bc {
-                ("actor loss", s.actor_loss)
-            } else {
-                ("critic loss", s.critic_loss)
-            };
-            for (what, v) in [watched, ("mean Q", s.q_mean)] {
-                if !v.is_finite() && !(what == "mean Q" && v.is_nan() && cfg.algo == crate::config::Algo::Bc) {
-                    return Err(TrainError::Diverged {
-                        step,
-                        what: what.into(),
-                        value: v.to_string(),
-                        run_dir: run_dir.clone(),
-                        last_good: checkpoint::list(run_dir).first().map(|c| c.0),
-                    }
-                    .into());
-                }
-            }
+        for (m, s) in members.iter().zip(stats.iter().flatten()) {
+            check_finite(m, s, step)?;
         }
-        let mut eval_rec = None;
+        let mut eval_recs: Vec<Option<EvalRecord>> = vec![None; members.len()];
         if is_eval {
-            let mut policy = ActorPolicy {
-                actor: agent.actor(),
-                mean: mean_t.shallow_clone(),
-                std: std_t.shallow_clone(),
-                obs_dim: spec.obs_dim,
-                label: cfg.algo.name().into(),
-            };
-            let r = evaluate(inp.env, &mut policy, cfg.train.eval_episodes, cfg.seed + 100)?;
-            let s = scores::summarize(&r.returns, inp.family);
-            let rec = EvalRecord { step, return_mean: s.return_mean, score_mean: s.score_mean };
-            pb.set_message(match rec.score_mean {
-                Some(sc) => format!("eval score {sc:.1} (return {:.0})", rec.return_mean),
-                None => format!("eval return {:.1}", rec.return_mean),
-            });
-            evals.push(rec.clone());
-            eval_rec = Some(rec);
+            let mut msg = Vec::new();
+            for (i, m) in members.iter_mut().enumerate() {
+                let actor = agent.actor(i);
+                let mut policy = ActorPolicy {
+                    actor: &actor,
+                    mean: mean_t.shallow_clone(),
+                    std: std_t.shallow_clone(),
+                    obs_dim: spec.obs_dim,
+                    label: m.cfg.algo.name().into(),
+                };
+                let r = evaluate(inp.env, &mut policy, t.eval_episodes, m.cfg.seed + 100)?;
+                let s = scores::summarize(&r.returns, inp.family);
+                let rec = EvalRecord { step, return_mean: s.return_mean, score_mean: s.score_mean };
+                msg.push(match rec.score_mean {
+                    Some(sc) => format!("{sc:.1}"),
+                    None => format!("return {:.1}", rec.return_mean),
+                });
+                m.evals.push(rec.clone());
+                eval_recs[i] = Some(rec);
+            }
+            pb.set_message(format!("eval score {}", msg.join(" / ")));
         }
         // Without a terminal (nohup, sweeps, Slurm) the bar is hidden: a plain line instead.
-        if plain.due(eval_rec.is_some()) {
-            eprintln!("{}", plain.line(step, cfg.train.steps, evals.last()));
+        if plain.due(is_eval) {
+            eprintln!("{}", plain.line(step, steps, members[0].evals.last()));
         }
-        if let Some(s) = &stats {
-            // One write per whole line: a kill leaves at most a torn last line, cut on resume.
-            metrics.write_all(metrics_line(step, s, eval_rec.as_ref()).as_bytes())?;
-            metrics.flush()?;
+        if let Some(stats) = &stats {
+            for ((m, s), e) in members.iter_mut().zip(stats).zip(&eval_recs) {
+                // One write per whole line: a kill leaves at most a torn last line, cut on resume.
+                m.metrics.write_all(metrics_line(step, s, e.as_ref()).as_bytes())?;
+                m.metrics.flush()?;
+            }
         }
         let stop = stopped();
-        if step % cfg.train.checkpoint_every == 0 || step == cfg.train.steps || stop {
-            ckpt(step, &rng, &evals, agent.as_ref())?;
+        if step % t.checkpoint_every == 0 || step == steps || stop {
+            for (i, m) in members.iter().enumerate() {
+                ckpt(step, i, m, agent.as_ref())?;
+            }
         }
         pb.inc(1);
-        if stop && step < cfg.train.steps {
+        if stop && step < steps {
             pb.finish_and_clear();
-            return Err(TrainError::Interrupted { step, run_dir: run_dir.clone() }.into());
+            return Err(TrainError::Interrupted { step, run_dir: members[0].run_dir.to_path_buf() }.into());
         }
     }
     pb.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
-    let done = cfg.train.steps - start;
-    let mut summary = EvalSummary::from_evals(cfg, &inp.dataset.path.display().to_string(), &evals, wall, done);
-    summary.steps = cfg.train.steps;
-    std::fs::write(run_dir.join("eval.json"), serde_json::to_string_pretty(&summary)?)?;
-    Ok(summary)
+    let mut out = Vec::new();
+    for m in &members {
+        let mut summary =
+            EvalSummary::from_evals(m.cfg, &inp.dataset.path.display().to_string(), &m.evals, wall, steps - start);
+        summary.steps = steps;
+        std::fs::write(m.run_dir.join("eval.json"), serde_json::to_string_pretty(&summary)?)?;
+        out.push(summary);
+    }
+    Ok(out)
+}
+
+/// A logged update whose watched loss or mean Q is not finite ends the run (nothing is saved
+/// for this step).
+fn check_finite(m: &Member, s: &UpdateStats, step: u64) -> Result<()> {
+    let bc = m.cfg.algo == crate::config::Algo::Bc;
+    let watched = if bc { ("actor loss", s.actor_loss) } else { ("critic loss", s.critic_loss) };
+    for (what, v) in [watched, ("mean Q", s.q_mean)] {
+        if !v.is_finite() && !(what == "mean Q" && v.is_nan() && bc) {
+            return Err(TrainError::Diverged {
+                step,
+                what: what.into(),
+                value: v.to_string(),
+                run_dir: m.run_dir.to_path_buf(),
+                last_good: checkpoint::list(m.run_dir).first().map(|c| c.0),
+            }
+            .into());
+        }
+    }
+    Ok(())
 }
 
 /// Default run directory: `results/runs/<algo>-<task>-s<seed>/` under the project root.

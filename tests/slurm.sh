@@ -30,4 +30,25 @@ for a in darl td3bc bc; do head -1 <<<"$table" | grep -q "$a" || { echo "test-sl
 grep -q "darl/PointMass-v0" <<<"$table" || { echo "test-slurm: no task row"; exit 1; }
 again=$("$darl" sweep "$root/configs/sweeps/smoke.yaml" --out "$out" --launcher slurm)
 grep -q "nothing to submit" <<<"$again" || { echo "test-slurm: a finished sweep was resubmitted: $again"; exit 1; }
-echo "test-slurm: ok ($(( $(date +%s) - t0 )) s)"
+echo "test-slurm: single runs ok ($(( $(date +%s) - t0 )) s)"
+
+# Packed: the two seeds of each algorithm share one array task (2 tasks for 4 runs).
+pk="$out/packed"
+sub=$("$darl" sweep "$root/configs/sweeps/smoke-packed.yaml" --out "$pk" --launcher slurm --pack 2 --cpus-per-task 1 --time 00:10:00)
+echo "$sub"
+grep -q "4 runs in 2 array tasks" <<<"$sub" || { echo "test-slurm: the packed sweep was not submitted as 2 tasks"; exit 1; }
+pstatus() { "$darl" sweep status "$root/configs/sweeps/smoke-packed.yaml" --out "$pk"; }
+for _ in $(seq 300); do
+  st=$(pstatus)
+  if grep -q "^4 of 4 runs done" <<<"$st"; then break; fi
+  if grep -q "failed" <<<"$st"; then
+    echo "test-slurm: a packed run failed"; cat "$pk"/logs/*.log; exit 1
+  fi
+  sleep 1
+done
+st=$(pstatus)
+echo "$st"
+grep -q "^4 of 4 runs done" <<<"$st" || { echo "test-slurm: the packed sweep did not finish in 300 s"; squeue; exit 1; }
+log=$(cat "$pk"/logs/darl-darl_PointMass-v0-s0.log)
+grep -q "s0,1" <<<"$log" || { echo "test-slurm: darl s0 and s1 did not train in one process: $log"; exit 1; }
+echo "test-slurm: packed ok ($(( $(date +%s) - t0 )) s)"

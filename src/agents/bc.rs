@@ -22,21 +22,21 @@ impl Bc {
 }
 
 impl Agent for Bc {
-    fn update(&mut self, batch: &Batch, _step: u64, log: bool) -> Option<UpdateStats> {
+    fn update(&mut self, batch: &Batch, _step: u64, log: bool) -> Option<Vec<UpdateStats>> {
         let loss = bc_loss(&self.actor.forward(&batch.obs), &batch.actions);
         self.actor_opt.backward_step(&loss);
-        log.then(|| UpdateStats { actor_loss: loss.double_value(&[]), ..UpdateStats::nan() })
+        log.then(|| vec![UpdateStats { actor_loss: loss.double_value(&[]), ..UpdateStats::nan() }])
     }
 
-    fn actor(&self) -> &Actor {
-        &self.actor
+    fn actor(&self, _member: usize) -> Actor {
+        self.actor.duplicate()
     }
 
-    fn state(&self) -> Vec<(String, Tensor)> {
+    fn state(&self, _member: usize) -> Vec<(String, Tensor)> {
         collect_state(&[("actor", &self.actor.vs)], &[("actor_opt", &self.actor_opt)])
     }
 
-    fn load_state(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+    fn load_state(&mut self, _member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
         load_named(&self.actor.vs, "actor", t)?;
         self.actor_opt.load_state("actor_opt", t)
     }

@@ -2,6 +2,7 @@
 //! uncertainty, with a TD3+BC actor. `n-darl` (no truncation) and `tqc` (fixed truncation)
 //! share this code and differ only in how many target atoms are dropped.
 use std::collections::BTreeMap;
+use std::rc::Rc;
 
 use tch::{Device, Kind, Tensor};
 
@@ -12,19 +13,26 @@ use super::{percentile, Actor, ActorCritic, Agent, Batch, UpdateStats};
 use crate::config::{Algo, Config, QueryPoint};
 use crate::uncertainty::DistanceUncertainty;
 
-pub struct Darl {
+/// One packed member's own settings: its config (seed, η, C_min/C_max and algo may differ
+/// between members), its estimator and the k-NN shortcut bounds derived from them.
+struct Member {
     cfg: Config,
-    /// Critic atoms `[batch, N_C, N_A]`.
-    nets: ActorCritic,
-    /// τ_j = (j + 0.5)/N_A, `[N_A]`.
-    taus: Tensor,
-    uncertainty: Option<DistanceUncertainty>,
-    /// (actor loss, λ) of the latest actor step, read only when logging.
-    last_actor: Option<(Tensor, Tensor)>,
+    uncertainty: Option<Rc<DistanceUncertainty>>,
     /// Squared R_k below which f(U) = C_min ([`drop_floor_sq`]); 0 = always query exactly.
     floor_sq: f32,
     /// Squared R_k above which f(U) = C_max ([`drop_ceil_sq`]); ∞ = no ceiling.
     ceil_sq: f32,
+}
+
+/// DARL for S packed members (S = 1: a single run). Batches are member-major `[S·B, …]`.
+pub struct Darl {
+    members: Vec<Member>,
+    /// Critic atoms `[S·B, N_C, N_A]` (member-major rows).
+    nets: ActorCritic,
+    /// τ_j = (j + 0.5)/N_A, `[N_A]`.
+    taus: Tensor,
+    /// (actor loss, λ) per member, `[S]` each, of the latest actor step; read only when logging.
+    last_actor: Option<(Tensor, Tensor)>,
 }
 
 /// The squared R_k whose calibrated uncertainty is `u_c`, if the real Eq. 3 → calibration →
@@ -57,74 +65,108 @@ pub fn drop_ceil_sq(u: &DistanceUncertainty, eta: f64, c_min: i64, c_max: i64) -
 }
 
 impl Darl {
+    /// `cfgs[s]` and `estimators[s]` belong to member s; `nets` already holds every member's
+    /// initial weights (see [`super::build`]). The shared hyperparameters come from `cfgs[0]`.
     pub fn new(
-        cfg: &Config,
-        obs_dim: i64,
-        act_dim: i64,
-        max_action: f64,
-        uncertainty: Option<DistanceUncertainty>,
+        cfgs: &[Config],
+        nets: ActorCritic,
+        estimators: Vec<Option<Rc<DistanceUncertainty>>>,
         device: Device,
     ) -> Self {
-        let nets = ActorCritic::new(cfg, obs_dim, act_dim, max_action, cfg.critic.n_quantiles, device);
-        let taus = quantile_midpoints(cfg.critic.n_quantiles, device);
-        let (c_min, c_max) = cfg.drop_range();
-        let floor_sq = uncertainty.as_ref().map_or(0.0, |u| drop_floor_sq(u, cfg.truncation.eta, c_min, c_max));
-        let ceil_sq = uncertainty.as_ref().map_or(f32::INFINITY, |u| drop_ceil_sq(u, cfg.truncation.eta, c_min, c_max));
-        Darl { cfg: cfg.clone(), nets, taus, uncertainty, last_actor: None, floor_sq, ceil_sq }
+        let taus = quantile_midpoints(cfgs[0].critic.n_quantiles, device);
+        let members = cfgs
+            .iter()
+            .zip(estimators)
+            .map(|(cfg, uncertainty)| {
+                let (c_min, c_max) = cfg.drop_range();
+                let eta = cfg.truncation.eta;
+                let floor_sq = uncertainty.as_ref().map_or(0.0, |u| drop_floor_sq(u, eta, c_min, c_max));
+                let ceil_sq = uncertainty.as_ref().map_or(f32::INFINITY, |u| drop_ceil_sq(u, eta, c_min, c_max));
+                Member { cfg: cfg.clone(), uncertainty, floor_sq, ceil_sq }
+            })
+            .collect();
+        Darl { members, nets, taus, last_actor: None }
     }
 }
 
 impl Agent for Darl {
-    fn update(&mut self, batch: &Batch, step: u64, log: bool) -> Option<UpdateStats> {
-        let (a, c, n) = (&self.cfg.actor, &self.cfg.critic, &mut self.nets);
-        let b = batch.obs.size()[0];
-        let (c_min, c_max) = self.cfg.drop_range();
+    fn members(&self) -> usize {
+        self.members.len()
+    }
+
+    fn update(&mut self, batch: &Batch, step: u64, log: bool) -> Option<Vec<UpdateStats>> {
+        let (cfg, n) = (&self.members[0].cfg, &mut self.nets);
+        let (a, c) = (&cfg.actor, &cfg.critic);
+        let s = self.members.len() as i64;
+        let b = batch.obs.size()[0] / s; // rows per member
+        let rows = |t: &Tensor, i: usize| t.narrow(0, i as i64 * b, b);
+        let c_min_all = self.members.iter().map(|m| m.cfg.drop_range().0).min().unwrap_or(0);
 
         // --- Critic loss (Eq. 4) against the adaptive truncated target ---
         let next_a =
             tch::no_grad(|| n.smoothed_target_action(&batch.next_obs, &batch.noise, a.policy_noise, a.noise_clip));
         // U(s', π(s')) for each target (Algorithm 1, line 6; `query: target` uses a' instead):
-        // features on the device, the k-NN query on the host. Unlogged steps need only
-        // clamp(R_k, floor, ceiling): the same drop counts.
-        let (floor_sq, ceil_sq) = if log { (0.0, f32::INFINITY) } else { (self.floor_sq, self.ceil_sq) };
-        let dist = self.uncertainty.as_ref().map(|u| {
-            let query_a = match self.cfg.uncertainty.query {
-                QueryPoint::Policy => tch::no_grad(|| n.actor.forward(&batch.next_obs)),
-                QueryPoint::Target => next_a.shallow_clone(),
-            };
-            u.index.kth_distance_clamped(&tch::no_grad(|| u.features(&batch.next_obs, &query_a)), floor_sq, ceil_sq)
-        });
-        let next_atoms = tch::no_grad(|| n.critic_target.forward(&Tensor::cat(&[&batch.next_obs, &next_a], 1))); // [batch, N_C, N_A]
-        let pred = n.critic.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)); // [batch, N_C, N_A]
-        let (target, mask, u_raw, u_cal, drop) = tch::no_grad(|| {
-            let u_raw = match (&self.uncertainty, &dist) {
-                (Some(u), Some(r)) => Some(u.raw_from_distances(r, batch.obs.device())),
-                _ => None,
-            };
-            let u_cal = match (&self.uncertainty, &u_raw) {
-                (Some(u), Some(raw)) => Some(u.calibrate(raw)),
-                _ => None,
-            };
-            // f(U) atoms dropped per sample (line 7).
-            let drop = match (self.cfg.algo, &u_cal) {
-                (Algo::Darl, Some(u)) => drop_counts(u, self.cfg.truncation.eta, c_min, c_max),
-                _ => Tensor::full([b], c_min, (Kind::Int64, batch.obs.device())),
-            };
-            let (target, mask) = truncated_target(&next_atoms, &drop, &batch.reward, &batch.terminal, c.gamma, c_min);
-            (target, mask, u_raw, u_cal, drop)
+        // features on the device, the k-NN query on the host, per member. Unlogged steps need
+        // only clamp(R_k, floor, ceiling): the same drop counts.
+        let needs_pi =
+            self.members.iter().any(|m| m.uncertainty.is_some() && m.cfg.uncertainty.query == QueryPoint::Policy);
+        let pi_next = needs_pi.then(|| tch::no_grad(|| n.actor.forward(&batch.next_obs)));
+        let dist: Vec<Option<Vec<f32>>> = self
+            .members
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                m.uncertainty.as_ref().map(|u| {
+                    let query_a = match (&m.cfg.uncertainty.query, &pi_next) {
+                        (QueryPoint::Policy, Some(pi)) => pi,
+                        _ => &next_a,
+                    };
+                    let (floor_sq, ceil_sq) = if log { (0.0, f32::INFINITY) } else { (m.floor_sq, m.ceil_sq) };
+                    let points = tch::no_grad(|| u.features(&rows(&batch.next_obs, i), &rows(query_a, i)));
+                    u.index.kth_distance_clamped(&points, floor_sq, ceil_sq)
+                })
+            })
+            .collect();
+        let next_atoms =
+            tch::no_grad(|| n.critic_target.forward_members(&Tensor::cat(&[&batch.next_obs, &next_a], 1), s)); // [S·B, N_C, N_A]
+        let pred = n.critic.forward_members(&Tensor::cat(&[&batch.obs, &batch.actions], 1), s); // [S·B, N_C, N_A]
+        let (target, mask, unc, drop) = tch::no_grad(|| {
+            let mut unc = Vec::new(); // per member: (raw U, calibrated U_c), `[B]` each
+            let mut drops = Vec::new();
+            for (m, r) in self.members.iter().zip(&dist) {
+                let (c_min, c_max) = m.cfg.drop_range();
+                let u = match (&m.uncertainty, r) {
+                    (Some(u), Some(r)) => {
+                        let raw = u.raw_from_distances(r, batch.obs.device());
+                        let cal = u.calibrate(&raw);
+                        Some((raw, cal))
+                    }
+                    _ => None,
+                };
+                // f(U) atoms dropped per sample (line 7).
+                drops.push(match (m.cfg.algo, &u) {
+                    (Algo::Darl, Some((_, cal))) => drop_counts(cal, m.cfg.truncation.eta, c_min, c_max),
+                    _ => Tensor::full([b], c_min, (Kind::Int64, batch.obs.device())),
+                });
+                unc.push(u);
+            }
+            let drop = Tensor::cat(&drops, 0); // [S·B]
+            let (target, mask) =
+                truncated_target(&next_atoms, &drop, &batch.reward, &batch.terminal, c.gamma, c_min_all);
+            (target, mask, unc, drop)
         });
         // Eq. 4's gradient in closed form (the pairwise loss's gradient; see losses.rs), line 8.
-        let surrogate = quantile_huber_surrogate(&pred, &target, &mask, &self.taus, c.kappa);
+        let surrogate = quantile_huber_surrogate(&pred, &target, &mask, &self.taus, c.kappa, s);
         n.critic_opt.backward_step(&surrogate);
 
         // --- Actor loss (Eq. 1), delayed (line 9); then the target update ---
         if step % a.policy_delay == 0 {
             n.critic_vs.freeze();
             let pi = n.actor.forward(&batch.obs);
-            let atoms = n.critic.forward(&Tensor::cat(&[&batch.obs, &pi], 1)); // [batch, N_C, N_A]
-            let q = atoms.mean_dim([1i64, 2].as_slice(), false, Kind::Float); // [batch]
-            let (actor_loss, lambda) = td3bc_actor_loss(&q, &pi, &batch.actions, a.alpha);
-            n.actor_opt.backward_step(&actor_loss);
+            let atoms = n.critic.forward_members(&Tensor::cat(&[&batch.obs, &pi], 1), s); // [S·B, N_C, N_A]
+            let q = atoms.mean_dim([1i64, 2].as_slice(), false, Kind::Float); // [S·B]
+            let (actor_loss, lambda) = td3bc_actor_loss(&q, &pi, &batch.actions, a.alpha, s); // [S] each
+            n.actor_opt.backward_step(&actor_loss.sum(Kind::Float));
             n.critic_vs.unfreeze();
             n.update_targets(c.tau);
             self.last_actor = Some((actor_loss.detach(), lambda));
@@ -132,46 +174,60 @@ impl Agent for Darl {
         if !log {
             return None;
         }
-        let critic_loss = tch::no_grad(|| quantile_huber_loss(&pred, &target, &mask, &self.taus, c.kappa));
-        let d = drop.to_kind(Kind::Float);
+        let total = c.n_critics * c.n_quantiles;
         let share = |t: Tensor| t.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
-        let mut s = UpdateStats {
-            critic_loss: critic_loss.double_value(&[]),
-            actor_loss: self.last_actor.as_ref().map_or(f64::NAN, |(l, _)| l.double_value(&[])),
-            q_mean: pred.mean(Kind::Float).double_value(&[]),
-            lambda: self.last_actor.as_ref().map_or(f64::NAN, |(_, l)| l.double_value(&[])),
-            drop_mean: d.mean(Kind::Float).double_value(&[]),
-            drop_p05: percentile(&d, 0.05),
-            drop_p50: percentile(&d, 0.5),
-            drop_p95: percentile(&d, 0.95),
-            drop_max: d.max().double_value(&[]),
-            drop_at_min: share(drop.eq(c_min)),
-            drop_at_max: share(drop.eq(c_max)),
-            ..UpdateStats::nan()
-        };
-        if let (Some(raw), Some(cal)) = (&u_raw, &u_cal) {
-            s.u_raw_mean = raw.mean(Kind::Float).double_value(&[]);
-            s.u_mean = cal.mean(Kind::Float).double_value(&[]);
-            s.u_p50 = percentile(cal, 0.5);
-            s.u_p95 = percentile(cal, 0.95);
-            s.u_p99 = percentile(cal, 0.99);
-        }
-        Some(s)
+        let stats = self
+            .members
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let (c_min, c_max) = m.cfg.drop_range();
+                // This member's own target width (its C_min), as in a single run.
+                let (tg, mk) =
+                    (rows(&target, i).narrow(1, 0, total - c_min), rows(&mask, i).narrow(1, 0, total - c_min));
+                let critic_loss = tch::no_grad(|| quantile_huber_loss(&rows(&pred, i), &tg, &mk, &self.taus, c.kappa));
+                let dr = rows(&drop, i);
+                let d = dr.to_kind(Kind::Float);
+                let mut st = UpdateStats {
+                    critic_loss: critic_loss.double_value(&[]),
+                    actor_loss: self.last_actor.as_ref().map_or(f64::NAN, |(l, _)| l.double_value(&[i as i64])),
+                    q_mean: rows(&pred, i).mean(Kind::Float).double_value(&[]),
+                    lambda: self.last_actor.as_ref().map_or(f64::NAN, |(_, l)| l.double_value(&[i as i64])),
+                    drop_mean: d.mean(Kind::Float).double_value(&[]),
+                    drop_p05: percentile(&d, 0.05),
+                    drop_p50: percentile(&d, 0.5),
+                    drop_p95: percentile(&d, 0.95),
+                    drop_max: d.max().double_value(&[]),
+                    drop_at_min: share(dr.eq(c_min)),
+                    drop_at_max: share(dr.eq(c_max)),
+                    ..UpdateStats::nan()
+                };
+                if let Some((raw, cal)) = &unc[i] {
+                    st.u_raw_mean = raw.mean(Kind::Float).double_value(&[]);
+                    st.u_mean = cal.mean(Kind::Float).double_value(&[]);
+                    st.u_p50 = percentile(cal, 0.5);
+                    st.u_p95 = percentile(cal, 0.95);
+                    st.u_p99 = percentile(cal, 0.99);
+                }
+                st
+            })
+            .collect();
+        Some(stats)
     }
 
-    fn actor(&self) -> &Actor {
-        &self.nets.actor
+    fn actor(&self, member: usize) -> Actor {
+        self.nets.actor.member(member as i64)
     }
 
-    fn state(&self) -> Vec<(String, Tensor)> {
-        let mut s = self.nets.state();
-        s.extend(super::last_actor_state(&self.last_actor));
+    fn state(&self, member: usize) -> Vec<(String, Tensor)> {
+        let mut s = self.nets.state(member as i64);
+        s.extend(super::last_actor_state(&self.last_actor, member as i64));
         s
     }
 
-    fn load_state(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
-        self.last_actor = super::load_last_actor(t);
-        self.nets.load_state(t)
+    fn load_state(&mut self, member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+        super::load_last_actor(&mut self.last_actor, self.members.len() as i64, member as i64, t);
+        self.nets.load_state(member as i64, t)
     }
 }
 
@@ -236,16 +292,17 @@ mod equivalence {
         let a = Tensor::randn([m, ad], cpu) * 0.1;
         let make = || {
             let u = DistanceUncertainty::fit(&s, &a, &cfg.uncertainty, 0).unwrap();
-            Darl::new(&cfg, od, ad, 1.0, Some(u), Device::Cpu)
+            let nets = ActorCritic::new(&cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
+            Darl::new(std::slice::from_ref(&cfg), nets, vec![Some(Rc::new(u))], Device::Cpu)
         };
         // Same start: the second agent loads the first one's state (the global libtorch
         // generator is shared with tests running on other threads).
         let (mut fast, mut exact) = (make(), make());
-        let start: BTreeMap<String, Tensor> = fast.state().into_iter().collect();
-        exact.load_state(&start).unwrap();
-        assert!(fast.floor_sq > 0.0 && fast.ceil_sq.is_finite());
-        exact.floor_sq = 0.0;
-        exact.ceil_sq = f32::INFINITY;
+        let start: BTreeMap<String, Tensor> = fast.state(0).into_iter().collect();
+        exact.load_state(0, &start).unwrap();
+        assert!(fast.members[0].floor_sq > 0.0 && fast.members[0].ceil_sq.is_finite());
+        exact.members[0].floor_sq = 0.0;
+        exact.members[0].ceil_sq = f32::INFINITY;
         let mut drops = Vec::new();
         for step in 0..40u64 {
             let idx = Tensor::randint(m, [64], (Kind::Int64, Device::Cpu));
@@ -259,10 +316,10 @@ mod equivalence {
             };
             let _ = fast.update(&batch, step, false);
             if let Some(st) = exact.update(&batch, step, step % 5 == 0) {
-                drops.push((st.drop_mean, st.u_p50, st.drop_at_max));
+                drops.push((st[0].drop_mean, st[0].u_p50, st[0].drop_at_max));
             }
         }
-        for ((name, x), (_, y)) in fast.state().iter().zip(exact.state().iter()) {
+        for ((name, x), (_, y)) in fast.state(0).iter().zip(exact.state(0).iter()) {
             assert!(x.equal(y), "{name} differs");
         }
         // Not vacuous: in one batch, most targets at C_min (U_c below (C_min + ½)/η: floor hits)

@@ -3,6 +3,9 @@
 //!
 //! Layouts: critic atoms `[batch, n_critics, n_quantiles]`; pooled targets `[batch, m]` with a
 //! `[batch, m]` mask (1 = kept atom); actions `[batch, act_dim]`; scalars per sample `[batch]`.
+//! In packed training (S members) `batch` is S·B member-major rows; the losses that average
+//! over the batch take `members` and return one value per member, `[S]` (their sum is the
+//! loss to differentiate: members share no parameters).
 use tch::{Kind, Tensor};
 
 /// τ_j = (j + 0.5) / N_A, `[n_quantiles]`.
@@ -68,8 +71,16 @@ pub fn quantile_huber_loss(pred: &Tensor, target: &Tensor, mask: &Tensor, taus: 
 /// O(batch·(m + N_C·N_A·log m)) instead of O(batch·N_C·N_A·m). Sums run in float64 so the
 /// result matches the pairwise form to ~1e-7.
 /// `pred` `[batch, N_C, N_A]`; `target` `[batch, m]` sorted ascending per row; `mask` as in
-/// `truncated_target` (the kept atoms are a prefix of each row).
-pub fn quantile_huber_grad(pred: &Tensor, target: &Tensor, mask: &Tensor, taus: &Tensor, kappa: f64) -> Tensor {
+/// `truncated_target` (the kept atoms are a prefix of each row). The gradient is that of each
+/// member's own mean (batch = `members`·B rows).
+pub fn quantile_huber_grad(
+    pred: &Tensor,
+    target: &Tensor,
+    mask: &Tensor,
+    taus: &Tensor,
+    kappa: f64,
+    members: i64,
+) -> Tensor {
     let (b, nc, na) = pred.size3().expect("pred is [batch, n_critics, n_quantiles]");
     let f64k = (Kind::Double, pred.device());
     let y = target.to_kind(Kind::Double);
@@ -93,22 +104,32 @@ pub fn quantile_huber_grad(pred: &Tensor, target: &Tensor, mask: &Tensor, taus: 
     let mid_high = &tau / kappa * (s(&p3) - s(&p2) - &theta * (&p3f - &p2f)); // 0 ≤ u < κ
     let high = &tau * (&n - &p3f); // u ≥ κ: τ each
     let dsum = -(low + mid_low + mid_high + high) / &n; // d/dθ of (1/N') Σ_i ρ(y_i − θ)
-    (dsum / (b * nc * na) as f64).to_kind(pred.kind()).view([b, nc, na])
+    (dsum / ((b / members) * nc * na) as f64).to_kind(pred.kind()).view([b, nc, na])
 }
 
 /// The fast form of [`quantile_huber_loss`] for training: a surrogate whose gradient w.r.t.
 /// `pred` equals the pairwise loss's (`(pred · g.detach()).sum()`); its value is not the loss.
-pub fn quantile_huber_surrogate(pred: &Tensor, target: &Tensor, mask: &Tensor, taus: &Tensor, kappa: f64) -> Tensor {
-    let g = tch::no_grad(|| quantile_huber_grad(pred, target, mask, taus, kappa));
+pub fn quantile_huber_surrogate(
+    pred: &Tensor,
+    target: &Tensor,
+    mask: &Tensor,
+    taus: &Tensor,
+    kappa: f64,
+    members: i64,
+) -> Tensor {
+    let g = tch::no_grad(|| quantile_huber_grad(pred, target, mask, taus, kappa, members));
     (pred * g).sum(Kind::Float)
 }
 
-/// TD3+BC's actor loss (Eq. 1): −λ·mean Q(s, π(s)) + mean (π(s) − a)², λ = α / mean|Q|
-/// (detached). `q` `[batch]`. Returns `(loss, λ)`; λ stays a tensor (no host sync).
-pub fn td3bc_actor_loss(q: &Tensor, pi: &Tensor, actions: &Tensor, alpha: f64) -> (Tensor, Tensor) {
-    let lambda = (q.abs().mean(Kind::Float).detach().clamp_min(1e-8)).reciprocal() * alpha;
-    let bc = (pi - actions).square().mean(Kind::Float);
-    (-(q.mean(Kind::Float) * &lambda) + bc, lambda)
+/// TD3+BC's actor loss (Eq. 1) per member: −λ·mean Q(s, π(s)) + mean (π(s) − a)²,
+/// λ = α / mean|Q| (detached). `q` `[S·B]`, `pi`/`actions` `[S·B, act_dim]`. Returns
+/// `(loss, λ)`, both `[S]`; λ stays a tensor (no host sync).
+pub fn td3bc_actor_loss(q: &Tensor, pi: &Tensor, actions: &Tensor, alpha: f64, members: i64) -> (Tensor, Tensor) {
+    let q = q.view([members, -1]); // [S, B]
+    let dims = [1i64].as_slice();
+    let lambda = (q.abs().mean_dim(dims, false, Kind::Float).detach().clamp_min(1e-8)).reciprocal() * alpha;
+    let bc = (pi - actions).square().view([members, -1]).mean_dim(dims, false, Kind::Float);
+    (-(q.mean_dim(dims, false, Kind::Float) * &lambda) + bc, lambda)
 }
 
 /// Behaviour cloning: mean squared error to the dataset action.
@@ -116,11 +137,12 @@ pub fn bc_loss(pi: &Tensor, actions: &Tensor) -> Tensor {
     (pi - actions).square().mean(Kind::Float)
 }
 
-/// TD3's twin-critic loss: Σ_c mean (Q_c − y)². `q` `[batch, n_critics, 1]`, `y` `[batch]`.
-pub fn twin_mse_loss(q: &Tensor, y: &Tensor) -> Tensor {
-    let (b, nc, _) = q.size3().expect("q is [batch, n_critics, 1]");
-    let diff = q.view([b, nc]) - y.view([b, 1]);
-    diff.square().mean_dim([0i64].as_slice(), false, Kind::Float).sum(Kind::Float)
+/// TD3's twin-critic loss per member: Σ_c mean (Q_c − y)². `q` `[S·B, n_critics, 1]`,
+/// `y` `[S·B]` → `[S]`.
+pub fn twin_mse_loss(q: &Tensor, y: &Tensor, members: i64) -> Tensor {
+    let (rows, nc, _) = q.size3().expect("q is [batch, n_critics, 1]");
+    let diff = q.view([members, rows / members, nc]) - y.view([members, rows / members, 1]);
+    diff.square().mean_dim([1i64].as_slice(), false, Kind::Float).sum_dim_intlist([1i64].as_slice(), false, Kind::Float)
 }
 
 /// TD3's target: r + γ(1 − terminal)·min_c Q'_c, `[batch]`. `q_next` `[batch, n_critics, 1]`.
@@ -170,11 +192,11 @@ mod tests {
         for kappa in [1.0, 0.5] {
             let loss = quantile_huber_loss(&pred, &y, &mask, &taus, kappa);
             let g_ref = Tensor::run_backward(&[&loss], &[&pred], false, false).remove(0);
-            let g_fast = quantile_huber_grad(&pred.detach(), &y, &mask, &taus, kappa);
+            let g_fast = quantile_huber_grad(&pred.detach(), &y, &mask, &taus, kappa, 1);
             let err = (&g_ref - &g_fast).abs().max().double_value(&[]);
             let scale = g_ref.abs().max().double_value(&[]);
             assert!(err <= 1e-5 * scale.max(1e-3), "κ={kappa}: max err {err} (scale {scale})");
-            let sur = quantile_huber_surrogate(&pred, &y, &mask, &taus, kappa);
+            let sur = quantile_huber_surrogate(&pred, &y, &mask, &taus, kappa, 1);
             let g_sur = Tensor::run_backward(&[&sur], &[&pred], false, false).remove(0);
             assert!((&g_sur - &g_fast).abs().max().double_value(&[]) < 1e-9);
         }
@@ -215,9 +237,20 @@ mod tests {
         let q = t(&[1.0, -3.0, 2.0], &[3]);
         let pi = t(&[0.5, -0.5, 0.1, 0.2, 0.0, 1.0], &[3, 2]);
         let a = t(&[0.4, -0.4, 0.3, 0.2, 0.0, 0.0], &[3, 2]);
-        let (loss, lambda) = td3bc_actor_loss(&q, &pi, &a, 2.5);
-        assert!((lambda.double_value(&[]) - 1.25).abs() < 1e-6);
-        assert!((loss.double_value(&[]) - 0.176_666_662).abs() < 1e-6);
+        let (loss, lambda) = td3bc_actor_loss(&q, &pi, &a, 2.5, 1);
+        assert!((lambda.double_value(&[0]) - 1.25).abs() < 1e-6);
+        assert!((loss.double_value(&[0]) - 0.176_666_662).abs() < 1e-6);
+        // Packed: a second member's rows do not change the first member's loss.
+        let (l2, lam2) = td3bc_actor_loss(
+            &Tensor::cat(&[&q, &(&q * 10.0)], 0),
+            &Tensor::cat(&[&pi, &pi], 0),
+            &Tensor::cat(&[&a, &(&a * 0.0)], 0),
+            2.5,
+            2,
+        );
+        assert_eq!(l2.size(), vec![2]);
+        assert!(l2.get(0).equal(&loss.get(0)) && lam2.get(0).equal(&lambda.get(0)));
+        assert!((lam2.double_value(&[1]) - 0.125).abs() < 1e-6);
     }
 
     #[test]
@@ -225,7 +258,7 @@ mod tests {
         let q = t(&[1.0, 2.0, 5.0, 3.0], &[2, 2, 1]);
         let y = twin_min_target(&q, &t(&[0.5, 0.5], &[2]), &t(&[0.0, 1.0], &[2]), 0.5);
         assert_eq!(Vec::<f32>::try_from(&y).unwrap(), vec![1.0, 0.5]);
-        let l = twin_mse_loss(&q, &t(&[1.0, 3.0], &[2])).double_value(&[]);
+        let l = twin_mse_loss(&q, &t(&[1.0, 3.0], &[2]), 1).double_value(&[0]);
         // critic 0: ((1-1)^2 + (5-3)^2)/2 = 2; critic 1: ((2-1)^2 + (3-3)^2)/2 = 0.5
         assert!((l - 2.5).abs() < 1e-9);
     }

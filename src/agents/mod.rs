@@ -15,17 +15,7 @@ use crate::config::{Algo, Config};
 use crate::nets::{self, Mlp};
 use crate::uncertainty::DistanceUncertainty;
 
-/// One minibatch; states are already normalised. Shapes: obs/next_obs `[batch, obs_dim]`,
-/// actions/noise `[batch, act_dim]`, reward/terminal `[batch]`.
-pub struct Batch {
-    pub obs: Tensor,
-    pub actions: Tensor,
-    pub reward: Tensor,
-    pub next_obs: Tensor,
-    pub terminal: Tensor,
-    /// Standard-normal draws for target policy smoothing (scaled and clipped by the agent).
-    pub noise: Tensor,
-}
+pub use crate::data::Batch;
 
 /// What an update reports on logged steps.
 #[derive(Debug, Clone, Default)]
@@ -52,13 +42,22 @@ pub struct UpdateStats {
     pub drop_at_max: f64,
 }
 
+/// A trainer of one run or of S packed runs ("members"). Batches are member-major: member s
+/// owns rows `s·B .. (s+1)·B` of every batch tensor. Each member's state uses the names and
+/// shapes of a single run's checkpoint, so a member can be resumed alone and vice versa.
 pub trait Agent {
-    /// One gradient step (`step` counts from 1). Returns stats when `log` is set.
-    fn update(&mut self, batch: &Batch, step: u64, log: bool) -> Option<UpdateStats>;
-    fn actor(&self) -> &Actor;
-    /// Every tensor a checkpoint needs (networks, targets, optimiser state).
-    fn state(&self) -> Vec<(String, Tensor)>;
-    fn load_state(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), String>;
+    /// Number of packed members (1 for a single run).
+    fn members(&self) -> usize {
+        1
+    }
+    /// One gradient step for every member (`step` counts from 1). Returns one stats row per
+    /// member when `log` is set.
+    fn update(&mut self, batch: &Batch, step: u64, log: bool) -> Option<Vec<UpdateStats>>;
+    /// Member `member`'s actor as a single-run actor (a copy of its weights).
+    fn actor(&self, member: usize) -> Actor;
+    /// Every tensor a member's checkpoint needs (networks, targets, optimiser state).
+    fn state(&self, member: usize) -> Vec<(String, Tensor)>;
+    fn load_state(&mut self, member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), String>;
 }
 
 /// Deterministic actor: a = max_action · tanh(MLP(s)).
@@ -66,20 +65,22 @@ pub struct Actor {
     pub vs: nn::VarStore,
     net: Mlp,
     pub max_action: f64,
+    dims: (i64, i64, Vec<i64>),
 }
 
 impl Actor {
     pub fn new(obs_dim: i64, act_dim: i64, hidden: &[i64], max_action: f64, device: Device) -> Self {
         let vs = nn::VarStore::new(device);
         let net = Mlp::new(vs.root() / "actor", obs_dim, hidden, act_dim);
-        Actor { vs, net, max_action }
+        Actor { vs, net, max_action, dims: (obs_dim, act_dim, hidden.to_vec()) }
     }
 
     /// A copy with the same weights (target network).
-    pub fn duplicate(&self, obs_dim: i64, act_dim: i64, hidden: &[i64]) -> Self {
-        let mut a = Actor::new(obs_dim, act_dim, hidden, self.max_action, self.vs.device());
-        a.vs.copy(&self.vs).expect("same architecture");
-        a
+    pub fn duplicate(&self) -> Self {
+        let (o, a, h) = &self.dims;
+        let mut c = Actor::new(*o, *a, h, self.max_action, self.vs.device());
+        c.vs.copy(&self.vs).expect("same architecture");
+        c
     }
 
     pub fn forward(&self, obs: &Tensor) -> Tensor {
@@ -87,11 +88,68 @@ impl Actor {
     }
 }
 
-/// The networks TD3-style agents share: actor, critic ensemble (`[batch, n_critics, n_out]`),
-/// their targets and optimisers.
+/// S deterministic actors packed: a = max_action · tanh(PackedMlp(s)). Input rows are
+/// member-major `[S·batch, obs_dim]` → `[S·batch, act_dim]`.
+pub struct PackedActor {
+    pub vs: nn::VarStore,
+    net: nets::PackedMlp,
+    pub max_action: f64,
+    dims: (i64, i64, Vec<i64>),
+}
+
+impl PackedActor {
+    pub fn new(members: i64, obs_dim: i64, act_dim: i64, hidden: &[i64], max_action: f64, device: Device) -> Self {
+        let vs = nn::VarStore::new(device);
+        let net = nets::PackedMlp::new(vs.root() / "actor", members, obs_dim, hidden, act_dim);
+        PackedActor { vs, net, max_action, dims: (obs_dim, act_dim, hidden.to_vec()) }
+    }
+
+    pub fn forward(&self, obs: &Tensor) -> Tensor {
+        let (rows, d) = obs.size2().expect("actor input is [S·batch, obs_dim]");
+        let s = self.net.members;
+        let out = self.net.forward(&obs.view([s, rows / s, d])).tanh() * self.max_action; // [S, batch, act]
+        out.view([rows, -1])
+    }
+
+    /// Member `s` as a single-run [`Actor`] (a copy).
+    pub fn member(&self, s: i64) -> Actor {
+        let (o, a, h) = &self.dims;
+        let single = Actor::new(*o, *a, h, self.max_action, self.vs.device());
+        let named: BTreeMap<String, Tensor> = self.member_named("actor", s).into_iter().collect();
+        nets::load_named(&single.vs, "actor", &named).expect("a member has a single actor's layout");
+        single
+    }
+
+    /// Member `s`'s variables under a single actor's checkpoint names (`{prefix}.actor.l0.weight`, …).
+    fn member_named(&self, prefix: &str, s: i64) -> Vec<(String, Tensor)> {
+        self.net
+            .member_layout()
+            .into_iter()
+            .map(|(k, t, slot)| (format!("{prefix}.actor.{k}"), slot.get(&t, s)))
+            .collect()
+    }
+
+    fn load_member(&self, prefix: &str, s: i64, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+        for (k, p, slot) in self.net.member_layout() {
+            let key = format!("{prefix}.actor.{k}");
+            let src = t.get(&key).ok_or_else(|| format!("checkpoint lacks {key}"))?;
+            slot.set(&p, s, src).map_err(|e| format!("{key}: {e}"))?;
+        }
+        Ok(())
+    }
+
+    fn slots(&self) -> Vec<nets::Slot> {
+        self.net.member_layout().into_iter().map(|(_, _, s)| s).collect()
+    }
+}
+
+/// The networks TD3-style agents share, for S packed members: actors, the critic ensemble
+/// (S·n_critics critics, member-major; `forward_members` gives `[S·batch, n_critics, n_out]`),
+/// their targets and optimisers. S = 1 is a single run.
 pub struct ActorCritic {
-    pub actor: Actor,
-    pub actor_target: Actor,
+    pub members: i64,
+    pub actor: PackedActor,
+    pub actor_target: PackedActor,
     pub actor_opt: nets::Adam,
     pub critic_vs: nn::VarStore,
     pub critic: nets::Ensemble,
@@ -101,19 +159,48 @@ pub struct ActorCritic {
 }
 
 impl ActorCritic {
-    pub fn new(cfg: &Config, obs_dim: i64, act_dim: i64, max_action: f64, n_out: i64, device: Device) -> Self {
+    /// Networks for `members` runs of one config shape. Each member's initial weights are
+    /// those a single run with its seed gets: `init(s)` is called with the torch seed already
+    /// set by the caller, see [`build`].
+    pub fn new(
+        cfg: &Config,
+        members: i64,
+        obs_dim: i64,
+        act_dim: i64,
+        max_action: f64,
+        n_out: i64,
+        device: Device,
+    ) -> Self {
         let (a, c) = (&cfg.actor, &cfg.critic);
-        let actor = Actor::new(obs_dim, act_dim, &a.hidden, max_action, device);
-        let actor_target = actor.duplicate(obs_dim, act_dim, &a.hidden);
+        let actor = PackedActor::new(members, obs_dim, act_dim, &a.hidden, max_action, device);
+        let mut actor_target = PackedActor::new(members, obs_dim, act_dim, &a.hidden, max_action, device);
+        actor_target.vs.copy(&actor.vs).expect("same architecture");
         let actor_opt = nets::Adam::new(&actor.vs, a.lr);
         let critic_vs = nn::VarStore::new(device);
-        let critic = nets::Ensemble::new(critic_vs.root() / "critic", c.n_critics, obs_dim + act_dim, &c.hidden, n_out);
+        let n = members * c.n_critics;
+        let critic = nets::Ensemble::new(critic_vs.root() / "critic", n, obs_dim + act_dim, &c.hidden, n_out);
         let mut critic_target_vs = nn::VarStore::new(device);
         let critic_target =
-            nets::Ensemble::new(critic_target_vs.root() / "critic", c.n_critics, obs_dim + act_dim, &c.hidden, n_out);
+            nets::Ensemble::new(critic_target_vs.root() / "critic", n, obs_dim + act_dim, &c.hidden, n_out);
         critic_target_vs.copy(&critic_vs).expect("same architecture");
         let critic_opt = nets::Adam::new(&critic_vs, c.lr);
-        ActorCritic { actor, actor_target, actor_opt, critic_vs, critic, critic_target_vs, critic_target, critic_opt }
+        let kind = nets::matmul_kind(cfg.train.precision);
+        let (mut actor, mut critic, mut critic_target) = (actor, critic, critic_target);
+        actor.net.matmul = kind;
+        actor_target.net.matmul = kind;
+        critic.matmul = kind;
+        critic_target.matmul = kind;
+        ActorCritic {
+            members,
+            actor,
+            actor_target,
+            actor_opt,
+            critic_vs,
+            critic,
+            critic_target_vs,
+            critic_target,
+            critic_opt,
+        }
     }
 
     /// Target action with clipped smoothing noise: clip(π'(s') + clip(σ·ε, ±c), ±max_action).
@@ -128,25 +215,42 @@ impl ActorCritic {
         nets::polyak(&self.actor_target.vs, &self.actor.vs, tau);
     }
 
-    pub fn state(&self) -> Vec<(String, Tensor)> {
-        collect_state(
-            &[
-                ("actor", &self.actor.vs),
-                ("actor_target", &self.actor_target.vs),
-                ("critic", &self.critic_vs),
-                ("critic_target", &self.critic_target_vs),
-            ],
-            &[("actor_opt", &self.actor_opt), ("critic_opt", &self.critic_opt)],
-        )
+    fn critic_named(&self, net: &nets::Ensemble, prefix: &str, s: i64) -> Vec<(String, Tensor)> {
+        net.member_layout(self.members)
+            .into_iter()
+            .map(|(k, t, slot)| (format!("{prefix}.critic.{k}"), slot.get(&t, s)))
+            .collect()
     }
 
-    pub fn load_state(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
-        nets::load_named(&self.actor.vs, "actor", t)?;
-        nets::load_named(&self.actor_target.vs, "actor_target", t)?;
-        nets::load_named(&self.critic_vs, "critic", t)?;
-        nets::load_named(&self.critic_target_vs, "critic_target", t)?;
-        self.actor_opt.load_state("actor_opt", t)?;
-        self.critic_opt.load_state("critic_opt", t)
+    fn critic_slots(&self) -> Vec<nets::Slot> {
+        self.critic.member_layout(self.members).into_iter().map(|(_, _, s)| s).collect()
+    }
+
+    /// Member `s`'s tensors under a single run's checkpoint names.
+    pub fn state(&self, s: i64) -> Vec<(String, Tensor)> {
+        let mut out = self.actor.member_named("actor", s);
+        out.extend(self.actor_target.member_named("actor_target", s));
+        out.extend(self.critic_named(&self.critic, "critic", s));
+        out.extend(self.critic_named(&self.critic_target, "critic_target", s));
+        out.sort_by(|a, b| a.0.cmp(&b.0));
+        out.extend(self.actor_opt.member_state("actor_opt", &self.actor.slots(), s));
+        out.extend(self.critic_opt.member_state("critic_opt", &self.critic_slots(), s));
+        out
+    }
+
+    pub fn load_state(&mut self, s: i64, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+        self.actor.load_member("actor", s, t)?;
+        self.actor_target.load_member("actor_target", s, t)?;
+        for (prefix, net) in [("critic", &self.critic), ("critic_target", &self.critic_target)] {
+            for (k, p, slot) in net.member_layout(self.members) {
+                let key = format!("{prefix}.critic.{k}");
+                let src = t.get(&key).ok_or_else(|| format!("checkpoint lacks {key}"))?;
+                slot.set(&p, s, src).map_err(|e| format!("{key}: {e}"))?;
+            }
+        }
+        let (actor_slots, critic_slots) = (self.actor.slots(), self.critic_slots());
+        self.actor_opt.load_member_state("actor_opt", &actor_slots, s, t)?;
+        self.critic_opt.load_member_state("critic_opt", &critic_slots, s, t)
     }
 }
 
@@ -175,10 +279,13 @@ impl UpdateStats {
     }
 }
 
-/// Builds the agent a config asks for. `states`/`actions` (normalised dataset pairs) are used
-/// by DARL to fit its uncertainty estimator.
+/// Builds the agent for one run (`cfgs = [cfg]`) or for S packed runs (`cfgs` of one shape:
+/// see [`crate::config::Config::pack_conflicts`]). `states`/`actions` (normalised dataset
+/// pairs) are used by DARL to fit its uncertainty estimators. Each member starts exactly as a
+/// single run with its seed does: the torch seed is set to the member's, its estimator is
+/// fitted and its networks are drawn, then copied into the packed tensors.
 pub fn build(
-    cfg: &Config,
+    cfgs: &[Config],
     obs_dim: i64,
     act_dim: i64,
     max_action: f64,
@@ -186,17 +293,70 @@ pub fn build(
     actions: &Tensor,
     device: Device,
 ) -> Result<Box<dyn Agent>, String> {
-    Ok(match cfg.algo {
-        Algo::Darl | Algo::NDarl | Algo::Tqc => {
-            let unc = if cfg.algo == Algo::Darl {
-                Some(DistanceUncertainty::fit(states, actions, &cfg.uncertainty, cfg.seed)?)
-            } else {
-                None
-            };
-            Box::new(darl::Darl::new(cfg, obs_dim, act_dim, max_action, unc, device))
+    let first = cfgs.first().ok_or("no runs to build")?;
+    for c in &cfgs[1..] {
+        let conflicts = first.pack_conflicts(c);
+        if !conflicts.is_empty() {
+            return Err(format!(
+                "runs {} s{} and {} s{} cannot be packed: they differ in {}",
+                first.label(),
+                first.seed,
+                c.label(),
+                c.seed,
+                conflicts.join(", ")
+            ));
         }
-        Algo::Td3bc => Box::new(td3bc::Td3Bc::new(cfg, obs_dim, act_dim, max_action, device)),
-        Algo::Bc => Box::new(bc::Bc::new(cfg, obs_dim, act_dim, max_action, device)),
+    }
+    let s = cfgs.len() as i64;
+    Ok(match first.algo {
+        Algo::Darl | Algo::NDarl | Algo::Tqc => {
+            let n_out = first.critic.n_quantiles;
+            let mut estimators: Vec<Option<std::rc::Rc<DistanceUncertainty>>> = Vec::new();
+            let mut inits = Vec::new();
+            for c in cfgs {
+                tch::manual_seed(c.seed as i64);
+                // One estimator per (seed, uncertainty settings): members that share both share it.
+                let unc = if c.algo == Algo::Darl {
+                    let same = cfgs.iter().zip(&estimators).find(|(o, e)| {
+                        e.is_some() && o.seed == c.seed && o.algo == Algo::Darl && o.uncertainty == c.uncertainty
+                    });
+                    // (The fit draws from its own seeded stream, not torch's: skipping it leaves
+                    // the networks below unchanged.)
+                    match same {
+                        Some((_, e)) => e.clone(),
+                        None => {
+                            Some(std::rc::Rc::new(DistanceUncertainty::fit(states, actions, &c.uncertainty, c.seed)?))
+                        }
+                    }
+                } else {
+                    None
+                };
+                estimators.push(unc);
+                inits.push(ActorCritic::new(c, 1, obs_dim, act_dim, max_action, n_out, device).state(0));
+            }
+            let mut nets = ActorCritic::new(first, s, obs_dim, act_dim, max_action, n_out, device);
+            for (i, t) in inits.into_iter().enumerate() {
+                nets.load_state(i as i64, &t.into_iter().collect())?;
+            }
+            Box::new(darl::Darl::new(cfgs, nets, estimators, device))
+        }
+        Algo::Td3bc => {
+            let mut inits = Vec::new();
+            for c in cfgs {
+                tch::manual_seed(c.seed as i64);
+                inits.push(ActorCritic::new(c, 1, obs_dim, act_dim, max_action, 1, device).state(0));
+            }
+            let mut nets = ActorCritic::new(first, s, obs_dim, act_dim, max_action, 1, device);
+            for (i, t) in inits.into_iter().enumerate() {
+                nets.load_state(i as i64, &t.into_iter().collect())?;
+            }
+            Box::new(td3bc::Td3Bc::new(first, nets))
+        }
+        Algo::Bc if s == 1 => {
+            tch::manual_seed(first.seed as i64);
+            Box::new(bc::Bc::new(first, obs_dim, act_dim, max_action, device))
+        }
+        Algo::Bc => return Err("bc runs cannot be packed (train them one at a time)".into()),
     })
 }
 
@@ -211,21 +371,27 @@ pub(crate) fn percentile(t: &Tensor, q: f64) -> f64 {
     s.double_value(&[i])
 }
 
-/// The latest actor step's (loss, λ) as checkpoint tensors, so that a resumed run logs the same
-/// values on its first logged step as an uninterrupted one.
-pub(crate) fn last_actor_state(last: &Option<(Tensor, Tensor)>) -> Vec<(String, Tensor)> {
+/// Member `s`'s latest actor step (loss, λ) as checkpoint tensors (`last` holds `[S]`
+/// tensors), so that a resumed run logs the same values on its first logged step as an
+/// uninterrupted one.
+pub(crate) fn last_actor_state(last: &Option<(Tensor, Tensor)>, s: i64) -> Vec<(String, Tensor)> {
     match last {
-        Some((l, lam)) => {
-            vec![("stats.actor_loss".into(), l.shallow_clone()), ("stats.lambda".into(), lam.shallow_clone())]
-        }
+        Some((l, lam)) => vec![("stats.actor_loss".into(), l.get(s)), ("stats.lambda".into(), lam.get(s))],
         None => Vec::new(),
     }
 }
 
-pub(crate) fn load_last_actor(t: &BTreeMap<String, Tensor>) -> Option<(Tensor, Tensor)> {
-    match (t.get("stats.actor_loss"), t.get("stats.lambda")) {
-        (Some(l), Some(lam)) => Some((l.shallow_clone(), lam.shallow_clone())),
-        _ => None,
+/// Writes member `s`'s (loss, λ) from a checkpoint into the `[S]` tensors (created on the
+/// first member that has them).
+pub(crate) fn load_last_actor(last: &mut Option<(Tensor, Tensor)>, members: i64, s: i64, t: &BTreeMap<String, Tensor>) {
+    if let (Some(l), Some(lam)) = (t.get("stats.actor_loss"), t.get("stats.lambda")) {
+        let (dl, dlam) = last.get_or_insert_with(|| {
+            (Tensor::zeros([members], (l.kind(), l.device())), Tensor::zeros([members], (lam.kind(), lam.device())))
+        });
+        tch::no_grad(|| {
+            dl.get(s).copy_(l);
+            dlam.get(s).copy_(lam);
+        });
     }
 }
 
@@ -239,4 +405,142 @@ pub(crate) fn collect_state(stores: &[(&str, &nn::VarStore)], opts: &[(&str, &ne
         out.extend(o.state(p));
     }
     out
+}
+
+#[cfg(test)]
+mod packing {
+    use super::*;
+    use tch::Kind;
+
+    fn cfg(yaml: &str) -> Config {
+        let mut text = format!(
+            "task: hopper-medium-v2\ntrain: {{steps: 30, batch_size: 32}}\nactor: {{hidden: [16, 16]}}\n{yaml}"
+        );
+        if !yaml.contains("critic:") {
+            text.push_str("critic: {n_critics: 3, n_quantiles: 5, hidden: [16, 16]}\n");
+        }
+        if !yaml.contains("truncation:") {
+            text.push_str("truncation: {c_min: 1, c_max: 8}\n");
+        }
+        Config::from_yaml(&text, std::path::Path::new("t.yaml")).unwrap()
+    }
+
+    /// Members of a packed agent train exactly as single runs: after 30 updates every tensor
+    /// of every member's checkpoint state is bit-identical to its single run's, and the logged
+    /// stats agree. Members differ in seed, algo (darl / tqc / n-darl), η and the query point.
+    fn check(cfgs: &[Config]) {
+        let cpu = (Kind::Float, Device::Cpu);
+        let (m, od, ad, b) = (3000i64, 5i64, 2i64, 32i64);
+        let s = Tensor::randn([m, od], cpu);
+        let a = Tensor::randn([m, ad], cpu) * 0.1; // narrow behaviour: fresh policies are partly OOD
+        let reward = Tensor::randn([m], cpu);
+        let mut packed = build(cfgs, od, ad, 1.0, &s, &a, Device::Cpu).unwrap();
+        assert_eq!(packed.members(), cfgs.len());
+        // Each single run starts from its member's state (the global torch generator is
+        // shared with tests on other threads; the CLI test checks the start itself).
+        let mut singles: Vec<Box<dyn Agent>> = cfgs
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let mut one = build(std::slice::from_ref(c), od, ad, 1.0, &s, &a, Device::Cpu).unwrap();
+                one.load_state(0, &packed.state(i).into_iter().collect()).unwrap();
+                one
+            })
+            .collect();
+        let start: BTreeMap<String, Tensor> = packed.state(0).into_iter().map(|(k, t)| (k, t.copy())).collect();
+        let mut drop_means = Vec::new();
+        for step in 1..=30u64 {
+            let parts: Vec<Batch> = (0..cfgs.len())
+                .map(|i| {
+                    let idx = Tensor::randint(m, [b], (Kind::Int64, Device::Cpu));
+                    Batch {
+                        obs: s.index_select(0, &idx),
+                        actions: a.index_select(0, &idx),
+                        reward: reward.index_select(0, &idx) * (i + 1) as f64,
+                        next_obs: s.index_select(0, &idx.roll([1], [0])),
+                        terminal: (Tensor::rand([b], cpu) * 0.0 + 0.0),
+                        noise: Tensor::randn([b, ad], cpu),
+                    }
+                })
+                .collect();
+            let log = step % 5 == 0;
+            let mut single_stats = Vec::new();
+            for (one, p) in singles.iter_mut().zip(&parts) {
+                let copy = Batch::concat(vec![Batch {
+                    obs: p.obs.copy(),
+                    actions: p.actions.copy(),
+                    reward: p.reward.copy(),
+                    next_obs: p.next_obs.copy(),
+                    terminal: p.terminal.copy(),
+                    noise: p.noise.copy(),
+                }]);
+                single_stats.push(one.update(&copy, step, log));
+            }
+            let packed_stats = packed.update(&Batch::concat(parts), step, log);
+            if log {
+                let ps = packed_stats.unwrap();
+                drop_means.push(ps[0].drop_mean);
+                for (i, st) in single_stats.into_iter().enumerate() {
+                    let st = &st.unwrap()[0];
+                    for (name, x, y) in [
+                        ("critic_loss", st.critic_loss, ps[i].critic_loss),
+                        ("actor_loss", st.actor_loss, ps[i].actor_loss),
+                        ("q_mean", st.q_mean, ps[i].q_mean),
+                        ("drop_mean", st.drop_mean, ps[i].drop_mean),
+                        ("u_p95", st.u_p95, ps[i].u_p95),
+                    ] {
+                        assert!(x == y || (x.is_nan() && y.is_nan()), "member {i} step {step} {name}: {x} vs {y}");
+                    }
+                }
+            }
+        }
+        for (i, one) in singles.iter().enumerate() {
+            let want: BTreeMap<String, Tensor> = one.state(0).into_iter().collect();
+            let got: BTreeMap<String, Tensor> = packed.state(i).into_iter().collect();
+            assert_eq!(want.keys().collect::<Vec<_>>(), got.keys().collect::<Vec<_>>());
+            for (k, w) in &want {
+                assert!(w.equal(&got[k]), "member {i}: {k} differs from the single run's");
+            }
+            let a0 = one.actor(0).vs.variables()["actor.l0.weight"].shallow_clone();
+            assert_eq!(a0.size(), vec![16, od]);
+        }
+        // Not vacuous: training moved the weights, and a darl member's drop counts adapted.
+        let end: BTreeMap<String, Tensor> = packed.state(0).into_iter().collect();
+        assert!(!start["critic.critic.w0"].equal(&end["critic.critic.w0"]));
+        assert!(!start["actor.actor.l0.weight"].equal(&end["actor.actor.l0.weight"]));
+        if cfgs[0].algo == Algo::Darl {
+            let c_min = cfgs[0].truncation.c_min as f64;
+            assert!(drop_means.iter().any(|d| *d > c_min), "drop means {drop_means:?}");
+        }
+    }
+
+    #[test]
+    fn packed_darl_family_members_equal_single_runs() {
+        check(&[
+            cfg("algo: darl\nseed: 0\ntruncation: {eta: 10.0, c_min: 1, c_max: 10}\n"),
+            cfg("algo: tqc\nseed: 1\ntruncation: {eta: 10.0, c_min: 2, c_max: 2}\n"),
+            cfg("algo: darl\nseed: 0\ntruncation: {eta: 100.0, c_min: 1, c_max: 12}\nuncertainty: {query: target}\n"),
+            cfg("algo: n-darl\nseed: 3\n"),
+        ]);
+    }
+
+    #[test]
+    fn packed_td3bc_members_equal_single_runs() {
+        let td3 = "critic: {n_critics: 2, n_quantiles: 1, hidden: [16, 16]}\ntruncation: {c_min: 0, c_max: 0}\n";
+        check(&[cfg(&format!("algo: td3bc\nseed: 0\n{td3}")), cfg(&format!("algo: td3bc\nseed: 5\n{td3}"))]);
+    }
+
+    #[test]
+    fn unpackable_runs_are_refused_by_key() {
+        let cpu = (Kind::Float, Device::Cpu);
+        let (s, a) = (Tensor::randn([500, 5], cpu), Tensor::randn([500, 2], cpu));
+        let bad = [cfg("algo: darl\nseed: 0\n"), cfg("algo: darl\nseed: 1\ncritic: {n_critics: 2, n_quantiles: 5, hidden: [16, 16]}\ntruncation: {c_min: 1, c_max: 8}\n")];
+        let err = build(&bad, 5, 2, 1.0, &s, &a, Device::Cpu).err().unwrap();
+        assert!(err.contains("critic.n_critics"), "{err}");
+        let td3 =
+            "algo: td3bc\ncritic: {n_critics: 2, n_quantiles: 1, hidden: [16, 16]}\ntruncation: {c_min: 0, c_max: 0}\n";
+        let mixed = [cfg("algo: darl\nseed: 0\n"), cfg(td3)];
+        let err = build(&mixed, 5, 2, 1.0, &s, &a, Device::Cpu).err().unwrap();
+        assert!(err.contains("algo"), "{err}");
+    }
 }

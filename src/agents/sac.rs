@@ -198,7 +198,7 @@ impl Sac {
             soft_target(&q_next, &b.reward, &b.terminal, &alpha, &next_logp, self.cfg.gamma)
         });
         let q = self.critic.forward(&Tensor::cat(&[&b.obs, &b.actions], 1));
-        let critic_loss = twin_mse_loss(&q, &y);
+        let critic_loss = twin_mse_loss(&q, &y, 1).squeeze();
         self.critic_opt.backward_step(&critic_loss);
         // --- Actor ---
         self.critic_vs.freeze();

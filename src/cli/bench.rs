@@ -9,7 +9,8 @@ use crate::bench::{self, BenchResult, Sizes};
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
     /// One case: darl, n-darl, tqc, td3bc, bc (an update), uncertainty, gemm, kd-build, env, eval,
-    /// train-memory. Without it: the whole suite at Hopper and HalfCheetah sizes.
+    /// train-memory, packing (darl at S = 1, 2, 4, 8 members × fp32/bf16; --out writes the
+    /// table). Without it: the whole suite at Hopper and HalfCheetah sizes.
     #[arg(long)]
     pub case: Option<String>,
     #[arg(long, default_value_t = 11)]
@@ -53,6 +54,13 @@ pub struct BenchArgs {
     /// Write the ratio table (markdown) here.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Packed runs per update case (seeds 0..N trained as one model); steps/s then counts
+    /// packed steps and `member_steps_per_s` = N × that.
+    #[arg(long, default_value_t = 1)]
+    pub members: usize,
+    /// Matmul precision of the update cases: fp32 or bf16 (train.precision).
+    #[arg(long, default_value = "fp32", value_parser = ["fp32", "bf16"])]
+    pub precision: String,
     /// Print JSON (one object for --case, else a list).
     #[arg(long)]
     pub json: bool,
@@ -69,10 +77,12 @@ fn sizes(a: &BenchArgs, obs_dim: i64, act_dim: i64) -> Sizes {
         batch: a.batch,
         dataset_size: a.dataset_size,
         dataset: a.dataset.clone(),
+        precision: if a.precision == "bf16" { crate::config::Precision::Bf16 } else { crate::config::Precision::Fp32 },
     }
 }
 
 fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
+    anyhow::ensure!(a.members >= 1, "--members must be ≥ 1 (got 0)");
     let s = sizes(a, a.obs_dim, a.act_dim);
     match case {
         "uncertainty" => bench::uncertainty_case("uncertainty", &s, a.dataset_size, a.repeats * 4),
@@ -82,7 +92,28 @@ fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
         "train-memory" => bench::memory_case(a.dataset_size, 300),
         "loss-check" => bench::loss_check_case(),
         "gemm" => bench::gemm_case(),
-        algo => bench::update_case(algo, bench::algo_of(algo)?, &s, a.seconds, a.repeats),
+        "packing" => {
+            let (rows, table) = bench::packing_table(&s, a.seconds, a.repeats, &[1, 2, 4, 8])?;
+            let md = format!(
+                "# darl bench: packed training\n\nMachine: {}. Written by `target/release/darl bench --case packing \
+                 --out results/bench-packing.md`: DARL updates at Hopper sizes (batch {} per member, dataset {} \
+                 synthetic transitions, shipped networks), S runs (seeds 0..S) trained as one model, median of {} \
+                 windows of {:.0} s after warm-up, back to back in one process. member-steps/s = S × packed steps/s \
+                 (what a sweep gets per run); \"vs S=1 fp32\" divides by the single fp32 run's rate; the bound is the \
+                 fp32 batched-GEMM rate below.\n\n{table}",
+                cpu_line(),
+                a.batch,
+                a.dataset_size,
+                a.repeats,
+                a.seconds / a.repeats.max(1) as f64
+            );
+            println!("{md}");
+            if let Some(out) = &a.out {
+                std::fs::write(out, &md).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+            }
+            Ok(rows.into_iter().next_back().unwrap_or_default())
+        }
+        algo => bench::update_case(algo, bench::algo_of(algo)?, &s, a.seconds, a.repeats, a.members),
     }
 }
 
@@ -102,7 +133,7 @@ fn suite(a: &BenchArgs) -> Result<Vec<BenchResult>> {
     for (env, od, ad) in [("hopper", 11, 3), ("halfcheetah", 17, 6)] {
         for algo in ["darl", "n-darl", "tqc", "td3bc"] {
             let s = sizes(a, od, ad);
-            push(bench::update_case(&format!("{algo}-{env}"), bench::algo_of(algo)?, &s, a.seconds, a.repeats)?);
+            push(bench::update_case(&format!("{algo}-{env}"), bench::algo_of(algo)?, &s, a.seconds, a.repeats, 1)?);
         }
     }
     push(check);
@@ -160,8 +191,8 @@ pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Where the numbers come from: CPU, cores, libtorch, threads, and the commands.
-fn machine_header() -> String {
+/// CPU model, cores, libtorch and its intra-op threads.
+fn cpu_line() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|c| {
@@ -172,7 +203,16 @@ fn machine_header() -> String {
         .unwrap_or_else(|| "unknown CPU".into());
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     format!(
-        "# darl bench\n\nMachine: {cpu}, {cores} cores; libtorch {} (CPU), {} intra-op threads. Written by `make bench` \
+        "{cpu}, {cores} cores; libtorch {} (CPU), {} intra-op threads",
+        env!("DARL_BUILD_TORCH_VERSION"),
+        tch::get_num_threads()
+    )
+}
+
+/// Where the numbers come from: CPU, cores, libtorch, threads, and the commands.
+fn machine_header() -> String {
+    format!(
+        "# darl bench\n\nMachine: {}. Written by `make bench` \
          (`.venv/bin/python bench/peer_pytorch.py --json > results/bench-peer.json`, the same with `--compile` \
          > results/bench-peer-compiled.json, then `target/release/darl bench --json --peer results/bench-peer.json \
          --peer-compiled results/bench-peer-compiled.json --out results/bench.md`). Update cases: \
@@ -183,7 +223,6 @@ fn machine_header() -> String {
          largest R_k whose drop count is still C_min and the ceiling at the smallest whose count is C_max (radius \
          searches settle the queries outside that band, the full k-NN search runs only for the rest), which gives the \
          same drop counts (tested bit-identical).\n",
-        env!("DARL_BUILD_TORCH_VERSION"),
-        tch::get_num_threads()
+        cpu_line()
     )
 }

@@ -5,19 +5,10 @@ use anyhow::{bail, Context, Result};
 
 use super::*;
 
-pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
+/// A config file with the command line's overrides applied, validated.
+fn train_config(path: &Path, a: &TrainArgs) -> Result<crate::config::Config> {
     use crate::config::{Config, DeviceChoice};
-    let config_path = match (&a.config, &a.resume) {
-        (Some(c), _) => c.clone(),
-        (None, Some(r)) => r.join("config.yaml"),
-        (None, None) => bail!("darl train needs --config FILE (or --resume RUN_DIR)"),
-    };
-    if let (Some(r), Some(o)) = (&a.resume, &a.out) {
-        if r != o {
-            bail!("--resume {} and --out {} name different run directories", r.display(), o.display());
-        }
-    }
-    let mut cfg = Config::from_file(&config_path)?;
+    let mut cfg = Config::from_file(path)?;
     if let Some(s) = a.seed {
         cfg.seed = s;
     }
@@ -28,17 +19,6 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
             true => std::fs::canonicalize(p).map(|p| p.display().to_string()).unwrap_or_else(|_| d.clone()),
             false => d.clone(),
         });
-    }
-    for (flag, v) in [
-        ("--steps", a.steps),
-        ("--eval-every", a.eval_every),
-        ("--log-every", a.log_every),
-        ("--checkpoint-every", a.checkpoint_every),
-        ("--eval-episodes", a.eval_episodes.map(|v| v as u64)),
-    ] {
-        if v == Some(0) {
-            bail!("{flag} must be ≥ 1 (got 0 on the command line)");
-        }
     }
     if let Some(v) = a.steps {
         cfg.train.steps = v;
@@ -62,24 +42,130 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
             DeviceArg::Auto => DeviceChoice::Auto,
         };
     }
-    cfg.validate(&config_path)?;
-    let device = crate::train::pick_device(cfg.device)?;
-    let run_dir = a.resume.clone().or_else(|| a.out.clone()).unwrap_or_else(|| crate::train::default_run_dir(&cfg));
-    // Everything about the run dir is settled before the (slow) loads, and nothing is written
-    // to it until the inputs are known to be good.
-    let plan = crate::train::prepare(&cfg, &run_dir, a.resume.is_some(), a.force)?;
-    let _lock = crate::train::lock_run(&run_dir)?;
-    let task = resolve_task(&cfg.task)?;
-    let ds_spec = cfg.dataset.clone().unwrap_or_else(|| cfg.task.clone());
+    cfg.validate(path)?;
+    Ok(cfg)
+}
+
+/// `--seeds 0,1,2` or `--seeds 0-5` (or a mix: `0-2,7`).
+pub(super) fn parse_seeds(s: &str) -> Result<Vec<u64>> {
+    let mut out = Vec::new();
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let bad = || anyhow::anyhow!("--seeds {s}: `{part}` is not a seed or a range like 0-5");
+        match part.split_once('-') {
+            Some((lo, hi)) => {
+                let (lo, hi): (u64, u64) =
+                    (lo.trim().parse().map_err(|_| bad())?, hi.trim().parse().map_err(|_| bad())?);
+                if hi < lo {
+                    return Err(bad());
+                }
+                out.extend(lo..=hi);
+            }
+            None => out.push(part.parse().map_err(|_| bad())?),
+        }
+    }
+    let mut sorted = out.clone();
+    sorted.sort();
+    sorted.dedup();
+    if out.is_empty() || sorted.len() != out.len() {
+        bail!("--seeds {s}: give one or more distinct seeds");
+    }
+    Ok(out)
+}
+
+pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
+    use crate::train::{MemberRun, RunPlan};
+    for (flag, v) in [
+        ("--steps", a.steps),
+        ("--eval-every", a.eval_every),
+        ("--log-every", a.log_every),
+        ("--checkpoint-every", a.checkpoint_every),
+        ("--eval-episodes", a.eval_episodes.map(|v| v as u64)),
+    ] {
+        if v == Some(0) {
+            bail!("{flag} must be ≥ 1 (got 0 on the command line)");
+        }
+    }
+    if let (Some(r), Some(o)) = (&a.resume, &a.out) {
+        if r != o {
+            bail!("--resume {} and --out {} name different run directories", r.display(), o.display());
+        }
+    }
+    if a.seeds.is_some() && (a.seed.is_some() || a.resume.is_some()) {
+        bail!("--seeds trains several runs: use it without --seed and --resume (--continue resumes each run)");
+    }
+    // (config, run dir, resume?) of every run this process trains.
+    let mut runs: Vec<(crate::config::Config, PathBuf, bool)> = Vec::new();
+    match (&a.config, &a.resume) {
+        (Some(c), _) | (None, Some(c)) if a.config.is_some() || a.resume.is_some() => {
+            let path = if a.config.is_some() { c.clone() } else { c.join("config.yaml") };
+            let cfg = train_config(&path, &a)?;
+            match &a.seeds {
+                Some(list) => {
+                    for seed in parse_seeds(list)? {
+                        let mut m = cfg.clone();
+                        m.seed = seed;
+                        let name =
+                            crate::train::default_run_dir(&m).file_name().map(|n| n.to_owned()).unwrap_or_default();
+                        let dir = match &a.out {
+                            Some(parent) => parent.join(name),
+                            None => crate::train::default_run_dir(&m),
+                        };
+                        runs.push((m, dir, a.continue_runs));
+                    }
+                }
+                None => {
+                    let dir = a
+                        .resume
+                        .clone()
+                        .or_else(|| a.out.clone())
+                        .unwrap_or_else(|| crate::train::default_run_dir(&cfg));
+                    runs.push((cfg, dir, a.resume.is_some() || a.continue_runs));
+                }
+            }
+        }
+        _ if !a.member.is_empty() => {}
+        _ => bail!("darl train needs --config FILE (or --resume RUN_DIR, or --member CONFIG=RUN_DIR)"),
+    }
+    for m in &a.member {
+        let (c, d) = m.split_once('=').with_context(|| format!("--member {m}: expected CONFIG=RUN_DIR"))?;
+        runs.push((train_config(Path::new(c), &a)?, PathBuf::from(d), true));
+    }
+    let first = runs[0].0.clone();
+    let device = crate::train::pick_device(first.device)?;
+    // Everything about the run dirs is settled before the (slow) loads, and nothing is written
+    // to them until the inputs are known to be good.
+    let mut members = Vec::new();
+    let mut locks = Vec::new();
+    for (cfg, dir, resume) in runs {
+        let conflicts = first.pack_conflicts(&cfg);
+        if !conflicts.is_empty() {
+            bail!(
+                "{} and {} cannot train in one process: their configs differ in {} (packing allows seed, label, truncation.eta/c_min/c_max and darl/tqc/n-darl)",
+                members.first().map_or(dir.display().to_string(), |m: &MemberRun| m.run_dir.display().to_string()),
+                dir.display(),
+                conflicts.join(", ")
+            );
+        }
+        if members.iter().any(|m: &MemberRun| m.run_dir == dir) {
+            bail!("{}: named twice (each packed run needs its own directory)", dir.display());
+        }
+        let plan: RunPlan = crate::train::prepare(&cfg, &dir, resume, a.force)?;
+        locks.push(crate::train::lock_run(&dir)?);
+        members.push(MemberRun { cfg, run_dir: dir, plan });
+    }
+    let task = resolve_task(&first.task)?;
+    let ds_spec = first.dataset.clone().unwrap_or_else(|| first.task.clone());
     let path = data::resolve_path(&ds_spec)?;
     let dataset = data::load(&path)?;
-    let n_env = cfg.train.eval_envs.min(cfg.train.eval_episodes).max(1);
+    let n_env = first.train.eval_envs.min(first.train.eval_episodes).max(1);
     let mut env = crate::env::make_vec(&task, n_env)?;
-    for w in &plan.warnings {
-        eprintln!("darl: warning: {w}");
-    }
-    if let Some((step, dir)) = &plan.checkpoint {
-        eprintln!("darl: resuming from step {step} ({})", dir.display());
+    for m in &members {
+        for w in &m.plan.warnings {
+            eprintln!("darl: warning: {}: {w}", m.run_dir.display());
+        }
+        if let Some((step, dir)) = &m.plan.checkpoint {
+            eprintln!("darl: resuming from step {step} ({})", dir.display());
+        }
     }
     // SIGINT/SIGTERM: finish the step, checkpoint, exit; a second signal exits at once.
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -87,37 +173,38 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
         signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone())?;
         signal_hook::flag::register(sig, stop.clone())?;
     }
-    let summary = crate::train::train(
-        &cfg,
-        crate::train::TrainInputs {
-            dataset: &dataset,
-            env: env.as_mut(),
-            family: task.family,
-            run_dir: run_dir.clone(),
-            device,
-            progress: true,
-            plan,
-            stop: Some(stop),
-        },
-    )?;
+    let dirs: Vec<PathBuf> = members.iter().map(|m| m.run_dir.clone()).collect();
+    let summaries = crate::train::train(crate::train::TrainInputs {
+        members,
+        dataset: &dataset,
+        env: env.as_mut(),
+        family: task.family,
+        device,
+        progress: true,
+        stop: Some(stop),
+    })?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        let v =
+            if summaries.len() == 1 { serde_json::to_value(&summaries[0])? } else { serde_json::to_value(&summaries)? };
+        println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         let sc = |v: Option<f64>| v.map(|x| format!("{x:.1}")).unwrap_or_else(|| "n/a".into());
-        println!(
-            "{} on {} (seed {}): {} steps in {:.0} s ({:.0} steps/s); score final {} last10 {} best {}; return final {:.1}; run dir {}",
-            summary.algo,
-            summary.task,
-            summary.seed,
-            summary.steps,
-            summary.wall_s,
-            summary.steps_per_s,
-            sc(summary.final_score),
-            sc(summary.last10_score),
-            sc(summary.best_score),
-            summary.final_return,
-            run_dir.display()
-        );
+        for (summary, run_dir) in summaries.iter().zip(&dirs) {
+            println!(
+                "{} on {} (seed {}): {} steps in {:.0} s ({:.0} steps/s); score final {} last10 {} best {}; return final {:.1}; run dir {}",
+                summary.algo,
+                summary.task,
+                summary.seed,
+                summary.steps,
+                summary.wall_s,
+                summary.steps_per_s,
+                sc(summary.final_score),
+                sc(summary.last10_score),
+                sc(summary.best_score),
+                summary.final_return,
+                run_dir.display()
+            );
+        }
     }
     Ok(())
 }

@@ -113,7 +113,7 @@ pub(super) fn calibrate_cmd(
     let ds = data::load(&data::resolve_path(cfg.dataset.as_deref().unwrap_or(&cfg.task))?)?;
     let spec = crate::env::make_vec(&task, 1)?.spec().clone();
     let tr = ds.transitions(cfg.train.time_limits, spec.max_episode_steps)?;
-    let d = crate::train::DeviceData::new(&tr, &st.norm, device);
+    let d = crate::data::DeviceData::new(&tr, &st.norm, device);
     let cands = calibration::candidates(&cfg.uncertainty);
     let pairs = calibration::Pairs { obs: &d.obs, actions: &d.actions, next_obs: &d.next_obs };
     let r = calibration::run(&cfg, pairs, &actor, &cands, etas, samples, seed)?;

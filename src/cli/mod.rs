@@ -230,8 +230,20 @@ pub struct CollectArgs {
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
     /// YAML config (see configs/). With --resume it defaults to the run's own config.yaml.
-    #[arg(long, required_unless_present = "resume")]
+    #[arg(long, required_unless_present_any = ["resume", "member"])]
     pub config: Option<PathBuf>,
+    /// Train these seeds of the config as one packed model (`0,1,2`, `0-5`): each writes its own
+    /// run directory, under --out (a parent directory) or results/runs/.
+    #[arg(long, value_name = "LIST")]
+    pub seeds: Option<String>,
+    /// With --seeds: continue each run from its newest valid checkpoint (starting those with none).
+    #[arg(long = "continue")]
+    pub continue_runs: bool,
+    /// Another run to pack into this process, continued or started (repeatable; what
+    /// `darl sweep --pack` uses). Configs may differ only in seed, label, η, C_min/C_max and the
+    /// algorithm among darl / tqc / n-darl.
+    #[arg(long, value_name = "CONFIG=RUN_DIR")]
+    pub member: Vec<String>,
     /// Continue the run in RUN_DIR from its newest valid checkpoint (exactly: same metrics and
     /// weights as an uninterrupted run); starts it if it has none.
     #[arg(long, value_name = "RUN_DIR")]

@@ -44,6 +44,11 @@ pub struct SweepArgs {
     /// libtorch threads per local run (default: cores / jobs).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Train up to N compatible runs (same dataset, shapes and budget, and the same start
+    /// step; they may differ in seed, η, C_min/C_max and darl/tqc/n-darl) as one packed model
+    /// per process, locally or per Slurm array task.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub pack: usize,
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -94,12 +99,13 @@ pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
             bail!("--only {:?}: no run of {} matches", a.only, file.display());
         }
     }
-    if a.threads == Some(0) || a.jobs == 0 {
-        bail!("--jobs and --threads must be ≥ 1");
+    if a.threads == Some(0) || a.jobs == 0 || a.pack == 0 {
+        bail!("--jobs, --threads and --pack must be ≥ 1");
     }
     if a.dry_run {
-        for r in &runs {
-            println!("{:<48} darl {}", r.name, sweep::train_args(&layout, r).join(" "));
+        let all: Vec<&sweep::RunSpec> = runs.iter().collect();
+        for p in sweep::packs(&layout, &all, a.pack) {
+            println!("{:<48} darl {}", p[0].name, sweep::pack_args(&layout, &p).join(" "));
         }
         return Ok(());
     }
@@ -110,7 +116,7 @@ pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
         Launcher::Local => {
             let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
             let threads_per_job = a.threads.unwrap_or((cores / a.jobs).max(1));
-            let opt = local::LocalOptions { jobs: a.jobs, threads_per_job };
+            let opt = local::LocalOptions { jobs: a.jobs, pack: a.pack, threads_per_job };
             let done = local::run(&layout, &runs, &opt)?;
             let failed: Vec<&String> =
                 done.iter().filter(|(_, s)| !matches!(s, RunStatus::Done)).map(|(n, _)| n).collect();
@@ -130,6 +136,7 @@ pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
                 time: a.time,
                 cpus_per_task: a.cpus_per_task,
                 gres: a.gres,
+                pack: a.pack,
             };
             slurm::submit(&layout, &spec.name, &runs, &opt)?;
             let out = a.common.out.as_ref().map(|o| format!(" --out {}", o.display())).unwrap_or_default();

@@ -1,5 +1,6 @@
 //! Offline datasets: one owned f32 `Dataset` (from D4RL or Minari HDF5), D4RL's
 //! `qlearning_dataset` transition rule, episode splitting and validation.
+pub mod batches;
 pub mod hdf5;
 
 use std::collections::BTreeMap;
@@ -66,16 +67,8 @@ pub struct Dataset {
     pub metadata: BTreeMap<String, String>,
 }
 
-/// How time-limit rows are treated when building transitions.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TimeLimits {
-    /// D4RL's `qlearning_dataset`: next_obs = obs[i+1], time-limit rows and the last row dropped.
-    #[default]
-    Drop,
-    /// Keep time-limit rows and bootstrap through them (needs `next_observations`).
-    Bootstrap,
-}
+pub use crate::config::TimeLimits;
+pub use batches::{Batch, DeviceData, StateNorm};
 
 /// (s, a, r, s', terminal) rows; the bootstrap mask is `1 - terminal`.
 #[derive(Debug, Clone, PartialEq)]

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 
+use crate::eval::EvalSummary;
 use crate::scores::mean_std;
-use crate::train::EvalSummary;
 
 /// The metrics columns read here, in this order.
 const COLUMNS: [&str; 6] = ["drop_p05", "drop_p50", "drop_p95", "drop_at_min", "drop_at_max", "drop_mean"];

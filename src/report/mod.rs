@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 
+use crate::eval::EvalSummary;
 use crate::scores::mean_std;
-use crate::train::EvalSummary;
 
 /// All `eval.json` files below `dir` (any depth).
 pub fn find_runs(dir: &Path) -> Result<Vec<(PathBuf, EvalSummary)>> {
@@ -437,7 +437,7 @@ pub fn plot_ablation(table: &Table, base: &str, file: &Path) -> Result<Vec<(Stri
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::train::EvalRecord;
+    use crate::eval::EvalRecord;
 
     fn run(task: &str, algo: &str, seed: u64, last10: f64, best: f64) -> (PathBuf, EvalSummary) {
         let evals = vec![

@@ -9,10 +9,12 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 
-use super::{status, train_args, Layout, RunSpec, RunStatus};
+use super::{pack_args, packs, status, Layout, RunSpec, RunStatus};
 
 pub struct LocalOptions {
     pub jobs: usize,
+    /// Runs per process (`--pack`): compatible runs train as one packed model.
+    pub pack: usize,
     /// libtorch threads per run when its config leaves `train.threads` at 0 (OMP_NUM_THREADS).
     pub threads_per_job: usize,
 }
@@ -24,33 +26,50 @@ pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<
         signal_hook::flag::register(sig, stop.clone())?;
     }
     let exe = std::env::current_exe()?;
-    let mut queue: VecDeque<&RunSpec> = VecDeque::new();
+    let mut todo: Vec<&RunSpec> = Vec::new();
     for r in runs {
         match status(layout, r) {
             RunStatus::Done => println!("{:<48} done (skipped)", r.name),
             RunStatus::Running => println!("{:<48} running in another process (skipped)", r.name),
-            _ => queue.push_back(r),
+            _ => todo.push(r),
         }
     }
-    let mut active: Vec<(&RunSpec, Child)> = Vec::new();
+    let mut queue: VecDeque<Vec<&RunSpec>> = packs(layout, &todo, opt.pack).into();
+    let mut active: Vec<(Vec<&RunSpec>, Child)> = Vec::new();
     while !queue.is_empty() || !active.is_empty() {
         while active.len() < opt.jobs.max(1) && !stop.load(Ordering::SeqCst) {
-            let Some(r) = queue.pop_front() else { break };
-            let log_path = layout.log(&r.name);
+            let Some(pack) = queue.pop_front() else { break };
+            // A pack logs into its first run's log; the others' logs say where to look.
+            let log_path = layout.log(&pack[0].name);
             let log = std::fs::OpenOptions::new()
                 .create(true)
                 .append(true)
                 .open(&log_path)
                 .with_context(|| format!("cannot open {}", log_path.display()))?;
-            let _ = std::fs::remove_file(layout.exit_file(&r.name));
+            for r in &pack {
+                let _ = std::fs::remove_file(layout.exit_file(&r.name));
+                if r.name != pack[0].name {
+                    let note = format!("packed with {}; its log: {}\n", pack[0].name, log_path.display());
+                    let _ = std::fs::OpenOptions::new()
+                        .create(true)
+                        .append(true)
+                        .open(layout.log(&r.name))
+                        .and_then(|mut f| std::io::Write::write_all(&mut f, note.as_bytes()));
+                }
+            }
             let mut c = Command::new(&exe);
-            c.args(train_args(layout, r)).stdin(Stdio::null()).stdout(log.try_clone()?).stderr(log);
-            if r.config.train.threads == 0 {
+            c.args(pack_args(layout, &pack)).stdin(Stdio::null()).stdout(log.try_clone()?).stderr(log);
+            if pack[0].config.train.threads == 0 {
                 c.env("OMP_NUM_THREADS", opt.threads_per_job.max(1).to_string());
             }
-            let child = c.spawn().with_context(|| format!("cannot start darl train for {}", r.name))?;
-            println!("{:<48} started (log {})", r.name, log_path.display());
-            active.push((r, child));
+            let child = c.spawn().with_context(|| format!("cannot start darl train for {}", pack[0].name))?;
+            let names: Vec<&str> = pack.iter().map(|r| r.name.as_str()).collect();
+            if pack.len() == 1 {
+                println!("{:<48} started (log {})", pack[0].name, log_path.display());
+            } else {
+                println!("{:<48} started, packed: {} (log {})", pack[0].name, names.join(" "), log_path.display());
+            }
+            active.push((pack, child));
         }
         if stop.load(Ordering::SeqCst) {
             for (_, ch) in &active {
@@ -64,15 +83,17 @@ pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<
         let mut i = 0;
         while i < active.len() {
             if let Some(st) = active[i].1.try_wait()? {
-                let (r, _) = active.remove(i);
+                let (pack, _) = active.remove(i);
                 let code = st.code().unwrap_or(128 + 9);
-                std::fs::write(layout.exit_file(&r.name), format!("{code}\n"))?;
-                let s = status(layout, r);
-                match &s {
-                    RunStatus::Failed(_) | RunStatus::Pending => {
-                        println!("{:<48} failed (exit {code}; log {})", r.name, layout.log(&r.name).display())
+                for r in pack {
+                    std::fs::write(layout.exit_file(&r.name), format!("{code}\n"))?;
+                    let s = status(layout, r);
+                    match &s {
+                        RunStatus::Failed(_) | RunStatus::Pending => {
+                            println!("{:<48} failed (exit {code}; log {})", r.name, layout.log(&r.name).display())
+                        }
+                        other => println!("{:<48} {other}", r.name),
                     }
-                    other => println!("{:<48} {other}", r.name),
                 }
             } else {
                 i += 1;

@@ -297,7 +297,7 @@ impl std::fmt::Display for RunStatus {
 pub fn is_done(run_dir: &Path, cfg: &Config) -> bool {
     std::fs::read_to_string(run_dir.join("eval.json"))
         .ok()
-        .and_then(|t| serde_json::from_str::<crate::train::EvalSummary>(&t).ok())
+        .and_then(|t| serde_json::from_str::<crate::eval::EvalSummary>(&t).ok())
         .is_some_and(|s| s.steps == cfg.train.steps)
 }
 
@@ -326,6 +326,42 @@ pub fn train_args(layout: &Layout, r: &RunSpec) -> Vec<String> {
         "--resume".into(),
         layout.run_dir(&r.name).display().to_string(),
     ]
+}
+
+/// Groups runs, in order, into packs of at most `n` that one `darl train` process can train as
+/// one model: configs that differ only where packing allows ([`Config::pack_conflicts`]) and
+/// that continue from the same step. `n` ≤ 1 gives one run per pack.
+pub fn packs<'a>(layout: &Layout, runs: &[&'a RunSpec], n: usize) -> Vec<Vec<&'a RunSpec>> {
+    let start = |r: &RunSpec| match status(layout, r) {
+        RunStatus::Partial(s) => s,
+        _ => 0,
+    };
+    let mut out: Vec<(u64, Vec<&RunSpec>)> = Vec::new();
+    for r in runs {
+        let s = start(r);
+        let open = out
+            .iter_mut()
+            .find(|(st, p)| *st == s && p.len() < n.max(1) && p[0].config.pack_conflicts(&r.config).is_empty());
+        match open {
+            Some((_, p)) => p.push(r),
+            None => out.push((s, vec![r])),
+        }
+    }
+    out.into_iter().map(|(_, p)| p).collect()
+}
+
+/// The command that runs (or resumes) a pack: [`train_args`] for one run, else one
+/// `darl train --member CONFIG=RUN_DIR …` per run.
+pub fn pack_args(layout: &Layout, pack: &[&RunSpec]) -> Vec<String> {
+    if let [one] = pack {
+        return train_args(layout, one);
+    }
+    let mut args = vec!["train".to_string()];
+    for r in pack {
+        args.push("--member".into());
+        args.push(format!("{}={}", layout.config(&r.name).display(), layout.run_dir(&r.name).display()));
+    }
+    args
 }
 
 /// Runs the sweep's `prepare` commands (in this process's binary), in order.

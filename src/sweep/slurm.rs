@@ -16,12 +16,14 @@ pub struct SlurmOptions {
     pub time: Option<String>,
     pub cpus_per_task: usize,
     pub gres: Option<String>,
+    /// Runs per array index (`--pack`).
+    pub pack: usize,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Submission {
     pub job_id: String,
-    /// Array index → run name.
+    /// Array index → run name (a packed index: its run names, space-separated).
     pub runs: Vec<String>,
     pub script: PathBuf,
 }
@@ -56,18 +58,23 @@ pub fn script(layout: &Layout, sweep: &str, names: &[String], opt: &SlurmOptions
     if let Some(g) = &opt.gres {
         s += &format!("#SBATCH --gres={g}\n");
     }
-    s += "# Written by `darl sweep --launcher slurm`: one array index per run; each resumes its run\n";
-    s += "# from its newest checkpoint, so a requeued or resubmitted index continues where it stopped.\n";
+    s += "# Written by `darl sweep --launcher slurm`: one array index per run, or per pack of runs\n";
+    s += "# (--pack: space-separated names, trained as one model); each resumes its runs from their\n";
+    s += "# newest checkpoints, so a requeued or resubmitted index continues where it stopped.\n";
     s += "set -u\n";
     s += &format!("RUNS=({})\n", names.iter().map(|n| sh_quote(n)).collect::<Vec<_>>().join(" "));
-    s += "R=${RUNS[$SLURM_ARRAY_TASK_ID]}\n";
+    s += "read -r -a PACK <<< \"${RUNS[$SLURM_ARRAY_TASK_ID]}\"\n";
+    s += "R=${PACK[0]}\n";
     s += &format!("OUT={}\n", sh_quote(&out));
     s += "export OMP_NUM_THREADS=${SLURM_CPUS_PER_TASK:-1}\n";
-    s += &format!(
-        "{} train --config \"$OUT/configs/$R.yaml\" --resume \"$OUT/runs/$R\" >> \"$OUT/logs/$R.log\" 2>&1\n",
-        sh_quote(&exe.display().to_string())
-    );
-    s += "code=$?\necho $code > \"$OUT/logs/$R.exit\"\nexit $code\n";
+    s += "if [ ${#PACK[@]} -eq 1 ]; then\n";
+    s += "  ARGS=(--config \"$OUT/configs/$R.yaml\" --resume \"$OUT/runs/$R\")\n";
+    s += "else\n";
+    s += "  ARGS=()\n";
+    s += "  for P in \"${PACK[@]}\"; do ARGS+=(--member \"$OUT/configs/$P.yaml=$OUT/runs/$P\"); done\n";
+    s += "fi\n";
+    s += &format!("{} train \"${{ARGS[@]}}\" >> \"$OUT/logs/$R.log\" 2>&1\n", sh_quote(&exe.display().to_string()));
+    s += "code=$?\nfor P in \"${PACK[@]}\"; do echo $code > \"$OUT/logs/$P.exit\"; done\nexit $code\n";
     Ok(s)
 }
 
@@ -89,25 +96,31 @@ pub fn queued(layout: &Layout) -> Result<BTreeMap<String, String>> {
         let (Some(id), Some(state)) = (it.next(), it.next()) else { continue };
         let Some((job, idx)) = id.split_once('_') else { continue };
         let Ok(idx) = idx.parse::<usize>() else { continue };
-        if let Some(name) = subs.iter().find(|s| s.job_id == job).and_then(|s| s.runs.get(idx)) {
-            out.insert(name.clone(), state.to_string());
+        if let Some(names) = subs.iter().find(|s| s.job_id == job).and_then(|s| s.runs.get(idx)) {
+            for name in names.split_whitespace() {
+                out.insert(name.to_string(), state.to_string());
+            }
         }
     }
     Ok(out)
 }
 
 /// Submits the runs that are neither done nor queued; returns the new job id, if any.
+/// With `opt.pack` > 1, compatible runs share an array index (see [`super::packs`]).
 pub fn submit(layout: &Layout, sweep: &str, runs: &[RunSpec], opt: &SlurmOptions) -> Result<Option<String>> {
     let q = queued(layout)?;
-    let todo: Vec<String> = runs
+    let todo_runs: Vec<&RunSpec> = runs
         .iter()
         .filter(|r| !q.contains_key(&r.name) && !matches!(status(layout, r), RunStatus::Done | RunStatus::Running))
-        .map(|r| r.name.clone())
+        .collect();
+    let todo: Vec<String> = super::packs(layout, &todo_runs, opt.pack)
+        .into_iter()
+        .map(|p| p.iter().map(|r| r.name.as_str()).collect::<Vec<_>>().join(" "))
         .collect();
     for r in runs {
         if let Some(st) = q.get(&r.name) {
             println!("{:<48} queued in Slurm ({st})", r.name);
-        } else if !todo.contains(&r.name) {
+        } else if !todo_runs.iter().any(|t| t.name == r.name) {
             println!("{:<48} {}", r.name, status(layout, r));
         }
     }
@@ -135,6 +148,11 @@ pub fn submit(layout: &Layout, sweep: &str, runs: &[RunSpec], opt: &SlurmOptions
     for (i, r) in todo.iter().enumerate() {
         println!("{r:<48} submitted as {job_id}_{i}");
     }
-    println!("submitted job {job_id} ({} runs, script {})", todo.len(), path.display());
+    println!(
+        "submitted job {job_id} ({} runs in {} array tasks, script {})",
+        todo_runs.len(),
+        todo.len(),
+        path.display()
+    );
     Ok(Some(job_id))
 }

@@ -9,8 +9,8 @@ use std::num::NonZeroUsize;
 use kiddo::batch::Executor;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
-/// l_H: the feature dimension the KD-tree is compiled for.
-pub const FEATURE_DIM: usize = 8;
+/// l_H: the feature dimension the KD-tree is compiled for (a config constant).
+pub use crate::config::FEATURE_DIM;
 
 pub type Point = [f32; FEATURE_DIM];
 

@@ -72,3 +72,23 @@ fn local_sweep_survives_a_kill_and_aggregates() {
     }
     assert!(t.stdout.contains("darl/PointMass-v0"), "{}", t.stdout);
 }
+
+/// `darl sweep --pack 2` trains each algorithm's two seeds in one process, and the packed
+/// runs equal the same runs trained one per process.
+#[test]
+fn packed_sweep_runs_equal_unpacked_ones() {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/sweeps/smoke-packed.yaml").display().to_string();
+    let packed = scratch("sweep").join("packed").display().to_string();
+    let r = darl(&["sweep", &file, "--out", &packed, "--pack", "2", "--jobs", "2", "--threads", "1"]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert!(r.stdout.contains("4 of 4 runs done"), "{}", r.stdout);
+    assert_eq!(r.stdout.matches("started, packed:").count(), 2, "{}", r.stdout);
+    let one = scratch("sweep").join("one").display().to_string();
+    let r = darl(&["sweep", &file, "--out", &one, "--only", "darl-*-s1", "--threads", "1"]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert!(!r.stdout.contains("started, packed:"), "{}", r.stdout);
+    let m = |o: &str| std::fs::read(format!("{o}/runs/darl-darl_PointMass-v0-s1/metrics.csv")).unwrap();
+    assert_eq!(m(&packed), m(&one), "packed and unpacked darl s1 differ");
+    let again = darl(&["sweep", &file, "--out", &packed, "--pack", "2"]);
+    assert_eq!(again.stdout.matches("done (skipped)").count(), 4, "{}", again.stdout);
+}

@@ -133,3 +133,60 @@ fn bad_train_inputs_fail_cleanly() {
     assert_eq!(r.code, 1);
     assert!(r.stderr.contains("unknown field `etaa`") && r.stderr.contains("unknown.yaml"), "{}", r.stderr);
 }
+
+/// `--seeds` and `--member` train runs as one packed model; each member's run directory is
+/// byte-for-byte (metrics.csv) the single run with the same config and seed, including the
+/// start (seeded init), the minibatch streams and the evaluations. A packed member also
+/// resumes alone.
+#[test]
+fn packed_runs_equal_single_runs() {
+    let parent = scratch("packed").join("seeds");
+    let ps = parent.display().to_string();
+    let r = train("darl", &ps, &["--seeds", "3,4"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(r.json().as_array().map(|a| a.len()), Some(2), "{}", r.stdout);
+    for seed in ["3", "4"] {
+        let single = scratch("packed").join(format!("single-{seed}")).display().to_string();
+        assert_eq!(train("darl", &single, &["--seed", seed]).code, 0);
+        let member = parent.join(format!("darl-darl_PointMass-v0-s{seed}"));
+        let got = std::fs::read(member.join("metrics.csv")).unwrap();
+        assert_eq!(got, std::fs::read(format!("{single}/metrics.csv")).unwrap(), "seed {seed}: metrics differ");
+        let evals = |p: &std::path::Path| -> serde_json::Value {
+            serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(p.join("eval.json")).unwrap()).unwrap()
+                ["evals"]
+                .clone()
+        };
+        assert_eq!(evals(&member), evals(std::path::Path::new(&single)), "seed {seed}: evaluations differ");
+    }
+    // A darl and a tqc run (different algorithms and drop counts) in one process.
+    let (cd, ct) = (config("darl"), config("tqc"));
+    let m1 = scratch("packed").join("mixed-darl").display().to_string();
+    let m2 = scratch("packed").join("mixed-tqc").display().to_string();
+    let ds = point_mass_dataset();
+    let r = darl(&["train", "--dataset", ds, "--member", &format!("{cd}={m1}"), "--member", &format!("{ct}={m2}")]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let single = scratch("packed").join("single-tqc").display().to_string();
+    assert_eq!(train("tqc", &single, &[]).code, 0);
+    assert_eq!(
+        std::fs::read(format!("{m2}/metrics.csv")).unwrap(),
+        std::fs::read(format!("{single}/metrics.csv")).unwrap()
+    );
+    // The packed members' checkpoints are single-run checkpoints: one resumes (and evaluates) alone.
+    let e = darl(&["eval", "--checkpoint", &m1, "--episodes", "2", "--json"]);
+    assert_eq!(e.code, 0, "{}", e.stderr);
+    // Runs that cannot share a model are refused before anything is written, naming the key.
+    let cb = config("td3bc");
+    let bad = scratch("packed").join("bad").display().to_string();
+    let r =
+        darl(&["train", "--dataset", ds, "--member", &format!("{cd}={bad}-a"), "--member", &format!("{cb}={bad}-b")]);
+    assert_eq!(r.code, 1);
+    assert!(
+        r.stderr.contains("cannot train in one process") && r.stderr.contains("critic.n_quantiles"),
+        "{}",
+        r.stderr
+    );
+    assert!(!std::path::Path::new(&format!("{bad}-a")).join("metrics.csv").exists());
+    let r = train("darl", &ps, &["--seeds", "1-x"]);
+    assert_eq!(r.code, 1);
+    assert!(r.stderr.contains("--seeds 1-x"), "{}", r.stderr);
+}
