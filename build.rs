@@ -54,6 +54,21 @@ fn main() {
     println!("cargo:rustc-env=DARL_BUILD_PYDIR={}", manifest.join("py").display());
     println!("cargo:rustc-env=DARL_BUILD_ROOT={}", manifest.display());
     println!("cargo:rustc-env=DARL_BUILD_TORCH_VERSION={}", get("TORCHVERSION"));
+    // Provenance: the commit the binary was built from and whether the tree had uncommitted
+    // changes then (rebuilt when HEAD, the index or a source file changes).
+    let git = |args: &[&str]| -> Option<String> {
+        let o = Command::new("git").args(args).current_dir(&manifest).output().ok()?;
+        o.status.success().then(|| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    let commit = git(&["rev-parse", "HEAD"]).unwrap_or_default();
+    let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).map_or(true, |s| !s.is_empty());
+    println!("cargo:rustc-env=DARL_BUILD_GIT_COMMIT={commit}");
+    println!("cargo:rustc-env=DARL_BUILD_GIT_DIRTY={dirty}");
+    for p in [".git/HEAD", ".git/index", "src", "py", "Cargo.toml"] {
+        if manifest.join(p).exists() {
+            println!("cargo:rerun-if-changed={}", manifest.join(p).display());
+        }
+    }
     // RUNPATH entries are searched before the ldconfig cache, so the interpreter's own
     // libpython wins over a system libpython3.x of the same soname.
     if !libdir.is_empty() {

@@ -53,6 +53,9 @@ pub struct BenchResult {
     /// Free-form numbers of the case (repeats, ratios, sizes, peak RSS in MiB, …).
     #[serde(default)]
     pub extra: serde_json::Map<String, serde_json::Value>,
+    /// Which binary, libtorch, device, threads and precision measured it (darl's records).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub provenance: Option<crate::provenance::Provenance>,
 }
 
 /// Peak resident set size of this process so far, MiB (getrusage).

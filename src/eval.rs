@@ -268,6 +268,10 @@ pub struct EvalSummary {
     pub evals: Vec<EvalRecord>,
     pub wall_s: f64,
     pub steps_per_s: f64,
+    /// Code, libraries, device, threads, precision, config and dataset hashes (absent in runs
+    /// written before provenance existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<crate::provenance::Provenance>,
 }
 
 impl EvalSummary {
@@ -297,6 +301,7 @@ impl EvalSummary {
             evals: evals.to_vec(),
             wall_s,
             steps_per_s: steps_done as f64 / wall_s.max(1e-9),
+            provenance: None,
         }
     }
 }

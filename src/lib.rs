@@ -15,6 +15,7 @@ pub mod env;
 pub mod eval;
 pub mod experiments;
 pub mod nets;
+pub mod provenance;
 pub mod python;
 pub mod report;
 pub mod scores;

@@ -495,10 +495,14 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     pb.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
     let mut out = Vec::new();
+    let dataset_sha = crate::provenance::file_sha256(&inp.dataset.path).ok();
     for m in &members {
         let mut summary =
             EvalSummary::from_evals(m.cfg, &inp.dataset.path.display().to_string(), &m.evals, wall, steps - start);
         summary.steps = steps;
+        let mut prov = crate::provenance::Provenance::here(device, m.cfg.train.precision).with_config(&m.cfg_yaml);
+        prov.dataset_sha256 = dataset_sha.clone();
+        summary.provenance = Some(prov);
         std::fs::write(m.run_dir.join("eval.json"), serde_json::to_string_pretty(&summary)?)?;
         out.push(summary);
     }

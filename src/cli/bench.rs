@@ -168,13 +168,20 @@ fn suite(a: &BenchArgs) -> Result<Vec<BenchResult>> {
     Ok(out)
 }
 
+/// Stamps a record with this binary's provenance.
+fn stamped(mut r: BenchResult, a: &BenchArgs) -> BenchResult {
+    let precision = if a.precision == "bf16" { crate::config::Precision::Bf16 } else { crate::config::Precision::Fp32 };
+    r.provenance = Some(crate::provenance::Provenance::here(tch::Device::Cpu, precision));
+    r
+}
+
 pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
     if let Some(case) = a.case.clone() {
-        let r = one(&a, &case)?;
+        let r = stamped(one(&a, &case)?, &a);
         println!("{}", if a.json { serde_json::to_string_pretty(&r)? } else { format!("{r:?}") });
         return Ok(());
     }
-    let results = suite(&a)?;
+    let results: Vec<BenchResult> = suite(&a)?.into_iter().map(|r| stamped(r, &a)).collect();
     if a.json {
         println!("{}", serde_json::to_string_pretty(&results)?);
     }

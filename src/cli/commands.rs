@@ -443,7 +443,18 @@ fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
         let rets: Vec<f64> = ds.episodes().iter().map(|e| e.ret).collect();
         let s = summarize(&rets, o.task.family);
         let sac_env_steps = ds.metadata.get("training_steps").and_then(|v| v.trim().parse().ok()).unwrap_or(0);
-        let previous = recs.get(&set.name).and_then(|p| if p.recipe == *set { p.wall_s } else { None });
+        let previous = recs.get(&set.name).filter(|p| p.recipe == *set);
+        let sha = crate::provenance::file_sha256(&out).with_context(|| format!("cannot read {}", out.display()))?;
+        // Provenance of the binary that made the file: this one when it made it now; the
+        // recorded one when the file is the one recorded (same hash); else unknown.
+        let provenance = if existed {
+            previous.filter(|p| p.dataset_sha256.as_deref() == Some(sha.as_str())).and_then(|p| p.provenance.clone())
+        } else {
+            let mut p = crate::provenance::Provenance::here(tch::Device::Cpu, crate::config::Precision::Fp32);
+            p.dataset_sha256 = Some(sha.clone());
+            Some(p)
+        };
+        let previous = previous.and_then(|p| p.wall_s);
         let rec = DatasetRecord {
             name: set.name.clone(),
             transitions: tr.len(),
@@ -454,6 +465,8 @@ fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
             sac_env_steps,
             wall_s: if existed { previous } else { Some(wall) },
             recipe: set.clone(),
+            dataset_sha256: Some(sha),
+            provenance,
         };
         println!(
             "{}: {} transitions, {} episodes, score {} (SAC env steps {})",

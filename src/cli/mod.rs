@@ -78,12 +78,17 @@ pub enum Command {
         /// md, latex or csv.
         #[arg(long, value_enum, default_value = "md")]
         format: crate::report::TableFormat,
-        /// Add the paper's published columns (Table 3 / Table 4), labelled as such.
+        /// Add the paper's published columns (Table 3 / Table 4), labelled as such, beside rows
+        /// whose runs all trained on the task's D4RL file.
         #[arg(long)]
         paper: bool,
         /// Write to this file instead of stdout.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Average a cell's runs even when their configs (beyond the seed), budgets or
+        /// datasets differ (refused otherwise).
+        #[arg(long)]
+        mixed: bool,
     },
     /// Learning curves (mean ± std over seeds) per task as PNG, from the runs under a dir.
     Plot {
@@ -98,6 +103,9 @@ pub enum Command {
         /// over training (`drops-<task>.png`), and `drops.csv` (second-half means per run).
         #[arg(long, conflicts_with = "ablation")]
         drops: bool,
+        /// Draw a label's runs as one curve even when their configs, budgets or datasets differ.
+        #[arg(long)]
+        mixed: bool,
     },
     /// Benchmarks: update steps/s per agent and size, uncertainty path, KD build, env, eval, memory.
     Bench(BenchArgs),
@@ -381,11 +389,12 @@ pub fn run(cli: Cli) -> Result<()> {
             rollout_cmd(&checkpoint, episodes, seed, video.as_deref(), fps)
         }
         Command::Collect(a) => collect_cmd(a),
-        Command::Table { runs_dir, format, paper, out } => {
+        Command::Table { runs_dir, format, paper, out, mixed } => {
             let runs = crate::report::find_runs(&runs_dir)?;
             if runs.is_empty() {
                 bail!("no eval.json under {}", runs_dir.display());
             }
+            refuse_mixed(&runs, mixed)?;
             let text = crate::report::render(&crate::report::build_table(&runs), format, paper);
             match out {
                 Some(p) => std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?,
@@ -403,11 +412,12 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Ood { data, splits, seed, k, scale, anomaly_share, out, json } => {
             experiments::ood_cmd(&data, splits, seed, k, scale, anomaly_share, out, json)
         }
-        Command::Plot { runs_dir, out, ablation, drops } => {
+        Command::Plot { runs_dir, out, ablation, drops, mixed } => {
             let runs = crate::report::find_runs(&runs_dir)?;
             if runs.is_empty() {
                 bail!("no eval.json under {}: nothing to plot", runs_dir.display());
             }
+            refuse_mixed(&runs, mixed)?;
             let out = out.unwrap_or_else(|| runs_dir.join("plots"));
             if drops {
                 for f in crate::report::drops::plot_drops(&runs, &out)? {
@@ -432,6 +442,22 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// `table` / `plot` average a cell's runs as seeds: refuse cells whose runs are not (unless
+/// `--mixed`), naming the runs and the keys.
+fn refuse_mixed(runs: &[(PathBuf, crate::eval::EvalSummary)], mixed: bool) -> Result<()> {
+    let bad = crate::report::mixed_cells(runs);
+    if bad.is_empty() || mixed {
+        for b in &bad {
+            eprintln!("darl: warning (--mixed): {b}");
+        }
+        return Ok(());
+    }
+    bail!(
+        "{} (one cell averages seeds of one config on one dataset; use separate directories or labels, or pass --mixed)",
+        bad.join("; ")
+    )
 }
 
 fn info(as_json: bool) -> Result<()> {

@@ -109,6 +109,13 @@ pub struct DatasetRecord {
     /// before the recipe first recorded it.
     pub wall_s: Option<f64>,
     pub recipe: SetRecipe,
+    /// SHA-256 of the file's bytes.
+    #[serde(default)]
+    pub dataset_sha256: Option<String>,
+    /// The binary (commit, versions, threads) that made the file; null for files made before
+    /// provenance was recorded (their hash is still checked and kept).
+    #[serde(default)]
+    pub provenance: Option<crate::provenance::Provenance>,
 }
 
 /// Reads `results/datasets.json` (empty when missing).
@@ -224,6 +231,8 @@ mod tests {
             sac_env_steps: 0,
             wall_s: w,
             recipe: set(name),
+            dataset_sha256: None,
+            provenance: None,
         };
         let recs: BTreeMap<String, DatasetRecord> =
             [("a".to_string(), rec("a", Some(120.0))), ("b".to_string(), rec("b", None))].into_iter().collect();

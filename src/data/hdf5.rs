@@ -13,6 +13,20 @@ use crate::python::{self, format_err};
 /// Finds a dataset: an existing path, else a D4RL name (`hopper-medium-v2`) under
 /// `$D4RL_DATASET_DIR` or `~/.d4rl/datasets`, else a Minari id under `$MINARI_DATASETS_PATH`
 /// or `~/.minari/datasets/<id>/data/main_data.hdf5`.
+/// D4RL's own file name for a task: hopper-medium-replay-v2 → hopper_medium_replay-v2.hdf5.
+fn d4rl_file_name(task: &str) -> Option<String> {
+    task.split_once('-')
+        .and_then(|(env, rest)| rest.rsplit_once('-').map(|(ds, v)| format!("{env}_{}-{v}.hdf5", ds.replace('-', "_"))))
+}
+
+/// Whether `path` is the task's D4RL file by its name (`hopper_medium_replay-v2.hdf5`, as
+/// D4RL's downloader names it): what `table --paper` accepts as "the paper's data". Generated
+/// sets (`data/*-gen-v2.hdf5`, or any file named after the task id) are not.
+pub fn is_d4rl_file(task: &str, path: &Path) -> bool {
+    let Some(name) = path.file_name().and_then(|n| n.to_str()) else { return false };
+    d4rl_file_name(task).is_some_and(|d| d == name)
+}
+
 pub fn resolve_path(spec: &str) -> Result<PathBuf, DataError> {
     let p = PathBuf::from(spec);
     if p.exists() {
@@ -36,9 +50,7 @@ pub fn resolve_path(spec: &str) -> Result<PathBuf, DataError> {
         d4rl_dirs.push(h.join(".d4rl/datasets"));
     }
     // D4RL's own file names: hopper-medium-replay-v2 -> hopper_medium_replay-v2.hdf5
-    let d4rl_name = spec.split_once('-').and_then(|(env, rest)| {
-        rest.rsplit_once('-').map(|(ds, v)| format!("{env}_{}-{v}.hdf5", ds.replace('-', "_")))
-    });
+    let d4rl_name = d4rl_file_name(spec);
     for d in &d4rl_dirs {
         for name in d4rl_name.iter().cloned().chain([format!("{spec}.hdf5")]) {
             let c = d.join(name);

@@ -227,6 +227,7 @@ mod tests {
             evals: vec![],
             wall_s: 0.0,
             steps_per_s: 0.0,
+            provenance: None,
         };
         let rows = summarise(&[(run.join("eval.json"), s)]);
         assert_eq!(rows.len(), 1);

@@ -49,6 +49,60 @@ pub struct Cell {
 pub struct Table {
     pub algos: Vec<String>,
     pub rows: BTreeMap<String, BTreeMap<String, Cell>>,
+    /// Tasks whose every run trained on the task's own D4RL file (`--paper` sets the published
+    /// numbers beside these rows only; generated sets and other files are not D4RL's data).
+    pub d4rl_rows: std::collections::BTreeSet<String>,
+}
+
+/// Why runs that `table` / `plot` would average into one cell (same task and label) are not
+/// seeds of one experiment: their configs differ in a key other than the seed (read from each
+/// run dir's `config.yaml`), or their budgets, dataset paths or dataset hashes differ. Returns
+/// one line per offending cell; empty = consistent.
+pub fn mixed_cells(runs: &[(PathBuf, EvalSummary)]) -> Vec<String> {
+    let mut groups: BTreeMap<(String, String), Vec<&(PathBuf, EvalSummary)>> = BTreeMap::new();
+    for r in runs {
+        groups.entry((r.1.task.clone(), r.1.algo.clone())).or_default().push(r);
+    }
+    let config = |p: &Path| p.parent().and_then(|d| std::fs::read_to_string(d.join("config.yaml")).ok());
+    let mut out = Vec::new();
+    for ((task, algo), v) in groups {
+        let (p0, s0) = v[0];
+        let c0 = config(p0);
+        for (p, s) in &v[1..] {
+            let mut keys: Vec<String> = match (&c0, config(p)) {
+                (Some(a), Some(b)) => {
+                    crate::config::differing_keys(a, &b).into_iter().filter(|k| k != "seed").collect()
+                }
+                _ => Vec::new(),
+            };
+            let mut add = |k: &str| {
+                if !keys.iter().any(|x| x == k) {
+                    keys.push(k.into());
+                }
+            };
+            if s.steps != s0.steps {
+                add("train.steps");
+            }
+            if s.dataset != s0.dataset {
+                add("dataset");
+            }
+            let sha = |s: &EvalSummary| s.provenance.as_ref().and_then(|p| p.dataset_sha256.clone());
+            if let (Some(a), Some(b)) = (sha(s0), sha(s)) {
+                if a != b {
+                    add("dataset content (sha256)");
+                }
+            }
+            if !keys.is_empty() {
+                out.push(format!(
+                    "cell ({task}, {algo}): {} and {} differ in {}",
+                    p0.parent().unwrap_or(p0).display(),
+                    p.parent().unwrap_or(p).display(),
+                    keys.join(", ")
+                ));
+            }
+        }
+    }
+    out
 }
 
 pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
@@ -60,6 +114,13 @@ pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
     algos.sort_by_key(|a| algo_order(a));
     algos.dedup();
     let mut rows: BTreeMap<String, BTreeMap<String, Cell>> = BTreeMap::new();
+    let mut d4rl_rows: std::collections::BTreeSet<String> =
+        groups.keys().map(|(t, _)| t.clone()).filter(|t| paper_row(t).is_some()).collect();
+    for ((task, _), v) in &groups {
+        if !v.iter().all(|s| crate::data::is_d4rl_file(task, Path::new(&s.dataset))) {
+            d4rl_rows.remove(task);
+        }
+    }
     for ((task, algo), v) in groups {
         let normalized = v.iter().all(|s| s.last10_score.is_some());
         let pick = |s: &EvalSummary, last: bool| match (normalized, last) {
@@ -77,7 +138,7 @@ pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
             Cell { last_mean: lm, last_std: ls, best_mean: bm, best_std: bs, seeds: v.len(), normalized },
         );
     }
-    Table { algos, rows }
+    Table { algos, rows, d4rl_rows }
 }
 
 fn algo_order(a: &str) -> usize {
@@ -149,7 +210,7 @@ pub enum TableFormat {
 pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
     let paper_cols: Vec<&str> = if paper {
         let mut v: Vec<&str> = Vec::new();
-        for task in t.rows.keys() {
+        for task in t.rows.keys().filter(|k| t.d4rl_rows.contains(*k)) {
             if let Some((_, cols)) = paper_row(task) {
                 for (c, _) in cols {
                     if !v.contains(&c) {
@@ -179,7 +240,7 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
         .collect();
     match format {
         TableFormat::Md => {
-            out.push_str("Cells: last-10-evaluation mean ± std / best evaluation mean ± std over seeds (n); normalised D4RL scores, or raw returns for tasks without references. Bold: best last-10 mean in the row. \"(paper)\" columns are the published numbers of the DARL paper on the real D4RL data.\n\n");
+            out.push_str("Cells: last-10-evaluation mean ± std / best evaluation mean ± std over seeds (n); normalised D4RL scores, or raw returns for tasks without references. Bold: best last-10 mean in the row. \"(paper)\" columns are the published numbers of the DARL paper on the real D4RL data, shown only for rows whose runs all trained on that task's D4RL file.\n\n");
             out.push_str(&format!("| {} |\n", header.join(" | ")));
             out.push_str(&format!("|{}\n", " --- |".repeat(header.len())));
         }
@@ -200,7 +261,8 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
     }
     for (task, cells) in &t.rows {
         let best = cells.values().map(|c| c.last_mean).fold(f64::NEG_INFINITY, f64::max);
-        let pub_row = paper_row(task).map(|(_, v)| v).unwrap_or_default();
+        let pub_row =
+            if t.d4rl_rows.contains(task) { paper_row(task).map(|(_, v)| v).unwrap_or_default() } else { Vec::new() };
         let pub_val = |c: &str| pub_row.iter().find(|(k, _)| *k == c).map(|(_, v)| *v).unwrap_or("-");
         match format {
             TableFormat::Csv => {
@@ -451,7 +513,8 @@ mod tests {
                 algo: algo.into(),
                 seed,
                 steps: 20,
-                dataset: "d".into(),
+                // D4RL's file name for the task (hopper-medium-v2 → hopper_medium-v2.hdf5).
+                dataset: format!("/d4rl/{}.hdf5", task.replacen('-', "_", 1)),
                 final_score: Some(last10),
                 last10_score: Some(last10),
                 best_score: Some(best),
@@ -461,6 +524,7 @@ mod tests {
                 evals,
                 wall_s: 1.0,
                 steps_per_s: 1.0,
+                provenance: None,
             },
         )
     }
@@ -490,6 +554,35 @@ mod tests {
         assert!(md.contains("**62.0 ± 2.0 / 72.0 ± 2.0 (n=2)**"), "{md}");
         assert!(md.contains("| 50.0 ± 0.0 / 55.0 ± 0.0 (n=1) |"), "{md}");
         assert!(md.contains("DARL (paper)") && md.contains("63.7±2.6"), "{md}");
+        // The same runs on a generated set (or any other file) get no published numbers.
+        let generated: Vec<_> = runs()
+            .into_iter()
+            .map(|(p, mut s)| {
+                s.dataset = "data/hopper-medium-gen-v2.hdf5".into();
+                (p, s)
+            })
+            .collect();
+        let md = render(&build_table(&generated), TableFormat::Md, true);
+        assert!(!md.contains("(paper)|") && !md.contains("63.7±2.6"), "{md}");
+    }
+
+    #[test]
+    fn cells_that_mix_budgets_or_configs_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rs = Vec::new();
+        for (seed, steps, lr) in [(0u64, 20u64, "0.0003"), (1, 20, "0.0003"), (2, 300, "0.0003"), (3, 20, "0.001")] {
+            let (_, mut s) = run("hopper-medium-v2", "darl", seed, 60.0, 70.0);
+            s.steps = steps;
+            let d = dir.path().join(format!("s{seed}"));
+            std::fs::create_dir_all(&d).unwrap();
+            std::fs::write(d.join("config.yaml"), format!("algo: darl\nseed: {seed}\nactor:\n  lr: {lr}\n")).unwrap();
+            rs.push((d.join("eval.json"), s));
+        }
+        assert!(mixed_cells(&rs[..2]).is_empty(), "seeds only differ in the seed");
+        let m = mixed_cells(&rs);
+        assert_eq!(m.len(), 2, "{m:?}");
+        assert!(m[0].contains("train.steps") && m[0].contains("s2"), "{m:?}");
+        assert!(m[1].contains("actor.lr") && m[1].contains("s3"), "{m:?}");
     }
 
     #[test]

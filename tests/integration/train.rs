@@ -4,6 +4,10 @@ use std::sync::OnceLock;
 
 use super::common::*;
 
+fn sha256_hex(bytes: &[u8]) -> String {
+    darl::checkpoint::sha256_hex(bytes)
+}
+
 const TASK: &str = "darl/PointMass-v0";
 
 /// A small random dataset of the point mass, made once by `darl collect`.
@@ -92,6 +96,17 @@ fn every_algorithm_trains_and_writes_a_complete_run_dir() {
         // The resolved config is written and parses again.
         let yaml = std::fs::read_to_string(format!("{out}/config.yaml")).unwrap();
         assert!(yaml.contains(&format!("algo: {algo}")));
+        // Provenance: the config's and the dataset's hashes, the build, the settings.
+        let p = &v["provenance"];
+        assert_eq!(p["config_sha256"], sha256_hex(yaml.as_bytes()), "{algo}: {p}");
+        let ds = std::fs::read(point_mass_dataset()).unwrap();
+        assert_eq!(p["dataset_sha256"], sha256_hex(&ds), "{algo}: {p}");
+        assert_eq!(p["device"], "cpu");
+        assert_eq!(p["precision"], "fp32");
+        assert!(p["threads"].as_i64().unwrap() >= 1 && p["libtorch"].as_str().unwrap().starts_with("2."), "{p}");
+        let commit = p["git_commit"].as_str().unwrap();
+        assert!(commit.len() == 40 && commit.chars().all(|c| c.is_ascii_hexdigit()), "{p}");
+        assert!(p["git_dirty"].is_boolean());
         // The checkpoint evaluates through `darl eval --checkpoint`.
         let e = darl(&["eval", "--checkpoint", &out, "--episodes", "2", "--json"]);
         assert_eq!(e.code, 0, "{algo}: {}", e.stderr);
@@ -189,4 +204,23 @@ fn packed_runs_equal_single_runs() {
     let r = train("darl", &ps, &["--seeds", "1-x"]);
     assert_eq!(r.code, 1);
     assert!(r.stderr.contains("--seeds 1-x"), "{}", r.stderr);
+}
+
+/// `darl table` / `plot` refuse to average runs of different budgets as seeds of one cell,
+/// naming the key; `--mixed` overrides.
+#[test]
+fn table_refuses_cells_that_mix_budgets() {
+    let dir = scratch("mix");
+    let (a, b) = (dir.join("long").display().to_string(), dir.join("short").display().to_string());
+    assert_eq!(train("bc", &a, &[]).code, 0);
+    assert_eq!(train("bc", &b, &["--steps", "60", "--seed", "4"]).code, 0);
+    let d = dir.display().to_string();
+    let r = darl(&["table", &d]);
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    assert!(r.stderr.contains("train.steps") && r.stderr.contains("--mixed"), "{}", r.stderr);
+    let r = darl(&["plot", &d, "--out", &dir.join("plots").display().to_string()]);
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    let r = darl(&["table", &d, "--mixed"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stdout.contains("(n=2)"), "{}", r.stdout);
 }

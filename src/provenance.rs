@@ -1,0 +1,96 @@
+//! Provenance: which code, libraries, settings and data made a result. Written into every
+//! `eval.json`, `darl bench --json` record and `results/datasets.json` entry.
+use std::io::Read;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Provenance {
+    /// The commit the binary was built from (40 hex; empty outside a git checkout).
+    pub git_commit: String,
+    /// Whether the tree had uncommitted changes to tracked files when the binary was built.
+    pub git_dirty: bool,
+    pub darl_version: String,
+    pub libtorch: String,
+    /// `cpu` or `cuda:N`.
+    pub device: String,
+    /// libtorch intra-op threads.
+    pub threads: i64,
+    /// Matmul precision (`fp32` / `bf16`).
+    pub precision: String,
+    /// SHA-256 of the resolved config (the run dir's `config.yaml`), when there is one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub config_sha256: Option<String>,
+    /// SHA-256 of the dataset file's bytes, when there is one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dataset_sha256: Option<String>,
+}
+
+impl Provenance {
+    /// This binary and process: commit, versions, `device`, the current thread count.
+    pub fn here(device: tch::Device, precision: crate::config::Precision) -> Self {
+        Provenance {
+            git_commit: env!("DARL_BUILD_GIT_COMMIT").to_string(),
+            git_dirty: env!("DARL_BUILD_GIT_DIRTY") == "true",
+            darl_version: env!("CARGO_PKG_VERSION").to_string(),
+            libtorch: env!("DARL_BUILD_TORCH_VERSION").to_string(),
+            device: match device {
+                tch::Device::Cuda(i) => format!("cuda:{i}"),
+                _ => "cpu".into(),
+            },
+            threads: tch::get_num_threads() as i64,
+            precision: format!("{precision:?}").to_lowercase(),
+            config_sha256: None,
+            dataset_sha256: None,
+        }
+    }
+
+    pub fn with_config(mut self, yaml: &str) -> Self {
+        self.config_sha256 = Some(crate::checkpoint::sha256_hex(yaml.as_bytes()));
+        self
+    }
+
+    pub fn with_dataset(mut self, path: &Path) -> std::io::Result<Self> {
+        self.dataset_sha256 = Some(file_sha256(path)?);
+        Ok(self)
+    }
+}
+
+/// SHA-256 of a file's bytes, streamed (about 1 s per GB here).
+pub fn file_sha256(path: &Path) -> std::io::Result<String> {
+    use sha2::{Digest, Sha256};
+    let mut f = std::fs::File::open(path)?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn file_hash_matches_the_one_shot_hash() {
+        let dir = std::env::temp_dir().join(format!("darl-prov-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("x.bin");
+        let bytes: Vec<u8> = (0..3_000_000u32).map(|i| (i % 251) as u8).collect();
+        std::fs::write(&p, &bytes).unwrap();
+        assert_eq!(file_sha256(&p).unwrap(), crate::checkpoint::sha256_hex(&bytes));
+        let pr = Provenance::here(tch::Device::Cpu, crate::config::Precision::Fp32).with_config("a: 1\n");
+        if Path::new(env!("DARL_BUILD_ROOT")).join(".git").exists() {
+            assert_eq!(pr.git_commit.len(), 40, "built from a git checkout: {pr:?}");
+            assert!(pr.git_commit.chars().all(|c| c.is_ascii_hexdigit()));
+        }
+        assert_eq!(pr.config_sha256.as_deref(), Some(crate::checkpoint::sha256_hex(b"a: 1\n").as_str()));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
