@@ -190,7 +190,12 @@ fn metrics_line(step: u64, s: &UpdateStats, eval: Option<&EvalRecord>) -> String
 
 pub fn load_checkpoint_tensors(dir: &Path) -> Result<BTreeMap<String, Tensor>> {
     let p = dir.join("model.pt");
-    let v = Tensor::load_multi(&p).with_context(|| format!("{}: cannot load checkpoint tensors", p.display()))?;
+    // libtorch's message carries its C++ backtrace: keep its first line only.
+    let v = Tensor::load_multi(&p).map_err(|e| {
+        let msg = e.to_string();
+        let first = msg.lines().next().unwrap_or("").trim().to_string();
+        anyhow::anyhow!("{}: not a readable checkpoint (damaged or not a darl model.pt: {first})", p.display())
+    })?;
     Ok(v.into_iter().collect())
 }
 

@@ -131,28 +131,57 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
         runs.push((train_config(Path::new(c), &a)?, PathBuf::from(d), true));
     }
     let first = runs[0].0.clone();
-    let device = crate::train::pick_device(first.device)?;
+    crate::train::pick_device(first.device)?;
     // Everything about the run dirs is settled before the (slow) loads, and nothing is written
     // to them until the inputs are known to be good.
     let mut members = Vec::new();
     let mut locks = Vec::new();
-    for (cfg, dir, resume) in runs {
-        let conflicts = first.pack_conflicts(&cfg);
+    let mut created = Vec::new();
+    for (i, (cfg, dir, _)) in runs.iter().enumerate() {
+        let conflicts = first.pack_conflicts(cfg);
         if !conflicts.is_empty() {
             bail!(
-                "{} and {} cannot train in one process: their configs differ in {} (packing allows seed, label, truncation.eta/c_min/c_max and darl/tqc/n-darl)",
-                members.first().map_or(dir.display().to_string(), |m: &MemberRun| m.run_dir.display().to_string()),
+                "{} and {} cannot train in one process: their configs differ in {} (packing allows seed, label, truncation.eta/c_min/c_max, the uncertainty settings and darl/tqc/n-darl)",
+                runs[0].1.display(),
                 dir.display(),
                 conflicts.join(", ")
             );
         }
-        if members.iter().any(|m: &MemberRun| m.run_dir == dir) {
+        if runs[..i].iter().any(|r| r.1 == *dir) {
             bail!("{}: named twice (each packed run needs its own directory)", dir.display());
         }
-        let plan: RunPlan = crate::train::prepare(&cfg, &dir, resume, a.force)?;
-        locks.push(crate::train::lock_run(&dir)?);
-        members.push(MemberRun { cfg, run_dir: dir, plan });
     }
+    let setup = || -> Result<()> {
+        for (cfg, dir, resume) in runs {
+            if !dir.exists() {
+                created.push(dir.clone());
+            }
+            let plan: RunPlan = crate::train::prepare(&cfg, &dir, resume, a.force)?;
+            locks.push(crate::train::lock_run(&dir)?);
+            members.push(MemberRun { cfg, run_dir: dir, plan });
+        }
+        Ok(())
+    };
+    let result = setup().and_then(|_| train_members(std::mem::take(&mut members), &a));
+    if result.is_err() {
+        // A run that failed before writing anything leaves no empty directory behind.
+        drop(locks);
+        for d in created {
+            let only_lock =
+                std::fs::read_dir(&d).map(|rd| rd.flatten().all(|e| e.file_name() == ".lock")).unwrap_or(false);
+            if only_lock {
+                let _ = std::fs::remove_file(d.join(".lock"));
+                let _ = std::fs::remove_dir(&d);
+            }
+        }
+    }
+    result
+}
+
+/// Loads the data and env of `members` (one run or a pack) and trains them.
+fn train_members(members: Vec<crate::train::MemberRun>, a: &TrainArgs) -> Result<()> {
+    let first = members[0].cfg.clone();
+    let device = crate::train::pick_device(first.device)?;
     let task = resolve_task(&first.task)?;
     let ds_spec = first.dataset.clone().unwrap_or_else(|| first.task.clone());
     let path = data::resolve_path(&ds_spec)?;
@@ -242,6 +271,18 @@ pub(super) fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&
     use crate::eval::Policy;
     use numpy::{PyArray1, PyArrayMethods};
     use pyo3::prelude::*;
+    if let Some(path) = video {
+        // Checked before the rollout, not after it: the file must be creatable.
+        let existed = path.exists();
+        std::fs::OpenOptions::new()
+            .append(true)
+            .create(true)
+            .open(path)
+            .map_err(|e| anyhow::anyhow!("--video {}: cannot write there: {e}", path.display()))?;
+        if !existed {
+            let _ = std::fs::remove_file(path);
+        }
+    }
     let (cfg, st, actor, device) = load_actor(ck)?;
     let task = resolve_task(&cfg.task)?;
     let mut env = GymVecEnv::with_render(&task, 1, video.map(|_| "rgb_array"))?;

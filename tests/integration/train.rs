@@ -147,6 +147,34 @@ fn bad_train_inputs_fail_cleanly() {
     let r = darl(&["train", "--config", p.to_str().unwrap(), "--dataset", point_mass_dataset(), "--out", &out]);
     assert_eq!(r.code, 1);
     assert!(r.stderr.contains("unknown field `etaa`") && r.stderr.contains("unknown.yaml"), "{}", r.stderr);
+    // A run that fails before writing anything leaves no (empty) run directory behind.
+    let gone = scratch("bad").join("never").display().to_string();
+    let r = darl(&["train", "--config", &config("darl"), "--dataset", "/nonexistent/x.hdf5", "--out", &gone]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(!std::path::Path::new(&gone).exists(), "{gone} was left behind");
+    // A damaged model.pt is one clear error naming the file, not libtorch's C++ frames.
+    let ok = scratch("bad").join("ok").display().to_string();
+    assert_eq!(train("td3bc", &ok, &[]).code, 0);
+    let ck = format!("{ok}/checkpoints/step-0000000120");
+    let copy = scratch("bad").join("damaged");
+    std::fs::create_dir_all(&copy).unwrap();
+    for f in ["model.pt", "state.json"] {
+        std::fs::copy(format!("{ck}/{f}"), copy.join(f)).unwrap();
+    }
+    std::fs::write(copy.join("model.pt"), b"PK\x03\x04 not a torch archive").unwrap();
+    let r = darl(&["eval", "--checkpoint", copy.to_str().unwrap(), "--episodes", "1"]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(r.stderr.contains("model.pt") && r.stderr.contains("not a readable checkpoint"), "{}", r.stderr);
+    assert!(!r.stderr.contains("frame #") && r.stderr.lines().count() <= 3, "{}", r.stderr);
+    // rollout --video into a directory that does not exist fails before rolling out.
+    let r = darl(&["rollout", "--checkpoint", &ok, "--video", "/nonexistent-dir/x.gif", "--episodes", "1"]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("--video /nonexistent-dir/x.gif") && !r.stdout.contains("episode 0"),
+        "{}\n{}",
+        r.stdout,
+        r.stderr
+    );
 }
 
 /// `--seeds` and `--member` train runs as one packed model; each member's run directory is
