@@ -252,3 +252,42 @@ fn table_refuses_cells_that_mix_budgets() {
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert!(r.stdout.contains("(n=2)"), "{}", r.stdout);
 }
+
+/// Learning, not plumbing: on the point mass, from a uniform-random behaviour dataset (20,000
+/// rows; its episodes average a return of about 0, and cloning it stays near the start), td3bc,
+/// tqc and darl trained 3,000 steps must each beat bc's evaluation return by at least 15 (here
+/// they reach ~44 against bc's ~10 of a maximum near 50). Checked by hand: flipping the sign
+/// of the TD target, or of λ in the actor loss, makes this test fail.
+#[test]
+fn offline_rl_beats_behaviour_cloning_on_the_point_mass() {
+    let dir = scratch("learn");
+    let ds = dir.join("pm-random-20k.hdf5").display().to_string();
+    let r = darl(&["collect", "--task", TASK, "--level", "random", "--size", "20000", "--seed", "1", "--out", &ds]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let final_return = |algo: &str| -> f64 {
+        let critic = match algo {
+            "td3bc" => "critic: {n_critics: 2, n_quantiles: 1, hidden: [64, 64]}\n",
+            "bc" => "",
+            _ => "critic: {n_critics: 3, n_quantiles: 5, hidden: [64, 64]}\n",
+        };
+        let trunc = match algo {
+            "darl" => "truncation: {eta: 10.0, c_min: 1, c_max: 8}\nuncertainty: {k: 3, reference_samples: 500}\n",
+            "tqc" => "truncation: {c_min: 2, c_max: 2}\n",
+            _ => "",
+        };
+        let y = format!(
+            "algo: {algo}\ntask: {TASK}\nseed: 0\ntrain: {{steps: 3000, batch_size: 64, eval_every: 3000, eval_episodes: 5, log_every: 500, checkpoint_every: 3000}}\nactor: {{hidden: [64, 64]}}\n{critic}{trunc}"
+        );
+        let cfg = dir.join(format!("{algo}.yaml"));
+        std::fs::write(&cfg, y).unwrap();
+        let out = dir.join(algo).display().to_string();
+        let r = darl(&["train", "--config", cfg.to_str().unwrap(), "--dataset", &ds, "--out", &out, "--json"]);
+        assert_eq!(r.code, 0, "{algo}: {}", r.stderr);
+        r.json()["final_return"].as_f64().unwrap()
+    };
+    let bc = final_return("bc");
+    for algo in ["td3bc", "tqc", "darl"] {
+        let ret = final_return(algo);
+        assert!(ret > bc + 15.0, "{algo}: return {ret:.1} does not beat bc's {bc:.1} by 15");
+    }
+}
