@@ -12,7 +12,7 @@ export PYO3_PYTHON := $(abspath $(PY))
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: setup build run test test-slurm bench clean-venv
+.PHONY: setup build run test test-slurm bench results clean-venv
 
 setup: $(STAMP) build
 
@@ -60,7 +60,13 @@ bench: setup
 	$(PY) bench/peer_pytorch.py --compile --json > results/bench-peer-compiled.json
 	$(BIN) bench --json --peer results/bench-peer.json --peer-compiled results/bench-peer-compiled.json \
 	  --out results/bench.md > results/bench-darl.json
-	@cat results/bench.md
+	$(BIN) bench --case packing --out results/bench-packing.md > /dev/null
+	@cat results/bench.md results/bench-packing.md
+
+# Rewrites the generated result tables in README.md and results/README.md from the committed
+# results/*/table.{csv,md} (`make test` checks that they match: readme_tables_match_results).
+results: build
+	$(BIN) readme
 
 # The smoke sweep on a real one-node Slurm cluster on localhost (installs slurm-wlm and munge
 # with apt when missing; needs root). Called by .ci/run after `make test`.

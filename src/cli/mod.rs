@@ -90,6 +90,14 @@ pub enum Command {
         #[arg(long)]
         mixed: bool,
     },
+    /// Rewrite the generated result tables of README.md and results/README.md (the blocks
+    /// between `<!-- results: PATH -->` and `<!-- /results -->`) from the committed files they
+    /// name (`make results`).
+    Readme {
+        /// Change nothing; exit 1 if a block differs from what would be written.
+        #[arg(long)]
+        check: bool,
+    },
     /// Learning curves (mean ± std over seeds) per task as PNG, from the runs under a dir.
     Plot {
         runs_dir: PathBuf,
@@ -399,6 +407,19 @@ pub fn run(cli: Cli) -> Result<()> {
             match out {
                 Some(p) => std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?,
                 None => print!("{text}"),
+            }
+            Ok(())
+        }
+        Command::Readme { check } => {
+            let root = std::path::Path::new(env!("DARL_BUILD_ROOT"));
+            let changed = crate::report::readme::update(root, check)?;
+            match (check, changed.is_empty()) {
+                (_, true) => println!("README result blocks match the committed results"),
+                (true, false) => bail!(
+                    "result blocks of {} differ from the committed results; run `make results`",
+                    changed.join(", ")
+                ),
+                (false, false) => println!("rewrote the result blocks of {}", changed.join(", ")),
             }
             Ok(())
         }

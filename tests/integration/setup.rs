@@ -50,3 +50,11 @@ fn missing_package_names_module_interpreter_and_fix() {
     assert!(l.contains("run `make setup`"), "{l}");
     assert!(!l.contains("Traceback") && !l.contains("panicked"), "{l}");
 }
+
+/// The generated result tables in README.md and results/README.md are what `make results`
+/// writes from the committed results files.
+#[test]
+fn readme_tables_match_results() {
+    let r = darl(&["readme", "--check"]);
+    assert_eq!(r.code, 0, "{}{}", r.stdout, r.stderr);
+}
