@@ -110,6 +110,7 @@ fn base_meta(o: &CollectOptions, level: Level, policy_step: u64) -> Vec<(&'stati
         ("seed", Meta::I64(o.seed as i64)),
         ("training_steps", Meta::I64(policy_step as i64)),
         ("generator", Meta::Str(format!("darl {}", env!("CARGO_PKG_VERSION")))),
+        ("git_commit", Meta::Str(env!("DARL_BUILD_GIT_COMMIT").into())),
     ]
 }
 
@@ -128,10 +129,45 @@ fn save_policy(o: &CollectOptions, run: &SacRun, level: Level, point: &EvalPoint
     Ok(dir)
 }
 
+/// An existing file is reused only when its own `metadata/` says it is what was asked for:
+/// env, level, seed and (for fixed-size levels) the number of rows.
+fn check_reuse(o: &CollectOptions, out: &std::path::Path) -> Result<()> {
+    let ds = crate::data::load(out)?;
+    let meta = |k: &str| ds.metadata.get(k).map(|v| v.trim().to_string());
+    let mut diff = Vec::new();
+    match meta("env_id") {
+        Some(e) if e == o.task.env_id => {}
+        Some(e) => diff.push(format!("env {e} (asked: {})", o.task.env_id)),
+        None => diff.push("no darl metadata (env, level, seed)".into()),
+    }
+    if let Some(l) = meta("level") {
+        if l != o.level.name() {
+            diff.push(format!("level {l} (asked: {})", o.level.name()));
+        }
+    }
+    if let Some(s) = meta("seed") {
+        if s != o.seed.to_string() {
+            diff.push(format!("seed {s} (asked: {})", o.seed));
+        }
+    }
+    if matches!(o.level, Level::Random | Level::Medium | Level::Expert) && ds.rows() != o.size {
+        diff.push(format!("{} rows (asked: --size {})", ds.rows(), o.size));
+    }
+    if !diff.is_empty() {
+        bail!(
+            "{} exists but is not the set asked for: {}; pass --force to regenerate it, or another --out",
+            out.display(),
+            diff.join(", ")
+        );
+    }
+    Ok(())
+}
+
 /// Generates (or reuses) the dataset of one level. Returns its path.
 pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
     let out = o.out.clone().unwrap_or_else(|| default_out(o, o.level));
     if out.exists() && !o.force {
+        check_reuse(o, &out)?;
         eprintln!("darl collect: {} exists; reusing it (--force regenerates)", out.display());
         return Ok(out);
     }

@@ -112,6 +112,26 @@ impl SacRun {
         if ck.join("state.json").exists() {
             let st: SacRunState = serde_json::from_str(&std::fs::read_to_string(ck.join("state.json"))?)
                 .with_context(|| format!("{}: not a SAC run state", ck.display()))?;
+            // A run continues only under the settings it was started with (it would otherwise
+            // mix two configurations and record only the second).
+            let (was, now) = (serde_json::to_value(&st.sac)?, serde_json::to_value(cfg)?);
+            let diff: Vec<String> = match (&was, &now) {
+                (serde_json::Value::Object(a), serde_json::Value::Object(b)) => {
+                    // The buffer grows with the env-step budget (--steps), which may be raised.
+                    a.iter()
+                        .filter(|(k, v)| k.as_str() != "buffer_size" && b.get(*k) != Some(*v))
+                        .map(|(k, v)| format!("{k} {v} (asked: {})", b.get(k).cloned().unwrap_or_default()))
+                        .collect()
+                }
+                _ => vec![],
+            };
+            if !diff.is_empty() {
+                anyhow::bail!(
+                    "{}: this SAC run was started with other settings: {}; continue it with those, or remove the directory to start it over (or use another --seed / --data-dir)",
+                    dir.display(),
+                    diff.join(", ")
+                );
+            }
             let t: std::collections::BTreeMap<String, Tensor> =
                 Tensor::load_multi(ck.join("model.pt"))?.into_iter().collect();
             sac.load_state(&t).map_err(anyhow::Error::msg)?;

@@ -20,10 +20,13 @@ fn random_hopper_dataset_passes_the_state_check_and_loads_like_d4rl() {
     assert_eq!(v["has_qpos_qvel"], true);
     let s = v["score_mean"].as_f64().unwrap();
     assert!((-2.0..=5.0).contains(&s), "random hopper score {s} outside D4RL's band");
-    // A finished file is reused, never regenerated silently.
-    let again = darl(&["collect", "--task", "hopper", "--level", "random", "--size", "10", "--out", &out]);
+    // A finished file is reused, never regenerated silently; a different size is refused.
+    let again = darl(&["collect", "--task", "hopper", "--level", "random", "--size", "3000", "--out", &out]);
     assert!(again.stderr.contains("reusing"), "{}", again.stderr);
     assert!(again.stdout.contains("3000 rows"), "{}", again.stdout);
+    let other = darl(&["collect", "--task", "hopper", "--level", "random", "--size", "10", "--out", &out]);
+    assert_eq!(other.code, 1, "{}", other.stderr);
+    assert!(other.stderr.contains("3000 rows (asked: --size 10)"), "{}", other.stderr);
 }
 
 #[test]
@@ -61,6 +64,39 @@ fn sac_run_resumes_where_it_stopped() {
     let curve = std::fs::read_to_string(format!("{data}/policies/darl_pointmass-v0-sac-s0/curve.csv")).unwrap();
     assert_eq!(curve.lines().count(), 1 + 5, "{curve}");
     assert!(std::path::Path::new(&format!("{data}/policies/darl_pointmass-v0-expert/actor.pt")).exists());
+    // The SAC run continues only under the settings it was started with.
+    let mut c = vec!["collect", "--steps", "600", "--force", "--critic-lr", "0.01"];
+    c.extend_from_slice(&common);
+    let r = darl(&c);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(r.stderr.contains("other settings") && r.stderr.contains("critic_lr"), "{}", r.stderr);
+    let st =
+        std::fs::read_to_string(format!("{data}/policies/darl_pointmass-v0-sac-s0/checkpoint/state.json")).unwrap();
+    assert!(!st.contains("0.01"), "state.json must keep the settings the run has: {st}");
+}
+
+/// An existing dataset file is reused only when its metadata matches what is asked for.
+#[test]
+fn collect_refuses_to_reuse_a_different_set() {
+    let out = scratch("collect-reuse").join("pm.hdf5").display().to_string();
+    let base = ["collect", "--task", TASK, "--level", "random", "--out", &out];
+    let with = |extra: &[&str]| {
+        let mut a = base.to_vec();
+        a.extend_from_slice(extra);
+        darl(&a)
+    };
+    assert_eq!(with(&["--size", "500", "--seed", "1"]).code, 0);
+    let r = with(&["--size", "500", "--seed", "1"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("reusing it"), "{}", r.stderr);
+    let r = with(&["--size", "400", "--seed", "1"]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(r.stderr.contains("500 rows (asked: --size 400)") && r.stderr.contains("--force"), "{}", r.stderr);
+    let r = with(&["--size", "500", "--seed", "2"]);
+    assert_eq!(r.code, 1);
+    assert!(r.stderr.contains("seed 1 (asked: 2)"), "{}", r.stderr);
+    let r = with(&["--size", "400", "--seed", "2", "--force"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
 }
 
 #[test]
