@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# GPU readiness check: set-up and build, `darl info`, the tests that exercise --device cuda, a
-# short DARL update benchmark on the GPU through a real training run, and a 100,000-step darl
-# run on a generated hopper-random set. Writes results/gpu/ (or $OUT/gpu when OUT is set).
+# GPU readiness check: set-up and build, `darl info`, the tests that exercise --device cuda,
+# `darl bench --device cuda` of the DARL update at S = 1 and S = 6 packed members (fp32 and
+# bf16), and a 100,000-step darl run on a generated hopper-random set. Writes results/gpu/ (or
+# $OUT/gpu when OUT is set).
 # Needs what `make setup` needs (PyPI for the pinned torch 2.13 wheel, cargo); ≈ 10 min on one
 # H100 once the venv and build exist.
 #
@@ -21,6 +22,15 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$
 log "tests (train --device cuda runs inside bad_train_inputs_fail_cleanly)"
 LIBTORCH_USE_PYTORCH=1 PYO3_PYTHON=$PWD/.venv/bin/python \
   cargo test --release --test integration -- --test-threads=2 train:: 2>&1 | tee "$DEST/tests.log" | tail -3
+
+log "bench: the DARL update on cuda, S = 1 and 6 packed members, fp32 and bf16"
+for p in fp32 bf16; do
+  for s in 1 6; do
+    $B bench --case darl --device cuda --members $s --precision $p --seconds 10 --json > "$DEST/bench-darl-s$s-$p.json"
+    python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[1], d['steps_per_s'], d['extra']['member_steps_per_s'])" \
+      "$DEST/bench-darl-s$s-$p.json" | tee -a "$DEST/check.log"
+  done
+done
 
 log "dataset (generated hopper random, 1M rows)"
 $B collect --task hopper --level random --size 1000000 --seed 0

@@ -28,6 +28,8 @@ pub struct Sizes {
     pub dataset: Option<std::path::PathBuf>,
     /// Precision of the networks' matmuls (train.precision).
     pub precision: crate::config::Precision,
+    /// Where the update cases run.
+    pub device: Device,
 }
 
 /// The transitions a case runs on: the given dataset's, or synthetic ones of the sizes.
@@ -139,10 +141,16 @@ pub fn update_case(
     let t = transitions(sizes, sizes.dataset_size)?;
     let (od, ad) = (t.obs.dim as i64, t.actions.dim as i64);
     let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
-    let data = DeviceData::new(&t, &norm, Device::Cpu);
+    let data = DeviceData::new(&t, &norm, sizes.device);
     let tf = Instant::now();
     let mut agent =
-        crate::agents::build(&cfgs, od, ad, 1.0, &data.obs, &data.actions, Device::Cpu).map_err(anyhow::Error::msg)?;
+        crate::agents::build(&cfgs, od, ad, 1.0, &data.obs, &data.actions, sizes.device).map_err(anyhow::Error::msg)?;
+    // CUDA runs asynchronously: a window ends when the device has finished its work.
+    let sync = || {
+        if let Device::Cuda(i) = sizes.device {
+            tch::Cuda::synchronize(i as i64);
+        }
+    };
     let fit_s = tf.elapsed().as_secs_f64();
     let mut rngs: Vec<ChaCha8Rng> = (0..cfgs.len() as u64).map(ChaCha8Rng::seed_from_u64).collect();
     let mut sample =
@@ -164,6 +172,7 @@ pub fn update_case(
             let b = sample();
             agent.update(&b, step, false);
         }
+        sync();
         rates.push(n as f64 / t0.elapsed().as_secs_f64());
     }
     let mut extra = serde_json::Map::new();
@@ -181,6 +190,7 @@ pub fn update_case(
     let rate = median(rates);
     extra.insert("members".into(), cfgs.len().into());
     extra.insert("precision".into(), format!("{:?}", cfg.train.precision).to_lowercase().into());
+    extra.insert("device".into(), format!("{:?}", sizes.device).to_lowercase().into());
     extra.insert("member_steps_per_s".into(), (rate * cfgs.len() as f64).into());
     Ok(BenchResult { case: name.into(), steps_per_s: Some(rate), extra, ..Default::default() })
 }
@@ -553,6 +563,7 @@ pub fn memory_case(m: usize, steps: u64) -> Result<BenchResult> {
         dataset_size: m,
         dataset: None,
         precision: crate::config::Precision::Fp32,
+        device: Device::Cpu,
     };
     let cfg = bench_config(Algo::Darl, &sizes)?;
     let t0 = Instant::now();

@@ -31,8 +31,6 @@ pub struct Darl {
     nets: ActorCritic,
     /// τ_j = (j + 0.5)/N_A, `[N_A]`.
     taus: Tensor,
-    /// (actor loss, λ) per member, `[S]` each, of the latest actor step; read only when logging.
-    last_actor: Option<(Tensor, Tensor)>,
 }
 
 /// The squared R_k whose calibrated uncertainty is `u_c`, if the real Eq. 3 → calibration →
@@ -85,7 +83,7 @@ impl Darl {
                 Member { cfg: cfg.clone(), uncertainty, floor_sq, ceil_sq }
             })
             .collect();
-        Darl { members, nets, taus, last_actor: None }
+        Darl { members, nets, taus }
     }
 }
 
@@ -169,7 +167,7 @@ impl Agent for Darl {
             n.actor_opt.backward_step(&actor_loss.sum(Kind::Float));
             n.critic_vs.unfreeze();
             n.update_targets(c.tau);
-            self.last_actor = Some((actor_loss.detach(), lambda));
+            n.last_actor = Some((actor_loss.detach(), lambda));
         }
         if !log {
             return None;
@@ -190,9 +188,9 @@ impl Agent for Darl {
                 let d = dr.to_kind(Kind::Float);
                 let mut st = UpdateStats {
                     critic_loss: critic_loss.double_value(&[]),
-                    actor_loss: self.last_actor.as_ref().map_or(f64::NAN, |(l, _)| l.double_value(&[i as i64])),
+                    actor_loss: self.nets.last_actor_stats(i as i64).0,
                     q_mean: rows(&pred, i).mean(Kind::Float).double_value(&[]),
-                    lambda: self.last_actor.as_ref().map_or(f64::NAN, |(_, l)| l.double_value(&[i as i64])),
+                    lambda: self.nets.last_actor_stats(i as i64).1,
                     drop_mean: d.mean(Kind::Float).double_value(&[]),
                     drop_p05: percentile(&d, 0.05),
                     drop_p50: percentile(&d, 0.5),
@@ -216,17 +214,14 @@ impl Agent for Darl {
     }
 
     fn actor(&self, member: usize) -> Actor {
-        self.nets.actor.member(member as i64)
+        self.nets.member_actor(member as i64)
     }
 
     fn state(&self, member: usize) -> Vec<(String, Tensor)> {
-        let mut s = self.nets.state(member as i64);
-        s.extend(super::last_actor_state(&self.last_actor, member as i64));
-        s
+        self.nets.state(member as i64)
     }
 
     fn load_state(&mut self, member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
-        super::load_last_actor(&mut self.last_actor, self.members.len() as i64, member as i64, t);
         self.nets.load_state(member as i64, t)
     }
 }

@@ -156,6 +156,8 @@ pub struct ActorCritic {
     pub critic_target_vs: nn::VarStore,
     pub critic_target: nets::Ensemble,
     pub critic_opt: nets::Adam,
+    /// (actor loss, λ) per member, `[S]` each, of the latest actor step (logged, checkpointed).
+    pub last_actor: Option<(Tensor, Tensor)>,
 }
 
 impl ActorCritic {
@@ -200,6 +202,7 @@ impl ActorCritic {
             critic_target_vs,
             critic_target,
             critic_opt,
+            last_actor: None,
         }
     }
 
@@ -226,7 +229,17 @@ impl ActorCritic {
         self.critic.member_layout(self.members).into_iter().map(|(_, _, s)| s).collect()
     }
 
-    /// Member `s`'s tensors under a single run's checkpoint names.
+    /// Member `s`'s actor as a single-run actor.
+    pub fn member_actor(&self, s: i64) -> Actor {
+        self.actor.member(s)
+    }
+
+    /// The latest actor step's (loss, λ) of member `s`, NaN before the first.
+    pub fn last_actor_stats(&self, s: i64) -> (f64, f64) {
+        self.last_actor.as_ref().map_or((f64::NAN, f64::NAN), |(l, lam)| (l.double_value(&[s]), lam.double_value(&[s])))
+    }
+
+    /// Member `s`'s tensors under a single run's checkpoint names, the latest actor stats included.
     pub fn state(&self, s: i64) -> Vec<(String, Tensor)> {
         let mut out = self.actor.member_named("actor", s);
         out.extend(self.actor_target.member_named("actor_target", s));
@@ -235,10 +248,12 @@ impl ActorCritic {
         out.sort_by(|a, b| a.0.cmp(&b.0));
         out.extend(self.actor_opt.member_state("actor_opt", &self.actor.slots(), s));
         out.extend(self.critic_opt.member_state("critic_opt", &self.critic_slots(), s));
+        out.extend(last_actor_state(&self.last_actor, s));
         out
     }
 
     pub fn load_state(&mut self, s: i64, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+        load_last_actor(&mut self.last_actor, self.members, s, t);
         self.actor.load_member("actor", s, t)?;
         self.actor_target.load_member("actor_target", s, t)?;
         for (prefix, net) in [("critic", &self.critic), ("critic_target", &self.critic_target)] {
@@ -374,7 +389,7 @@ pub(crate) fn percentile(t: &Tensor, q: f64) -> f64 {
 /// Member `s`'s latest actor step (loss, λ) as checkpoint tensors (`last` holds `[S]`
 /// tensors), so that a resumed run logs the same values on its first logged step as an
 /// uninterrupted one.
-pub(crate) fn last_actor_state(last: &Option<(Tensor, Tensor)>, s: i64) -> Vec<(String, Tensor)> {
+fn last_actor_state(last: &Option<(Tensor, Tensor)>, s: i64) -> Vec<(String, Tensor)> {
     match last {
         Some((l, lam)) => vec![("stats.actor_loss".into(), l.get(s)), ("stats.lambda".into(), lam.get(s))],
         None => Vec::new(),
@@ -383,7 +398,7 @@ pub(crate) fn last_actor_state(last: &Option<(Tensor, Tensor)>, s: i64) -> Vec<(
 
 /// Writes member `s`'s (loss, λ) from a checkpoint into the `[S]` tensors (created on the
 /// first member that has them).
-pub(crate) fn load_last_actor(last: &mut Option<(Tensor, Tensor)>, members: i64, s: i64, t: &BTreeMap<String, Tensor>) {
+fn load_last_actor(last: &mut Option<(Tensor, Tensor)>, members: i64, s: i64, t: &BTreeMap<String, Tensor>) {
     if let (Some(l), Some(lam)) = (t.get("stats.actor_loss"), t.get("stats.lambda")) {
         let (dl, dlam) = last.get_or_insert_with(|| {
             (Tensor::zeros([members], (l.kind(), l.device())), Tensor::zeros([members], (lam.kind(), lam.device())))

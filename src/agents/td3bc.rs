@@ -13,15 +13,13 @@ pub struct Td3Bc {
     cfg: Config,
     /// Critic outputs `[S·B, n_critics, 1]`; critic 0 of each member is TD3's Q1 (used by the actor).
     nets: ActorCritic,
-    /// (actor loss, λ) per member, `[S]` each.
-    last_actor: Option<(Tensor, Tensor)>,
 }
 
 impl Td3Bc {
     /// `nets` already holds every member's initial weights (see [`super::build`]); the packed
     /// members share `cfg` but for their seeds.
     pub fn new(cfg: &Config, nets: ActorCritic) -> Self {
-        Td3Bc { cfg: cfg.clone(), nets, last_actor: None }
+        Td3Bc { cfg: cfg.clone(), nets }
     }
 }
 
@@ -52,16 +50,16 @@ impl Agent for Td3Bc {
             n.actor_opt.backward_step(&actor_loss.sum(Kind::Float));
             n.critic_vs.unfreeze();
             n.update_targets(c.tau);
-            self.last_actor = Some((actor_loss.detach(), lambda));
+            n.last_actor = Some((actor_loss.detach(), lambda));
         }
         let b = batch.obs.size()[0] / s;
         log.then(|| {
             (0..s)
                 .map(|i| UpdateStats {
                     critic_loss: critic_loss.double_value(&[i]),
-                    actor_loss: self.last_actor.as_ref().map_or(f64::NAN, |(l, _)| l.double_value(&[i])),
+                    actor_loss: self.nets.last_actor_stats(i).0,
                     q_mean: q.narrow(0, i * b, b).mean(Kind::Float).double_value(&[]),
-                    lambda: self.last_actor.as_ref().map_or(f64::NAN, |(_, l)| l.double_value(&[i])),
+                    lambda: self.nets.last_actor_stats(i).1,
                     ..UpdateStats::nan()
                 })
                 .collect()
@@ -69,17 +67,14 @@ impl Agent for Td3Bc {
     }
 
     fn actor(&self, member: usize) -> Actor {
-        self.nets.actor.member(member as i64)
+        self.nets.member_actor(member as i64)
     }
 
     fn state(&self, member: usize) -> Vec<(String, Tensor)> {
-        let mut s = self.nets.state(member as i64);
-        s.extend(super::last_actor_state(&self.last_actor, member as i64));
-        s
+        self.nets.state(member as i64)
     }
 
     fn load_state(&mut self, member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
-        super::load_last_actor(&mut self.last_actor, self.nets.members, member as i64, t);
         self.nets.load_state(member as i64, t)
     }
 }

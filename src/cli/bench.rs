@@ -58,6 +58,9 @@ pub struct BenchArgs {
     /// packed steps and `member_steps_per_s` = N × that.
     #[arg(long, default_value_t = 1)]
     pub members: usize,
+    /// Device of the update cases (darl, n-darl, tqc, td3bc, bc, packing): cpu or cuda.
+    #[arg(long, default_value = "cpu", value_parser = ["cpu", "cuda"])]
+    pub device: String,
     /// Matmul precision of the update cases: fp32 or bf16 (train.precision).
     #[arg(long, default_value = "fp32", value_parser = ["fp32", "bf16"])]
     pub precision: String,
@@ -78,11 +81,15 @@ fn sizes(a: &BenchArgs, obs_dim: i64, act_dim: i64) -> Sizes {
         dataset_size: a.dataset_size,
         dataset: a.dataset.clone(),
         precision: if a.precision == "bf16" { crate::config::Precision::Bf16 } else { crate::config::Precision::Fp32 },
+        device: if a.device == "cuda" { tch::Device::Cuda(0) } else { tch::Device::Cpu },
     }
 }
 
 fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
     anyhow::ensure!(a.members >= 1, "--members must be ≥ 1 (got 0)");
+    if a.device == "cuda" {
+        crate::train::pick_device(crate::config::DeviceChoice::Cuda)?;
+    }
     let s = sizes(a, a.obs_dim, a.act_dim);
     match case {
         "uncertainty" => bench::uncertainty_case("uncertainty", &s, a.dataset_size, a.repeats * 4),
@@ -171,7 +178,8 @@ fn suite(a: &BenchArgs) -> Result<Vec<BenchResult>> {
 /// Stamps a record with this binary's provenance.
 fn stamped(mut r: BenchResult, a: &BenchArgs) -> BenchResult {
     let precision = if a.precision == "bf16" { crate::config::Precision::Bf16 } else { crate::config::Precision::Fp32 };
-    r.provenance = Some(crate::provenance::Provenance::here(tch::Device::Cpu, precision));
+    let device = if a.device == "cuda" { tch::Device::Cuda(0) } else { tch::Device::Cpu };
+    r.provenance = Some(crate::provenance::Provenance::here(device, precision));
     r
 }
 
