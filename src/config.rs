@@ -316,6 +316,24 @@ pub fn differing_keys(a: &str, b: &str) -> Vec<String> {
     keys.into_iter().filter(|k| fa.get(*k) != fb.get(*k)).cloned().collect()
 }
 
+/// Sets `a.b.c` in a YAML mapping (creating the inner mappings).
+pub fn set_yaml_key(v: &mut serde_yaml::Value, key: &str, val: serde_yaml::Value) {
+    let mut cur = v;
+    let parts: Vec<&str> = key.split('.').collect();
+    for (i, p) in parts.iter().enumerate() {
+        if !cur.is_mapping() {
+            *cur = serde_yaml::Value::Mapping(Default::default());
+        }
+        let Some(m) = cur.as_mapping_mut() else { return };
+        let k = serde_yaml::Value::String(p.to_string());
+        if i + 1 == parts.len() {
+            m.insert(k, val);
+            return;
+        }
+        cur = m.entry(k).or_insert(serde_yaml::Value::Mapping(Default::default()));
+    }
+}
+
 impl Config {
     /// Why this run and `other` cannot train as members of one packed process: the config
     /// keys in which they differ, other than those packing allows to differ (seed, label,
@@ -340,6 +358,45 @@ impl Config {
             .map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: with_suggestion(&e.to_string()) })?;
         cfg.validate(path)?;
         Ok(cfg)
+    }
+
+    /// The YAML of an algorithm's shipped defaults for `task` (what `darl train --algo A --task T`
+    /// starts from): the paper's settings, with TD3+BC's twin critics and TQC's fixed truncation.
+    pub fn defaults_yaml(algo: &str, task: &str) -> Result<String, ConfigError> {
+        let extra = match algo {
+            "darl" | "n-darl" | "bc" => "",
+            "tqc" => "truncation: {eta: 0.0, c_min: 10, c_max: 10}\n",
+            "td3bc" => "critic: {n_critics: 2, n_quantiles: 1, hidden: [256, 256]}\n",
+            other => {
+                return Err(ConfigError::Invalid {
+                    path: PathBuf::from("--algo"),
+                    key: "algo".into(),
+                    message: format!("unknown algorithm `{other}` (darl, n-darl, tqc, td3bc, bc)"),
+                })
+            }
+        };
+        let quoted = serde_yaml::to_string(task).unwrap_or_default();
+        Ok(format!("algo: {algo}\ntask: {}\n{extra}", quoted.trim()))
+    }
+
+    /// `yaml` with `key=value` overrides applied (`truncation.eta=100`, `critic.hidden=[64,64]`);
+    /// values are parsed as YAML. The result is validated by [`Config::from_yaml`] like any file.
+    pub fn apply_sets(yaml: &str, sets: &[String], path: &Path) -> Result<String, ConfigError> {
+        if sets.is_empty() {
+            return Ok(yaml.to_string());
+        }
+        let parse = |message: String| ConfigError::Parse { path: path.to_path_buf(), message };
+        let mut v: serde_yaml::Value = serde_yaml::from_str(yaml).map_err(|e| parse(e.to_string()))?;
+        for kv in sets {
+            let (k, val) = kv
+                .split_once('=')
+                .filter(|(k, _)| !k.trim().is_empty())
+                .ok_or_else(|| parse(format!("--set {kv}: expected KEY=VALUE, e.g. truncation.eta=100")))?;
+            let val: serde_yaml::Value =
+                serde_yaml::from_str(val).map_err(|e| parse(format!("--set {kv}: the value is not YAML: {e}")))?;
+            set_yaml_key(&mut v, k.trim(), val);
+        }
+        serde_yaml::to_string(&v).map_err(|e| parse(e.to_string()))
     }
 
     pub fn from_file(path: &Path) -> Result<Config, ConfigError> {

@@ -5,10 +5,26 @@ use anyhow::{bail, Context, Result};
 
 use super::*;
 
-/// A config file with the command line's overrides applied, validated.
-fn train_config(path: &Path, a: &TrainArgs) -> Result<crate::config::Config> {
-    use crate::config::{Config, DeviceChoice};
-    let mut cfg = Config::from_file(path)?;
+/// A config (file, or the algorithm's defaults when `path` is None) with the command line's
+/// `--set` and flag overrides applied, validated.
+fn train_config(path: Option<&Path>, a: &TrainArgs) -> Result<crate::config::Config> {
+    use crate::config::{Config, ConfigError, DeviceChoice};
+    let (text, label) = match path {
+        Some(p) => (
+            std::fs::read_to_string(p)
+                .map_err(|e| ConfigError::Io { path: p.to_path_buf(), message: e.to_string() })?,
+            p.to_path_buf(),
+        ),
+        None => {
+            let (Some(algo), Some(task)) = (&a.algo, &a.task) else {
+                bail!("darl train needs --config FILE, or --algo A with --task T (or --resume RUN_DIR)")
+            };
+            (Config::defaults_yaml(algo, task)?, PathBuf::from(format!("--algo {algo} --task {task}")))
+        }
+    };
+    let text = Config::apply_sets(&text, &a.set, &label)?;
+    let path = label.as_path();
+    let mut cfg = Config::from_yaml(&text, path)?;
     if let Some(s) = a.seed {
         cfg.seed = s;
     }
@@ -98,7 +114,7 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
     match (&a.config, &a.resume) {
         (Some(c), _) | (None, Some(c)) if a.config.is_some() || a.resume.is_some() => {
             let path = if a.config.is_some() { c.clone() } else { c.join("config.yaml") };
-            let cfg = train_config(&path, &a)?;
+            let cfg = train_config(Some(&path), &a)?;
             match &a.seeds {
                 Some(list) => {
                     for seed in parse_seeds(list)? {
@@ -124,11 +140,32 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
             }
         }
         _ if !a.member.is_empty() => {}
-        _ => bail!("darl train needs --config FILE (or --resume RUN_DIR, or --member CONFIG=RUN_DIR)"),
+        _ if a.algo.is_some() => {
+            let cfg = train_config(None, &a)?;
+            let seeds = match &a.seeds {
+                Some(list) => parse_seeds(list)?,
+                None => vec![cfg.seed],
+            };
+            for seed in seeds {
+                let mut m = cfg.clone();
+                m.seed = seed;
+                let dir = match (&a.out, a.seeds.is_some()) {
+                    (Some(parent), true) => {
+                        parent.join(crate::train::default_run_dir(&m).file_name().unwrap_or_default())
+                    }
+                    (Some(d), false) => d.clone(),
+                    (None, _) => crate::train::default_run_dir(&m),
+                };
+                runs.push((m, dir, a.continue_runs));
+            }
+        }
+        _ => bail!(
+            "darl train needs --config FILE, or --algo A --task T (or --resume RUN_DIR, or --member CONFIG=RUN_DIR)"
+        ),
     }
     for m in &a.member {
         let (c, d) = m.split_once('=').with_context(|| format!("--member {m}: expected CONFIG=RUN_DIR"))?;
-        runs.push((train_config(Path::new(c), &a)?, PathBuf::from(d), true));
+        runs.push((train_config(Some(Path::new(c)), &a)?, PathBuf::from(d), true));
     }
     let first = runs[0].0.clone();
     crate::train::pick_device(first.device)?;

@@ -246,8 +246,18 @@ pub struct CollectArgs {
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
     /// YAML config (see configs/). With --resume it defaults to the run's own config.yaml.
-    #[arg(long, required_unless_present_any = ["resume", "member"])]
+    #[arg(long, required_unless_present_any = ["resume", "member", "algo"], conflicts_with = "algo")]
     pub config: Option<PathBuf>,
+    /// Train without a YAML: this algorithm's defaults (darl, n-darl, tqc, td3bc, bc) plus
+    /// --task (and --dataset, --set, …); the resolved config is saved as always.
+    #[arg(long, requires = "task")]
+    pub algo: Option<String>,
+    /// The task with --algo (a D4RL name, a generated set's name, or a gymnasium id).
+    #[arg(long, requires = "algo")]
+    pub task: Option<String>,
+    /// Override any config field, validated like the YAML (repeatable): `--set truncation.eta=100`.
+    #[arg(long, value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
     /// Train these seeds of the config as one packed model (`0,1,2`, `0-5`): each writes its own
     /// run directory, under --out (a parent directory) or results/runs/.
     #[arg(long, value_name = "LIST")]

@@ -130,22 +130,7 @@ pub fn out_dir(spec: &SweepSpec, out: Option<&Path>) -> PathBuf {
 }
 
 /// Sets a dotted key (`train.steps`) in a YAML mapping, creating sections as needed.
-fn set_key(v: &mut serde_yaml::Value, key: &str, val: serde_yaml::Value) {
-    let mut cur = v;
-    let parts: Vec<&str> = key.split('.').collect();
-    for (i, p) in parts.iter().enumerate() {
-        if !cur.is_mapping() {
-            *cur = serde_yaml::Value::Mapping(Default::default());
-        }
-        let m = cur.as_mapping_mut().expect("mapping");
-        let k = serde_yaml::Value::String(p.to_string());
-        if i + 1 == parts.len() {
-            m.insert(k, val);
-            return;
-        }
-        cur = m.entry(k).or_insert(serde_yaml::Value::Mapping(Default::default()));
-    }
-}
+use crate::config::set_yaml_key as set_key;
 
 fn scalar(v: &serde_yaml::Value) -> String {
     match v {

@@ -291,3 +291,49 @@ fn offline_rl_beats_behaviour_cloning_on_the_point_mass() {
         assert!(ret > bc + 15.0, "{algo}: return {ret:.1} does not beat bc's {bc:.1} by 15");
     }
 }
+
+/// `--algo A --task T` trains from the algorithm's defaults without a YAML; `--set KEY=VALUE`
+/// overrides any field, validated like the file (a typo is named with the nearest key).
+#[test]
+fn train_without_yaml_and_with_set_overrides() {
+    let out = scratch("noyaml").join("td3bc").display().to_string();
+    let r = darl(&[
+        "train",
+        "--algo",
+        "td3bc",
+        "--task",
+        TASK,
+        "--dataset",
+        point_mass_dataset(),
+        "--out",
+        &out,
+        "--json",
+        "--set",
+        "train.steps=40",
+        "--set",
+        "train.eval_every=20",
+        "--set",
+        "actor.hidden=[16, 16]",
+        "--set",
+        "critic.hidden=[16, 16]",
+        "--set",
+        "train.eval_episodes=2",
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(r.json()["steps"], 40);
+    let cfg = darl::config::Config::from_file(&std::path::Path::new(&out).join("config.yaml")).unwrap();
+    assert_eq!((cfg.critic.n_critics, cfg.critic.n_quantiles), (2, 1), "td3bc's own defaults");
+    assert_eq!(cfg.actor.hidden, vec![16, 16]);
+    // --set on top of a config file.
+    let out2 = scratch("noyaml").join("set").display().to_string();
+    let r = train("bc", &out2, &["--set", "train.steps=60"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(r.json()["steps"], 60);
+    let bad = scratch("noyaml").join("bad").display().to_string();
+    let r = train("darl", &bad, &["--set", "truncation.etaa=1"]);
+    assert_eq!(r.code, 1);
+    assert!(r.stderr.contains("unknown field `etaa`") && r.stderr.contains("did you mean `eta`"), "{}", r.stderr);
+    let r = train("darl", &bad, &["--set", "no-equals-sign"]);
+    assert_eq!(r.code, 1);
+    assert!(r.stderr.contains("expected KEY=VALUE"), "{}", r.stderr);
+}
