@@ -143,8 +143,7 @@ pub fn update_case(
     let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
     let data = DeviceData::new(&t, &norm, sizes.device);
     let tf = Instant::now();
-    let mut agent =
-        crate::agents::build(&cfgs, od, ad, 1.0, &data.obs, &data.actions, sizes.device).map_err(anyhow::Error::msg)?;
+    let mut agent = crate::agents::build(&cfgs, od, ad, 1.0, &data.obs, &data.actions, sizes.device)?;
     // CUDA runs asynchronously: a window ends when the device has finished its work.
     let sync = || {
         if let Device::Cuda(i) = sizes.device {
@@ -319,8 +318,7 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
     let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
     let data = DeviceData::new(&t, &norm, Device::Cpu);
     let tb = Instant::now();
-    let u = crate::uncertainty::DistanceUncertainty::fit(&data.obs, &data.actions, &cfg.uncertainty, 0)
-        .map_err(anyhow::Error::msg)?;
+    let u = crate::uncertainty::DistanceUncertainty::fit(&data.obs, &data.actions, &cfg.uncertainty, 0)?;
     let fit_s = tb.elapsed().as_secs_f64();
     let tr = &cfg.truncation;
     let floor_sq = crate::agents::darl::drop_floor_sq(&u, tr.eta, tr.c_min, tr.c_max);
@@ -381,7 +379,7 @@ pub fn kd_build_case(m: usize) -> Result<BenchResult> {
     let pts: Vec<Point> =
         (0..m).map(|_| std::array::from_fn(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))).collect();
     let t0 = Instant::now();
-    let idx = KnnIndex::build(&pts, 5).map_err(anyhow::Error::msg)?;
+    let idx = KnnIndex::build(&pts, 5)?;
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     let mut extra = serde_json::Map::new();
     extra.insert("m".into(), idx.m.into());
@@ -571,8 +569,8 @@ pub fn memory_case(m: usize, steps: u64) -> Result<BenchResult> {
     let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
     let data = DeviceData::new(&t, &norm, Device::Cpu);
     drop(t);
-    let mut agent = crate::agents::build(std::slice::from_ref(&cfg), 11, 3, 1.0, &data.obs, &data.actions, Device::Cpu)
-        .map_err(anyhow::Error::msg)?;
+    let mut agent =
+        crate::agents::build(std::slice::from_ref(&cfg), 11, 3, 1.0, &data.obs, &data.actions, Device::Cpu)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     for step in 1..=steps {
         let b = data.sample(&mut rng, 256, 3);

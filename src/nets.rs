@@ -118,6 +118,22 @@ pub fn matmul_in(t: &Tensor, kind: Kind) -> Tensor {
     }
 }
 
+/// Why checkpoint tensors cannot be loaded into a model: every message names the key.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StateError {
+    #[error("checkpoint lacks {0}")]
+    Missing(String),
+    #[error("{key}: shape {found:?} in the checkpoint, {want:?} in the model")]
+    Shape { key: String, found: Vec<i64>, want: Vec<i64> },
+    #[error("{key} is {found}, another member's is {want}: packed members must be at one step")]
+    Step { key: String, found: i64, want: i64 },
+}
+
+/// `t[key]`, or [`StateError::Missing`].
+pub fn get_key<'a>(t: &'a BTreeMap<String, Tensor>, key: &str) -> Result<&'a Tensor, StateError> {
+    t.get(key).ok_or_else(|| StateError::Missing(key.to_string()))
+}
+
 /// Where member s's copy of a single run's tensor sits inside a packed tensor.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Slot {
@@ -139,15 +155,16 @@ impl Slot {
         }
     }
 
-    /// Writes a single run's tensor into member `s`'s place; the shape is checked first.
-    pub fn set(self, packed: &Tensor, s: i64, single: &Tensor) -> Result<(), String> {
+    /// Writes a single run's tensor (checkpoint key `key`) into member `s`'s place; the shape is
+    /// checked first.
+    pub fn set(self, packed: &Tensor, s: i64, single: &Tensor, key: &str) -> Result<(), StateError> {
         let mut dst = match self {
             Slot::LinearWeight => packed.get(s).transpose(0, 1),
             Slot::LinearBias => packed.get(s).squeeze_dim(0),
             Slot::Rows(n) => packed.narrow(0, s * n, n),
         };
         if dst.size() != single.size() {
-            return Err(format!("shape {:?} in checkpoint, {:?} in the model", single.size(), dst.size()));
+            return Err(StateError::Shape { key: key.into(), found: single.size(), want: dst.size() });
         }
         tch::no_grad(|| dst.copy_(single));
         Ok(())
@@ -308,33 +325,34 @@ impl Adam {
         slots: &[Slot],
         s: i64,
         t: &BTreeMap<String, Tensor>,
-    ) -> Result<(), String> {
-        let get = |k: String| t.get(&k).ok_or_else(|| format!("checkpoint lacks {k}"));
-        let step = get(format!("{prefix}.step"))?.int64_value(&[]);
+    ) -> Result<(), StateError> {
+        let key = format!("{prefix}.step");
+        let step = get_key(t, &key)?.int64_value(&[]);
         if s > 0 && step != self.step {
-            return Err(format!(
-                "{prefix}.step is {step}, another member's is {}: members must be at one step",
-                self.step
-            ));
+            return Err(StateError::Step { key, found: step, want: self.step });
         }
         self.step = step;
         for (i, slot) in slots.iter().enumerate() {
-            slot.set(&self.m[i], s, get(format!("{prefix}.m{i}"))?).map_err(|e| format!("{prefix}.m{i}: {e}"))?;
-            slot.set(&self.v[i], s, get(format!("{prefix}.v{i}"))?).map_err(|e| format!("{prefix}.v{i}: {e}"))?;
+            for (name, dst) in [(format!("{prefix}.m{i}"), &self.m[i]), (format!("{prefix}.v{i}"), &self.v[i])] {
+                slot.set(dst, s, get_key(t, &name)?, &name)?;
+            }
         }
         Ok(())
     }
 
-    pub fn load_state(&mut self, prefix: &str, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
-        let get = |k: String| t.get(&k).ok_or_else(|| format!("checkpoint lacks {k}"));
-        self.step = get(format!("{prefix}.step"))?.int64_value(&[]);
-        tch::no_grad(|| -> Result<(), String> {
-            for i in 0..self.m.len() {
-                self.m[i].copy_(get(format!("{prefix}.m{i}"))?);
-                self.v[i].copy_(get(format!("{prefix}.v{i}"))?);
+    pub fn load_state(&mut self, prefix: &str, t: &BTreeMap<String, Tensor>) -> Result<(), StateError> {
+        self.step = get_key(t, &format!("{prefix}.step"))?.int64_value(&[]);
+        for i in 0..self.m.len() {
+            for (name, dst) in [(format!("{prefix}.m{i}"), &mut self.m[i]), (format!("{prefix}.v{i}"), &mut self.v[i])]
+            {
+                let src = get_key(t, &name)?;
+                if src.size() != dst.size() {
+                    return Err(StateError::Shape { key: name, found: src.size(), want: dst.size() });
+                }
+                tch::no_grad(|| dst.copy_(src));
             }
-            Ok(())
-        })
+        }
+        Ok(())
     }
 }
 
@@ -358,13 +376,13 @@ pub fn named(vs: &nn::VarStore, prefix: &str) -> Vec<(String, Tensor)> {
 }
 
 /// Copies `prefix.*` tensors of a checkpoint into a store.
-pub fn load_named(vs: &nn::VarStore, prefix: &str, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+pub fn load_named(vs: &nn::VarStore, prefix: &str, t: &BTreeMap<String, Tensor>) -> Result<(), StateError> {
     tch::no_grad(|| {
         for (k, mut v) in vs.variables() {
             let key = format!("{prefix}.{k}");
-            let src = t.get(&key).ok_or_else(|| format!("checkpoint lacks {key}"))?;
+            let src = get_key(t, &key)?;
             if src.size() != v.size() {
-                return Err(format!("{key}: shape {:?} in checkpoint, {:?} in the model", src.size(), v.size()));
+                return Err(StateError::Shape { key, found: src.size(), want: v.size() });
             }
             v.copy_(src);
         }

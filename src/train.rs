@@ -334,8 +334,7 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     // are then overwritten by the checkpoint (updates draw no torch randomness: minibatches and
     // noise come from each member's `rng`).
     let cfgs: Vec<Config> = inp.members.iter().map(|m| m.cfg.clone()).collect();
-    let mut agent =
-        agents::build(&cfgs, od, ad, max_action, &data.obs, &data.actions, device).map_err(anyhow::Error::msg)?;
+    let mut agent = agents::build(&cfgs, od, ad, max_action, &data.obs, &data.actions, device)?;
     let starts: Vec<u64> = inp.members.iter().map(|m| m.plan.checkpoint.as_ref().map_or(0, |c| c.0)).collect();
     let start = starts[0];
     if starts.iter().any(|s| *s != start) {

@@ -36,7 +36,7 @@ impl Agent for Bc {
         collect_state(&[("actor", &self.actor.vs)], &[("actor_opt", &self.actor_opt)])
     }
 
-    fn load_state(&mut self, _member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+    fn load_state(&mut self, _member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), crate::nets::StateError> {
         load_named(&self.actor.vs, "actor", t)?;
         self.actor_opt.load_state("actor_opt", t)
     }

@@ -12,7 +12,7 @@ use tch::nn::{self, Module};
 use tch::{Device, Tensor};
 
 use crate::config::{Algo, Config};
-use crate::nets::{self, Mlp};
+use crate::nets::{self, Mlp, StateError};
 use crate::uncertainty::DistanceUncertainty;
 
 pub use crate::data::Batch;
@@ -57,7 +57,7 @@ pub trait Agent {
     fn actor(&self, member: usize) -> Actor;
     /// Every tensor a member's checkpoint needs (networks, targets, optimiser state).
     fn state(&self, member: usize) -> Vec<(String, Tensor)>;
-    fn load_state(&mut self, member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), String>;
+    fn load_state(&mut self, member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), StateError>;
 }
 
 /// Deterministic actor: a = max_action · tanh(MLP(s)).
@@ -129,11 +129,10 @@ impl PackedActor {
             .collect()
     }
 
-    fn load_member(&self, prefix: &str, s: i64, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+    fn load_member(&self, prefix: &str, s: i64, t: &BTreeMap<String, Tensor>) -> Result<(), StateError> {
         for (k, p, slot) in self.net.member_layout() {
             let key = format!("{prefix}.actor.{k}");
-            let src = t.get(&key).ok_or_else(|| format!("checkpoint lacks {key}"))?;
-            slot.set(&p, s, src).map_err(|e| format!("{key}: {e}"))?;
+            slot.set(&p, s, nets::get_key(t, &key)?, &key)?;
         }
         Ok(())
     }
@@ -252,15 +251,14 @@ impl ActorCritic {
         out
     }
 
-    pub fn load_state(&mut self, s: i64, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+    pub fn load_state(&mut self, s: i64, t: &BTreeMap<String, Tensor>) -> Result<(), StateError> {
         load_last_actor(&mut self.last_actor, self.members, s, t);
         self.actor.load_member("actor", s, t)?;
         self.actor_target.load_member("actor_target", s, t)?;
         for (prefix, net) in [("critic", &self.critic), ("critic_target", &self.critic_target)] {
             for (k, p, slot) in net.member_layout(self.members) {
                 let key = format!("{prefix}.critic.{k}");
-                let src = t.get(&key).ok_or_else(|| format!("checkpoint lacks {key}"))?;
-                slot.set(&p, s, src).map_err(|e| format!("{key}: {e}"))?;
+                slot.set(&p, s, nets::get_key(t, &key)?, &key)?;
             }
         }
         let (actor_slots, critic_slots) = (self.actor.slots(), self.critic_slots());
@@ -294,6 +292,21 @@ impl UpdateStats {
     }
 }
 
+/// Why an agent cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error("no runs to build")]
+    Empty,
+    #[error("runs {a} and {b} cannot be packed: they differ in {keys}")]
+    Pack { a: String, b: String, keys: String },
+    #[error("bc runs cannot be packed (train them one at a time)")]
+    BcPack,
+    #[error(transparent)]
+    Uncertainty(#[from] crate::uncertainty::UncertaintyError),
+    #[error(transparent)]
+    State(#[from] StateError),
+}
+
 /// Builds the agent for one run (`cfgs = [cfg]`) or for S packed runs (`cfgs` of one shape:
 /// see [`crate::config::Config::pack_conflicts`]). `states`/`actions` (normalised dataset
 /// pairs) are used by DARL to fit its uncertainty estimators. Each member starts exactly as a
@@ -307,19 +320,16 @@ pub fn build(
     states: &Tensor,
     actions: &Tensor,
     device: Device,
-) -> Result<Box<dyn Agent>, String> {
-    let first = cfgs.first().ok_or("no runs to build")?;
+) -> Result<Box<dyn Agent>, AgentError> {
+    let first = cfgs.first().ok_or(AgentError::Empty)?;
     for c in &cfgs[1..] {
         let conflicts = first.pack_conflicts(c);
         if !conflicts.is_empty() {
-            return Err(format!(
-                "runs {} s{} and {} s{} cannot be packed: they differ in {}",
-                first.label(),
-                first.seed,
-                c.label(),
-                c.seed,
-                conflicts.join(", ")
-            ));
+            return Err(AgentError::Pack {
+                a: format!("{} s{}", first.label(), first.seed),
+                b: format!("{} s{}", c.label(), c.seed),
+                keys: conflicts.join(", "),
+            });
         }
     }
     let s = cfgs.len() as i64;
@@ -371,7 +381,7 @@ pub fn build(
             tch::manual_seed(first.seed as i64);
             Box::new(bc::Bc::new(first, obs_dim, act_dim, max_action, device))
         }
-        Algo::Bc => return Err("bc runs cannot be packed (train them one at a time)".into()),
+        Algo::Bc => return Err(AgentError::BcPack),
     })
 }
 
@@ -546,16 +556,38 @@ mod packing {
     }
 
     #[test]
+    fn loading_a_mismatched_checkpoint_names_the_key() {
+        let cpu = (Kind::Float, Device::Cpu);
+        let (s, a) = (Tensor::randn([500, 5], cpu), Tensor::randn([500, 2], cpu));
+        let small = cfg("algo: tqc\nseed: 0\ncritic: {n_critics: 2, n_quantiles: 5, hidden: [16, 16]}\ntruncation: {c_min: 1, c_max: 1}\n");
+        let big = cfg("algo: tqc\nseed: 0\ntruncation: {c_min: 1, c_max: 1}\n");
+        let from = build(&[small], 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
+        let mut to = build(&[big], 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
+        let t: BTreeMap<String, Tensor> = from.state(0).into_iter().collect();
+        match to.load_state(0, &t) {
+            Err(StateError::Shape { key, found, want }) => {
+                assert!(key.starts_with("critic"), "{key}");
+                assert_eq!((found[0], want[0]), (2, 3));
+            }
+            other => panic!("{other:?}"),
+        }
+        let mut partial: BTreeMap<String, Tensor> = t.iter().map(|(k, v)| (k.clone(), v.shallow_clone())).collect();
+        partial.remove("actor_opt.step");
+        let mut same = build(&[cfg("algo: tqc\nseed: 0\ncritic: {n_critics: 2, n_quantiles: 5, hidden: [16, 16]}\ntruncation: {c_min: 1, c_max: 1}\n")], 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
+        assert_eq!(same.load_state(0, &partial).err(), Some(StateError::Missing("actor_opt.step".into())));
+    }
+
+    #[test]
     fn unpackable_runs_are_refused_by_key() {
         let cpu = (Kind::Float, Device::Cpu);
         let (s, a) = (Tensor::randn([500, 5], cpu), Tensor::randn([500, 2], cpu));
         let bad = [cfg("algo: darl\nseed: 0\n"), cfg("algo: darl\nseed: 1\ncritic: {n_critics: 2, n_quantiles: 5, hidden: [16, 16]}\ntruncation: {c_min: 1, c_max: 8}\n")];
-        let err = build(&bad, 5, 2, 1.0, &s, &a, Device::Cpu).err().unwrap();
+        let err = build(&bad, 5, 2, 1.0, &s, &a, Device::Cpu).err().unwrap().to_string();
         assert!(err.contains("critic.n_critics"), "{err}");
         let td3 =
             "algo: td3bc\ncritic: {n_critics: 2, n_quantiles: 1, hidden: [16, 16]}\ntruncation: {c_min: 0, c_max: 0}\n";
         let mixed = [cfg("algo: darl\nseed: 0\n"), cfg(td3)];
-        let err = build(&mixed, 5, 2, 1.0, &s, &a, Device::Cpu).err().unwrap();
+        let err = build(&mixed, 5, 2, 1.0, &s, &a, Device::Cpu).err().unwrap().to_string();
         assert!(err.contains("algo"), "{err}");
     }
 }

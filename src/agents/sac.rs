@@ -232,7 +232,7 @@ impl Sac {
         )
     }
 
-    pub fn load_state(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+    pub fn load_state(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), crate::nets::StateError> {
         load_named(&self.actor.vs, "actor", t)?;
         load_named(&self.critic_vs, "critic", t)?;
         load_named(&self.critic_target_vs, "critic_target", t)?;

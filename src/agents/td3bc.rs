@@ -74,7 +74,7 @@ impl Agent for Td3Bc {
         self.nets.state(member as i64)
     }
 
-    fn load_state(&mut self, member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), String> {
+    fn load_state(&mut self, member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), crate::nets::StateError> {
         self.nets.load_state(member as i64, t)
     }
 }

@@ -299,7 +299,7 @@ pub(super) fn load_actor(
     let device = crate::train::pick_device(cfg.device).unwrap_or(tch::Device::Cpu);
     let actor =
         crate::agents::Actor::new(st.obs_dim as i64, st.act_dim as i64, &cfg.actor.hidden, st.max_action, device);
-    crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(anyhow::Error::msg)?;
+    crate::nets::load_named(&actor.vs, "actor", &tensors)?;
     Ok((cfg, st, actor, device))
 }
 

@@ -134,7 +134,7 @@ impl SacRun {
             }
             let t: std::collections::BTreeMap<String, Tensor> =
                 Tensor::load_multi(ck.join("model.pt"))?.into_iter().collect();
-            sac.load_state(&t).map_err(anyhow::Error::msg)?;
+            sac.load_state(&t)?;
             let mut buffer = rows_from(&t)?;
             // The episode in flight when the run stopped is cut: mark the boundary explicitly.
             if let (Some(te), Some(to)) = (buffer.terminals.last().copied(), buffer.timeouts.last_mut()) {
@@ -216,7 +216,7 @@ impl SacRun {
         let a = crate::agents::sac::GaussianActor::new(self.obs_dim as i64, self.act_dim as i64, cfg, self.device);
         let t: std::collections::BTreeMap<String, Tensor> =
             Tensor::load_multi(self.snapshot_path(step))?.into_iter().collect();
-        crate::nets::load_named(&a.vs, "actor", &t).map_err(anyhow::Error::msg)?;
+        crate::nets::load_named(&a.vs, "actor", &t)?;
         Ok(a)
     }
 

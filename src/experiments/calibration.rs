@@ -109,7 +109,7 @@ pub fn run(
     let mut rows = Vec::new();
     let mut references = Vec::new();
     for c in cands {
-        let u = DistanceUncertainty::fit(data.obs, data.actions, &c.cfg, cfg.seed).map_err(anyhow::Error::msg)?;
+        let u = DistanceUncertainty::fit(data.obs, data.actions, &c.cfg, cfg.seed)?;
         references.push((c.name.clone(), u.reference, u.gain));
         let r_data = u.index.kth_distance_loo(&u.features(&s, &a));
         let r_pol = u.index.kth_distance(&u.features(&s2, &pi));

@@ -23,12 +23,12 @@ pub fn fit_all(
 ) -> anyhow::Result<Vec<Box<dyn Estimator>>> {
     tch::manual_seed(seed as i64);
     let device = d.states.device();
-    let darl = DistanceUncertainty::fit(&d.states, &d.actions, unc, seed).map_err(anyhow::Error::msg)?;
+    let darl = DistanceUncertainty::fit(&d.states, &d.actions, unc, seed)?;
     Ok(vec![
         Box::new(Darl(darl)),
-        Box::new(McDropout::fit(d, base, device).map_err(anyhow::Error::msg)?),
-        Box::new(ModelEnsemble::fit(d, base, device).map_err(anyhow::Error::msg)?),
-        Box::new(BehaviourVae::fit(d, base, device).map_err(anyhow::Error::msg)?),
+        Box::new(McDropout::fit(d, base, device)?),
+        Box::new(ModelEnsemble::fit(d, base, device)?),
+        Box::new(BehaviourVae::fit(d, base, device)?),
     ])
 }
 

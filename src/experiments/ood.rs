@@ -164,8 +164,7 @@ fn one_split(t: &Table, opt: &OodOptions, split: usize, share: f64) -> Result<Sp
     let none = |n: i64| Tensor::zeros([n, 0], (Kind::Float, Device::Cpu));
     // Rows have no actions, so there is no two-point reference; only the raw R_k is used here.
     let cfg = UncertaintyConfig { calibration: Calibration::Reference, ..opt.uncertainty.clone() };
-    let u = DistanceUncertainty::fit(&xs, &none(xs.size()[0]), &cfg, opt.seed.wrapping_add(split as u64))
-        .map_err(anyhow::Error::msg)?;
+    let u = DistanceUncertainty::fit(&xs, &none(xs.size()[0]), &cfg, opt.seed.wrapping_add(split as u64))?;
     let xt = gather(t, test, &center, &scale);
     let raw = u.raw(&xt, &none(xt.size()[0]));
     let scores: Vec<f64> = Vec::<f32>::try_from(raw.to_kind(Kind::Float))?.into_iter().map(f64::from).collect();

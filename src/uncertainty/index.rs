@@ -23,9 +23,9 @@ pub struct KnnIndex {
 }
 
 impl KnnIndex {
-    pub fn build(points: &[Point], k: usize) -> Result<Self, String> {
+    pub fn build(points: &[Point], k: usize) -> Result<Self, super::UncertaintyError> {
         if points.len() <= k {
-            return Err(format!("k-NN index needs more than k = {k} points, got {}", points.len()));
+            return Err(super::UncertaintyError::TooFewPoints { k, n: points.len() });
         }
         let mut seen: HashMap<[u32; FEATURE_DIM], usize> = HashMap::with_capacity(points.len());
         let (mut unique, mut counts) = (Vec::new(), Vec::new());
@@ -42,7 +42,7 @@ impl KnnIndex {
             }
         }
         let tree =
-            ImmutableKdTree::new_from_slice(&unique).map_err(|e| format!("KD-tree construction failed: {e:?}"))?;
+            ImmutableKdTree::new_from_slice(&unique).map_err(|e| super::UncertaintyError::Tree(format!("{e:?}")))?;
         Ok(KnnIndex { tree, counts, m: points.len(), k })
     }
 

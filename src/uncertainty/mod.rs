@@ -19,6 +19,19 @@ use crate::config::{Calibration, UncertaintyConfig};
 /// Smallest distance fed to the logarithm (two identical points would give −∞).
 const MIN_DISTANCE: f64 = 1e-6;
 
+/// Why an estimator cannot be fitted.
+#[derive(Debug, thiserror::Error)]
+pub enum UncertaintyError {
+    #[error("k-NN index needs more than k = {k} points, got {n}")]
+    TooFewPoints { k: usize, n: usize },
+    #[error("KD-tree construction failed: {0}")]
+    Tree(String),
+    #[error("two-point calibration: the out-of-distribution reference (actions + {ood_noise}·N(0,1), median R_k {r_ood:.4}) is not farther from the data than R_0 = {r0:.4}; raise uncertainty.ood_noise or use calibration: reference")]
+    Calibration { ood_noise: f64, r_ood: f64, r0: f64 },
+    #[error("{model}: {message}")]
+    Baseline { model: &'static str, message: String },
+}
+
 pub struct DistanceUncertainty {
     pub net: FeatureNet,
     pub index: KnnIndex,
@@ -51,7 +64,12 @@ fn to_points(f: &Tensor) -> Vec<Point> {
 
 impl DistanceUncertainty {
     /// Fits on dataset pairs: `states` (normalised) `[m, obs_dim]`, `actions` `[m, act_dim]`.
-    pub fn fit(states: &Tensor, actions: &Tensor, cfg: &UncertaintyConfig, seed: u64) -> Result<Self, String> {
+    pub fn fit(
+        states: &Tensor,
+        actions: &Tensor,
+        cfg: &UncertaintyConfig,
+        seed: u64,
+    ) -> Result<Self, UncertaintyError> {
         let d_in = states.size()[1] + actions.size()[1];
         let device = states.device();
         let net =
@@ -91,10 +109,7 @@ impl DistanceUncertainty {
                 ro.sort_by(|a, b| a.total_cmp(b));
                 let r_ood = at(&ro, 0.5);
                 if !(r_ood > r0 * 1.01) {
-                    return Err(format!(
-                        "two-point calibration: the out-of-distribution reference (actions + {}·N(0,1), median R_k {r_ood:.4}) is not farther from the data than R_0 = {r0:.4}; raise uncertainty.ood_noise or use calibration: reference",
-                        cfg.ood_noise
-                    ));
+                    return Err(UncertaintyError::Calibration { ood_noise: cfg.ood_noise, r_ood, r0 });
                 }
                 (1.0 / (r_ood / r0).ln(), r_ood)
             }
@@ -201,6 +216,6 @@ mod tests {
         let a = Tensor::zeros([500, 2], (Kind::Float, Device::Cpu));
         let cfg = UncertaintyConfig { ood_noise: 1e-9, reference_samples: 200, ..Default::default() };
         let e = DistanceUncertainty::fit(&s, &a, &cfg, 0).err().expect("must refuse");
-        assert!(e.contains("ood_noise"), "{e}");
+        assert!(matches!(e, UncertaintyError::Calibration { .. }) && e.to_string().contains("ood_noise"), "{e}");
     }
 }

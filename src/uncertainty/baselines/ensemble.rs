@@ -19,7 +19,11 @@ fn heads(m: &crate::nets::Mlp, x: &Tensor, out: i64) -> (Tensor, Tensor) {
 }
 
 impl ModelEnsemble {
-    pub fn fit(d: &FitData, cfg: &BaselinesConfig, device: tch::Device) -> Result<Self, String> {
+    pub fn fit(
+        d: &FitData,
+        cfg: &BaselinesConfig,
+        device: tch::Device,
+    ) -> Result<Self, crate::uncertainty::UncertaintyError> {
         let (od, ad) = (d.states.size()[1], d.actions.size()[1]);
         let out = od + 1;
         let target = Tensor::cat(&[&d.next_states - &d.states, d.rewards.unsqueeze(1)], 1); // [n, od + 1]
@@ -27,7 +31,9 @@ impl ModelEnsemble {
         for _ in 0..cfg.n_models.max(2) {
             let vs = nn::VarStore::new(device);
             let m = crate::nets::Mlp::new(vs.root() / "model", od + ad, &cfg.hidden, 2 * out);
-            let mut opt = nn::Adam::default().build(&vs, cfg.lr).map_err(|e| e.to_string())?;
+            let mut opt = nn::Adam::default().build(&vs, cfg.lr).map_err(|e| {
+                crate::uncertainty::UncertaintyError::Baseline { model: "model ensemble", message: e.to_string() }
+            })?;
             for _ in 0..cfg.steps {
                 let idx = d.batch_idx(cfg.batch);
                 let x = Tensor::cat(&[d.states.index_select(0, &idx), d.actions.index_select(0, &idx)], 1);

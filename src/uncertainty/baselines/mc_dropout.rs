@@ -33,14 +33,23 @@ fn forward(layers: &[nn::Linear], x: &Tensor, p: f64, train: bool) -> Tensor {
 }
 
 impl McDropout {
-    pub fn fit(d: &FitData, cfg: &BaselinesConfig, device: tch::Device) -> Result<Self, String> {
+    pub fn fit(
+        d: &FitData,
+        cfg: &BaselinesConfig,
+        device: tch::Device,
+    ) -> Result<Self, crate::uncertainty::UncertaintyError> {
         let input = d.states.size()[1] + d.actions.size()[1];
         let vs = nn::VarStore::new(device);
         let layers = build(&(vs.root() / "q"), input, &cfg.hidden);
         let mut tvs = nn::VarStore::new(device);
         let target = build(&(tvs.root() / "q"), input, &cfg.hidden);
-        tvs.copy(&vs).map_err(|e| e.to_string())?;
-        let mut opt = nn::Adam::default().build(&vs, cfg.lr).map_err(|e| e.to_string())?;
+        tvs.copy(&vs).map_err(|e| crate::uncertainty::UncertaintyError::Baseline {
+            model: "MC dropout",
+            message: e.to_string(),
+        })?;
+        let mut opt = nn::Adam::default().build(&vs, cfg.lr).map_err(|e| {
+            crate::uncertainty::UncertaintyError::Baseline { model: "MC dropout", message: e.to_string() }
+        })?;
         for _ in 0..cfg.steps {
             let idx = d.batch_idx(cfg.batch);
             let s = d.states.index_select(0, &idx);

@@ -16,14 +16,20 @@ pub struct BehaviourVae {
 }
 
 impl BehaviourVae {
-    pub fn fit(d: &FitData, cfg: &BaselinesConfig, device: tch::Device) -> Result<Self, String> {
+    pub fn fit(
+        d: &FitData,
+        cfg: &BaselinesConfig,
+        device: tch::Device,
+    ) -> Result<Self, crate::uncertainty::UncertaintyError> {
         let (od, ad) = (d.states.size()[1], d.actions.size()[1]);
         let latent = if cfg.latent_dim > 0 { cfg.latent_dim } else { 2 * ad };
         let max_action = d.actions.abs().max().double_value(&[]).max(1e-6);
         let vs = nn::VarStore::new(device);
         let enc = Mlp::new(vs.root() / "enc", od + ad, &cfg.hidden, 2 * latent);
         let dec = Mlp::new(vs.root() / "dec", od + latent, &cfg.hidden, ad);
-        let mut opt = nn::Adam::default().build(&vs, cfg.lr).map_err(|e| e.to_string())?;
+        let mut opt = nn::Adam::default().build(&vs, cfg.lr).map_err(|e| {
+            crate::uncertainty::UncertaintyError::Baseline { model: "behaviour VAE", message: e.to_string() }
+        })?;
         let v = BehaviourVae { _vs: vs, enc, dec, latent, max_action };
         for _ in 0..cfg.steps {
             let idx = d.batch_idx(cfg.batch);
