@@ -49,6 +49,20 @@ impl Module for Mlp {
     }
 }
 
+/// The layers of `n` stacked MLPs: weights `w{i}` `[n, in, out]` and biases `b{i}` `[n, 1, out]`,
+/// created w0, b0, w1, b1, … with PyTorch's default init.
+fn stacked_layers(p: &nn::Path, n: i64, input: i64, hidden: &[i64], output: i64) -> (Vec<Tensor>, Vec<Tensor>) {
+    let mut dims = vec![input];
+    dims.extend_from_slice(hidden);
+    dims.push(output);
+    let (mut ws, mut bs) = (Vec::new(), Vec::new());
+    for (i, w) in dims.windows(2).enumerate() {
+        ws.push(p.var(&format!("w{i}"), &[n, w[0], w[1]], torch_default(w[0])));
+        bs.push(p.var(&format!("b{i}"), &[n, 1, w[1]], torch_default(w[0])));
+    }
+    (ws, bs)
+}
+
 /// S independent ReLU MLPs (the members of a packed run) evaluated with one batched matmul per
 /// layer. Weights `[S, in, out]`, biases `[S, 1, out]`; input `[S, batch, in]` (each member its
 /// own rows) → output `[S, batch, out]`. Variables are created w0, b0, w1, b1, … (the order of
@@ -64,14 +78,7 @@ pub struct PackedMlp {
 
 impl PackedMlp {
     pub fn new(p: nn::Path, members: i64, input: i64, hidden: &[i64], output: i64) -> Self {
-        let mut dims = vec![input];
-        dims.extend_from_slice(hidden);
-        dims.push(output);
-        let (mut ws, mut bs) = (Vec::new(), Vec::new());
-        for (i, w) in dims.windows(2).enumerate() {
-            ws.push(p.var(&format!("w{i}"), &[members, w[0], w[1]], torch_default(w[0])));
-            bs.push(p.var(&format!("b{i}"), &[members, 1, w[1]], torch_default(w[0])));
-        }
+        let (ws, bs) = stacked_layers(&p, members, input, hidden, output);
         PackedMlp { members, ws, bs, matmul: Kind::Float }
     }
 
@@ -185,14 +192,7 @@ pub struct Ensemble {
 
 impl Ensemble {
     pub fn new(p: nn::Path, n: i64, input: i64, hidden: &[i64], output: i64) -> Self {
-        let mut dims = vec![input];
-        dims.extend_from_slice(hidden);
-        dims.push(output);
-        let (mut ws, mut bs) = (Vec::new(), Vec::new());
-        for (i, w) in dims.windows(2).enumerate() {
-            ws.push(p.var(&format!("w{i}"), &[n, w[0], w[1]], torch_default(w[0])));
-            bs.push(p.var(&format!("b{i}"), &[n, 1, w[1]], torch_default(w[0])));
-        }
+        let (ws, bs) = stacked_layers(&p, n, input, hidden, output);
         Ensemble { n, output, ws, bs, matmul: Kind::Float }
     }
 

@@ -1,7 +1,6 @@
 //! DARL (Algorithm 1): adaptive truncated quantile critics driven by the distance-aware
 //! uncertainty, with a TD3+BC actor. `n-darl` (no truncation) and `tqc` (fixed truncation)
 //! share this code and differ only in how many target atoms are dropped.
-use std::collections::BTreeMap;
 use std::rc::Rc;
 
 use tch::{Device, Kind, Tensor};
@@ -9,7 +8,7 @@ use tch::{Device, Kind, Tensor};
 use super::losses::{
     drop_counts, quantile_huber_loss, quantile_huber_surrogate, quantile_midpoints, td3bc_actor_loss, truncated_target,
 };
-use super::{percentile, Actor, ActorCritic, Agent, Batch, UpdateStats};
+use super::{percentile, ActorCritic, Agent, Batch, UpdateStats};
 use crate::config::{Algo, Config, QueryPoint};
 use crate::uncertainty::DistanceUncertainty;
 
@@ -213,17 +212,7 @@ impl Agent for Darl {
         Some(stats)
     }
 
-    fn actor(&self, member: usize) -> Actor {
-        self.nets.member_actor(member as i64)
-    }
-
-    fn state(&self, member: usize) -> Vec<(String, Tensor)> {
-        self.nets.state(member as i64)
-    }
-
-    fn load_state(&mut self, member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), crate::nets::StateError> {
-        self.nets.load_state(member as i64, t)
-    }
+    super::agent_state_via_nets!();
 }
 
 #[cfg(test)]
@@ -269,6 +258,7 @@ mod tests {
 #[cfg(test)]
 mod equivalence {
     use super::*;
+    use std::collections::BTreeMap;
 
     /// The floored k-NN query is an optimisation only: an agent that queries every R_k exactly
     /// ends up with bit-identical parameters.

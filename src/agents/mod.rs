@@ -60,6 +60,29 @@ pub trait Agent {
     fn load_state(&mut self, member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), StateError>;
 }
 
+/// The `actor` / `state` / `load_state` of an [`Agent`] whose networks are an [`ActorCritic`]
+/// in a field `nets` (darl and its variants, td3bc): one definition for both.
+macro_rules! agent_state_via_nets {
+    () => {
+        fn actor(&self, member: usize) -> crate::agents::Actor {
+            self.nets.member_actor(member as i64)
+        }
+
+        fn state(&self, member: usize) -> Vec<(String, tch::Tensor)> {
+            self.nets.state(member as i64)
+        }
+
+        fn load_state(
+            &mut self,
+            member: usize,
+            t: &std::collections::BTreeMap<String, tch::Tensor>,
+        ) -> Result<(), crate::nets::StateError> {
+            self.nets.load_state(member as i64, t)
+        }
+    };
+}
+pub(crate) use agent_state_via_nets;
+
 /// Deterministic actor: a = max_action · tanh(MLP(s)).
 pub struct Actor {
     pub vs: nn::VarStore,

@@ -1,11 +1,9 @@
 //! TD3+BC (Fujimoto & Gu, 2021): twin MSE critics with the clipped double-Q target, target
 //! policy smoothing, delayed actor updates with the TD3+BC actor loss (Eq. 1).
-use std::collections::BTreeMap;
-
 use tch::{Kind, Tensor};
 
 use super::losses::{td3bc_actor_loss, twin_min_target, twin_mse_loss};
-use super::{Actor, ActorCritic, Agent, Batch, UpdateStats};
+use super::{ActorCritic, Agent, Batch, UpdateStats};
 use crate::config::Config;
 
 /// TD3+BC for S packed members (S = 1: a single run); batches are member-major `[S·B, …]`.
@@ -66,15 +64,5 @@ impl Agent for Td3Bc {
         })
     }
 
-    fn actor(&self, member: usize) -> Actor {
-        self.nets.member_actor(member as i64)
-    }
-
-    fn state(&self, member: usize) -> Vec<(String, Tensor)> {
-        self.nets.state(member as i64)
-    }
-
-    fn load_state(&mut self, member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), crate::nets::StateError> {
-        self.nets.load_state(member as i64, t)
-    }
+    super::agent_state_via_nets!();
 }

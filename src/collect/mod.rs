@@ -87,6 +87,22 @@ pub fn default_out(o: &CollectOptions, level: Level) -> PathBuf {
     o.data_dir.join(format!("{}-{}-gen-v2.hdf5", task_slug(&o.task), level.name()))
 }
 
+/// How far (normalised score) a medium set's policy may be from D4RL's medium score.
+pub const MEDIUM_BAND: f64 = 15.0;
+
+/// The policy a `medium` set rolls out, given the medium point `i` ([`medium_point`], where
+/// medium-replay's buffer ends): that policy, unless its evaluation overshoots the band
+/// (target + 15; SAC can jump past it between two evaluations, as hopper did from 43 to 65),
+/// in which case the latest earlier evaluation within ±15 of the target.
+pub fn medium_policy_point(evals: &[EvalPoint], family: Option<Family>, i: usize) -> usize {
+    let Some(target) = family.and_then(medium_target_score) else { return i };
+    let within = |e: &EvalPoint| e.score_mean.is_some_and(|s| (s - target).abs() <= MEDIUM_BAND);
+    match evals.get(i).and_then(|e| e.score_mean) {
+        Some(s) if s > target + MEDIUM_BAND => (0..i).rev().find(|&j| within(&evals[j])).unwrap_or(i),
+        _ => i,
+    }
+}
+
 /// The index of the medium evaluation point: the first reaching the family's D4RL medium
 /// score, or (tasks without references) the first reaching a third of the run's best return.
 pub fn medium_point(evals: &[EvalPoint], family: Option<Family>, finished: bool) -> Option<usize> {
@@ -217,6 +233,7 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
                     ),
                 }
             };
+            let point = if o.level == Level::Medium { medium_policy_point(&run.evals, family, point) } else { point };
             let p = run.evals[point].clone();
             let level_for_policy = if o.level == Level::Expert { Level::Expert } else { Level::Medium };
             let pdir = save_policy(o, &run, level_for_policy, &p)?;
@@ -336,6 +353,26 @@ mod tests {
         assert_eq!(d.metadata.get("episodes").map(String::as_str), Some("2"));
         assert!(d.metadata.contains_key("score_mean"));
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn medium_policy_steps_back_when_the_first_reaching_policy_overshoots() {
+        let ev = |step: u64, score: f64| EvalPoint {
+            step,
+            buffer_len: step as usize,
+            return_mean: score,
+            score_mean: Some(score),
+            det_return_mean: score,
+        };
+        let f = Some(Family::Hopper);
+        // hopper's SAC run: 37.2 at 50k, 43.2 at 55k, 65.4 at 60k (target 44, band ±15).
+        let evals = vec![ev(45_000, 16.1), ev(50_000, 37.2), ev(55_000, 43.2), ev(60_000, 65.4)];
+        let i = medium_point(&evals, f, false).unwrap();
+        assert_eq!(evals[i].step, 60_000, "medium-replay's buffer ends where the target is first reached");
+        assert_eq!(evals[medium_policy_point(&evals, f, i)].step, 55_000);
+        // Within the band: the first reaching policy itself.
+        let evals = vec![ev(5_000, 30.0), ev(10_000, 50.0)];
+        assert_eq!(medium_policy_point(&evals, f, 1), 1);
     }
 
     #[test]

@@ -24,10 +24,17 @@ pub fn point_mass_dataset() -> &'static str {
 }
 
 fn config(algo: &str) -> String {
+    let train = "steps: 120, batch_size: 32, eval_every: 60, eval_episodes: 3, log_every: 20, checkpoint_every: 60";
+    config_with(algo, 32, train, &scratch("cfg"))
+}
+
+/// A point-mass config of `algo` with `hidden`-wide layers and the given `train:` fields,
+/// written into `dir`; returns its path.
+fn config_with(algo: &str, hidden: usize, train: &str, dir: &std::path::Path) -> String {
     let critic = match algo {
-        "td3bc" => "critic: {n_critics: 2, n_quantiles: 1, hidden: [32, 32]}\n",
-        "bc" => "",
-        _ => "critic: {n_critics: 3, n_quantiles: 5, hidden: [32, 32]}\n",
+        "td3bc" => format!("critic: {{n_critics: 2, n_quantiles: 1, hidden: [{hidden}, {hidden}]}}\n"),
+        "bc" => String::new(),
+        _ => format!("critic: {{n_critics: 3, n_quantiles: 5, hidden: [{hidden}, {hidden}]}}\n"),
     };
     let trunc = match algo {
         "darl" => "truncation: {eta: 10.0, c_min: 1, c_max: 8}\nuncertainty: {k: 3, reference_samples: 500}\n",
@@ -35,9 +42,9 @@ fn config(algo: &str) -> String {
         _ => "",
     };
     let y = format!(
-        "algo: {algo}\ntask: {TASK}\nseed: 3\ntrain: {{steps: 120, batch_size: 32, eval_every: 60, eval_episodes: 3, log_every: 20, checkpoint_every: 60}}\nactor: {{hidden: [32, 32]}}\n{critic}{trunc}"
+        "algo: {algo}\ntask: {TASK}\nseed: 3\ntrain: {{{train}}}\nactor: {{hidden: [{hidden}, {hidden}]}}\n{critic}{trunc}"
     );
-    let p = scratch("cfg").join(format!("{algo}.yaml"));
+    let p = dir.join(format!("{algo}.yaml"));
     std::fs::write(&p, y).unwrap();
     p.display().to_string()
 }
@@ -265,23 +272,11 @@ fn offline_rl_beats_behaviour_cloning_on_the_point_mass() {
     let r = darl(&["collect", "--task", TASK, "--level", "random", "--size", "20000", "--seed", "1", "--out", &ds]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let final_return = |algo: &str| -> f64 {
-        let critic = match algo {
-            "td3bc" => "critic: {n_critics: 2, n_quantiles: 1, hidden: [64, 64]}\n",
-            "bc" => "",
-            _ => "critic: {n_critics: 3, n_quantiles: 5, hidden: [64, 64]}\n",
-        };
-        let trunc = match algo {
-            "darl" => "truncation: {eta: 10.0, c_min: 1, c_max: 8}\nuncertainty: {k: 3, reference_samples: 500}\n",
-            "tqc" => "truncation: {c_min: 2, c_max: 2}\n",
-            _ => "",
-        };
-        let y = format!(
-            "algo: {algo}\ntask: {TASK}\nseed: 0\ntrain: {{steps: 3000, batch_size: 64, eval_every: 3000, eval_episodes: 5, log_every: 500, checkpoint_every: 3000}}\nactor: {{hidden: [64, 64]}}\n{critic}{trunc}"
-        );
-        let cfg = dir.join(format!("{algo}.yaml"));
-        std::fs::write(&cfg, y).unwrap();
+        let train =
+            "steps: 3000, batch_size: 64, eval_every: 3000, eval_episodes: 5, log_every: 500, checkpoint_every: 3000";
+        let cfg = config_with(algo, 64, train, &dir);
         let out = dir.join(algo).display().to_string();
-        let r = darl(&["train", "--config", cfg.to_str().unwrap(), "--dataset", &ds, "--out", &out, "--json"]);
+        let r = darl(&["train", "--config", &cfg, "--dataset", &ds, "--out", &out, "--json", "--seed", "0"]);
         assert_eq!(r.code, 0, "{algo}: {}", r.stderr);
         r.json()["final_return"].as_f64().unwrap()
     };
