@@ -64,9 +64,12 @@ fn stacked_layers(p: &nn::Path, n: i64, input: i64, hidden: &[i64], output: i64)
 }
 
 /// S independent ReLU MLPs (the members of a packed run) evaluated with one batched matmul per
-/// layer. Weights `[S, in, out]`, biases `[S, 1, out]`; input `[S, batch, in]` (each member its
-/// own rows) → output `[S, batch, out]`. Variables are created w0, b0, w1, b1, … (the order of
-/// [`Mlp`]'s l0.weight, l0.bias, …), so optimiser state lines up with a single run's.
+/// layer. Weights `[S, out, in]` (each member's is an `nn::Linear` weight), biases `[S, 1, out]`;
+/// input `[S, batch, in]` (each member its own rows) → output `[S, batch, out]`. Variables are
+/// created as [`Mlp`] creates its own (per layer the bias, then the weight, same shapes per
+/// member), so a single member draws the same initial weights as an `Mlp` from the same torch
+/// seed, and optimiser state lines up with a single run's (and with checkpoints written before
+/// packing existed).
 #[derive(Debug)]
 pub struct PackedMlp {
     pub members: i64,
@@ -78,7 +81,15 @@ pub struct PackedMlp {
 
 impl PackedMlp {
     pub fn new(p: nn::Path, members: i64, input: i64, hidden: &[i64], output: i64) -> Self {
-        let (ws, bs) = stacked_layers(&p, members, input, hidden, output);
+        let mut dims = vec![input];
+        dims.extend_from_slice(hidden);
+        dims.push(output);
+        let (mut ws, mut bs) = (Vec::new(), Vec::new());
+        for (i, w) in dims.windows(2).enumerate() {
+            let l = &p / format!("l{i}");
+            bs.push(l.var("bias", &[members, 1, w[1]], torch_default(w[0])));
+            ws.push(l.var("weight", &[members, w[1], w[0]], torch_default(w[0])));
+        }
         PackedMlp { members, ws, bs, matmul: Kind::Float }
     }
 
@@ -87,7 +98,7 @@ impl PackedMlp {
         let last = self.ws.len() - 1;
         let mut h = matmul_in(x, self.matmul);
         for (i, (w, bias)) in self.ws.iter().zip(&self.bs).enumerate() {
-            h = matmul_in(bias, self.matmul).baddbmm(&h, &matmul_in(w, self.matmul), 1.0, 1.0);
+            h = matmul_in(bias, self.matmul).baddbmm(&h, &matmul_in(w, self.matmul).transpose(1, 2), 1.0, 1.0);
             if i < last {
                 h = h.relu();
             }
@@ -95,23 +106,15 @@ impl PackedMlp {
         h.to_kind(Kind::Float)
     }
 
-    /// The variables with the names a single [`Mlp`] gives them (`l{i}.weight` `[out, in]`,
-    /// `l{i}.bias` `[out]`) and how member s's copy sits in each, in creation order.
+    /// The variables with the names a single [`Mlp`] gives them (`l{i}.bias` `[out]`,
+    /// `l{i}.weight` `[out, in]`) and how member s's copy sits in each, in creation order.
     pub fn member_layout(&self) -> Vec<(String, Tensor, Slot)> {
         let mut v = Vec::new();
         for (i, (w, b)) in self.ws.iter().zip(&self.bs).enumerate() {
-            v.push((format!("l{i}.weight"), w.shallow_clone(), Slot::LinearWeight));
             v.push((format!("l{i}.bias"), b.shallow_clone(), Slot::LinearBias));
+            v.push((format!("l{i}.weight"), w.shallow_clone(), Slot::Rows(1)));
         }
         v
-    }
-}
-
-/// The tensor kind a precision's matmuls run in.
-pub fn matmul_kind(p: crate::config::Precision) -> Kind {
-    match p {
-        crate::config::Precision::Fp32 => Kind::Float,
-        crate::config::Precision::Bf16 => Kind::BFloat16,
     }
 }
 
@@ -144,11 +147,10 @@ pub fn get_key<'a>(t: &'a BTreeMap<String, Tensor>, key: &str) -> Result<&'a Ten
 /// Where member s's copy of a single run's tensor sits inside a packed tensor.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Slot {
-    /// Packed `[S, in, out]` ↔ single `[out, in]` (an `nn::Linear` weight).
-    LinearWeight,
     /// Packed `[S, 1, out]` ↔ single `[out]`.
     LinearBias,
-    /// Packed `[S·n, …]` ↔ single `[n, …]` (n ensemble members per packed member).
+    /// Packed `[S·n, …]` ↔ single `[n, …]` (n rows per packed member: a critic ensemble's
+    /// members, or 1 for an actor's `[S, out, in]` weight ↔ `[out, in]`).
     Rows(i64),
 }
 
@@ -156,8 +158,8 @@ impl Slot {
     /// Member `s`'s tensor in the single run's layout (a copy).
     pub fn get(self, packed: &Tensor, s: i64) -> Tensor {
         match self {
-            Slot::LinearWeight => packed.get(s).transpose(0, 1).contiguous(),
             Slot::LinearBias => packed.get(s).reshape([-1]),
+            Slot::Rows(1) => packed.get(s).contiguous(),
             Slot::Rows(n) => packed.narrow(0, s * n, n).contiguous(),
         }
     }
@@ -166,8 +168,8 @@ impl Slot {
     /// checked first.
     pub fn set(self, packed: &Tensor, s: i64, single: &Tensor, key: &str) -> Result<(), StateError> {
         let mut dst = match self {
-            Slot::LinearWeight => packed.get(s).transpose(0, 1),
             Slot::LinearBias => packed.get(s).squeeze_dim(0),
+            Slot::Rows(1) => packed.get(s),
             Slot::Rows(n) => packed.narrow(0, s * n, n),
         };
         if dst.size() != single.size() {
@@ -175,6 +177,14 @@ impl Slot {
         }
         tch::no_grad(|| dst.copy_(single));
         Ok(())
+    }
+}
+
+/// The tensor kind a precision's matmuls run in.
+pub fn matmul_kind(p: crate::config::Precision) -> Kind {
+    match p {
+        crate::config::Precision::Fp32 => Kind::Float,
+        crate::config::Precision::Bf16 => Kind::BFloat16,
     }
 }
 

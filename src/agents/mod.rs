@@ -460,6 +460,9 @@ mod packing {
     use super::*;
     use tch::Kind;
 
+    /// Serialises the tests here that draw from torch's global generator after seeding it.
+    static SEED_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
     fn cfg(yaml: &str) -> Config {
         let mut text = format!(
             "task: hopper-medium-v2\ntrain: {{steps: 30, batch_size: 32}}\nactor: {{hidden: [16, 16]}}\n{yaml}"
@@ -576,6 +579,29 @@ mod packing {
     fn packed_td3bc_members_equal_single_runs() {
         let td3 = "critic: {n_critics: 2, n_quantiles: 1, hidden: [16, 16]}\ntruncation: {c_min: 0, c_max: 0}\n";
         check(&[cfg(&format!("algo: td3bc\nseed: 0\n{td3}")), cfg(&format!("algo: td3bc\nseed: 5\n{td3}"))]);
+    }
+
+    /// A one-member packed actor draws the same initial weights as the single `Actor` from the
+    /// same torch seed, and its parameters come in the same order with the same shapes, so
+    /// Adam's `m{i}`/`v{i}` of checkpoints written by single runs (before packing) line up.
+    #[test]
+    fn a_packed_actor_is_laid_out_like_a_single_one() {
+        let _guard = SEED_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+        tch::manual_seed(5);
+        let single = Actor::new(7, 3, &[16, 16], 1.0, Device::Cpu);
+        tch::manual_seed(5);
+        let packed = PackedActor::new(1, 7, 3, &[16, 16], 1.0, Device::Cpu);
+        let member = packed.member(0);
+        for (k, v) in single.vs.variables() {
+            assert!(v.equal(&member.vs.variables()[&k]), "{k}");
+        }
+        let shapes = |vs: &nn::VarStore| -> Vec<Vec<i64>> {
+            vs.trainable_variables().iter().map(|t| t.size().into_iter().filter(|d| *d != 1).collect()).collect()
+        };
+        assert_eq!(shapes(&single.vs), shapes(&packed.vs));
+        let x = Tensor::randn([4, 7], (Kind::Float, Device::Cpu));
+        let d = (single.forward(&x) - packed.forward(&x)).abs().max().double_value(&[]);
+        assert!(d < 1e-6, "{d}");
     }
 
     #[test]

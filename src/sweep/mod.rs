@@ -317,10 +317,9 @@ pub fn train_args(layout: &Layout, r: &RunSpec) -> Vec<String> {
 /// one model: configs that differ only where packing allows ([`Config::pack_conflicts`]) and
 /// that continue from the same step. `n` ≤ 1 gives one run per pack.
 pub fn packs<'a>(layout: &Layout, runs: &[&'a RunSpec], n: usize) -> Vec<Vec<&'a RunSpec>> {
-    let start = |r: &RunSpec| match status(layout, r) {
-        RunStatus::Partial(s) => s,
-        _ => 0,
-    };
+    // The step a run continues from: its newest checkpoint's, whatever its status (a run that
+    // failed or was killed after a checkpoint continues from there).
+    let start = |r: &RunSpec| crate::checkpoint::list(&layout.run_dir(&r.name)).first().map_or(0, |c| c.0);
     let mut out: Vec<(u64, Vec<&RunSpec>)> = Vec::new();
     for r in runs {
         let s = start(r);
