@@ -506,6 +506,17 @@ fn info(as_json: bool) -> Result<()> {
         "venv": paths.venv,
         "py_dir": paths.py_dir,
         "python_ok": crate::python::ensure().map(|_| true).unwrap_or(false),
+        "git_commit": env!("DARL_BUILD_GIT_COMMIT"),
+        "git_dirty": env!("DARL_BUILD_GIT_DIRTY") == "true",
+        // train.precision bf16: oneDNN runs bf16 matmuls on AMX tiles where the CPU has them
+        // (`darl bench --case gemm` measures the speed-up), on tensor cores under CUDA.
+        "bf16_matmuls": if cuda {
+            "tensor cores (CUDA)"
+        } else if crate::bench::cpu_has_amx_bf16() {
+            "AMX-BF16 (this CPU)"
+        } else {
+            "no AMX-BF16 on this CPU: oneDNN falls back to AVX-512-BF16 or emulation (slower than fp32 where neither exists)"
+        },
     });
     if as_json {
         println!("{}", serde_json::to_string_pretty(&v)?);
