@@ -170,6 +170,12 @@ fn status_cmd(file: &std::path::Path, c: &SweepCommon, as_json: bool) -> Result<
         }
         let done = rows.iter().filter(|(_, s)| s == "done").count();
         println!("{done} of {} runs done ({})", rows.len(), layout.out.display());
+        let mut budgets: Vec<u64> = runs.iter().map(|r| r.config.train.steps).collect();
+        budgets.sort();
+        budgets.dedup();
+        let list = budgets.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(", ");
+        let source = if c.steps.is_some() { "the --steps override" } else { "the sweep file's configs" };
+        println!("done = an eval.json at train.steps = {list} ({source})");
     }
     Ok(())
 }

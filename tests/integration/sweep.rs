@@ -41,6 +41,7 @@ fn local_sweep_survives_a_kill_and_aggregates() {
     let st = darl(&["sweep", "status", &smoke(), "--out", &outs]);
     assert_eq!(st.code, 0, "{}", st.stderr);
     assert!(st.stdout.contains("0 of 3 runs done"), "{}", st.stdout);
+    assert!(st.stdout.contains("train.steps = 2000 (the sweep file's configs)"), "{}", st.stdout);
     assert!(st.stdout.contains("pending"), "{}", st.stdout);
 
     // Rerun: everything finishes; the killed run resumed from its checkpoint.
