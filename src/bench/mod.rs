@@ -494,8 +494,9 @@ pub fn algo_of(case: &str) -> Result<Algo> {
 }
 
 /// Peak memory of a short real training run on a synthetic `m`-transition dataset (run in a
-/// child process by the suite, so the number is this run's alone).
-pub fn memory_case(m: usize, steps: u64) -> Result<BenchResult> {
+/// child process by the suite, so the number is this run's alone), with `members` runs packed
+/// (each with its own estimator and KD-tree: seeds 0..members).
+pub fn memory_case(m: usize, steps: u64, members: usize) -> Result<BenchResult> {
     let sizes = Sizes {
         obs_dim: 11,
         act_dim: 3,
@@ -515,24 +516,26 @@ pub fn memory_case(m: usize, steps: u64) -> Result<BenchResult> {
     let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
     let data = DeviceData::new(&t, &norm, Device::Cpu);
     drop(t);
-    let mut agent =
-        crate::agents::build(std::slice::from_ref(&cfg), 11, 3, 1.0, &data.obs, &data.actions, Device::Cpu)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let cfgs: Vec<Config> = (0..members.max(1) as u64).map(|s| Config { seed: s, ..cfg.clone() }).collect();
+    let mut agent = crate::agents::build(&cfgs, 11, 3, 1.0, &data.obs, &data.actions, Device::Cpu)?;
+    let mut rngs: Vec<ChaCha8Rng> = (0..cfgs.len() as u64).map(ChaCha8Rng::seed_from_u64).collect();
     for step in 1..=steps {
-        let b = data.sample(&mut rng, 256, 3);
+        let b = crate::agents::Batch::concat(rngs.iter_mut().map(|r| data.sample(r, 256, 3)).collect());
         agent.update(&b, step, step % 100 == 0);
     }
     let mut extra = serde_json::Map::new();
     extra.insert("dataset_size".into(), m.into());
     extra.insert("steps".into(), steps.into());
+    extra.insert("members".into(), cfgs.len().into());
     extra.insert("peak_rss_mib".into(), peak_rss_mib().into());
+    extra.insert("peak_rss_mib_per_member".into(), (peak_rss_mib() / cfgs.len() as f64).into());
     extra.insert(
         "note".into(),
         "the dataset is generated in memory (no HDF5 read); the real loader's copy is freed after DeviceData is built"
             .into(),
     );
     Ok(BenchResult {
-        case: format!("train-memory-{m}"),
+        case: if cfgs.len() == 1 { format!("train-memory-{m}") } else { format!("train-memory-{m}-x{}", cfgs.len()) },
         wall_s: Some(t0.elapsed().as_secs_f64()),
         extra,
         ..Default::default()

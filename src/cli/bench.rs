@@ -96,7 +96,7 @@ fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
         "kd-build" => bench::kd_build_case(a.dataset_size),
         "env" => bench::env_case(&a.task, 10, 20_000),
         "eval" => bench::eval_case(&a.task, 10),
-        "train-memory" => bench::memory_case(a.dataset_size, 300),
+        "train-memory" => bench::memory_case(a.dataset_size, 300, a.members),
         "loss-check" => bench::loss_check_case(),
         "gemm" => bench::gemm_case(),
         "packing" => {
