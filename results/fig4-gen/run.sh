@@ -6,13 +6,8 @@ cd "$(dirname "$0")/../.."
 B=target/release/darl
 $B collect --recipe configs/datasets.yaml --only hopper-medium-replay-gen-v2 --only hopper-random-gen-v2 \
   --only halfcheetah-random-gen-v2
-for task in hopper-medium-replay-gen-v2 hopper-random-gen-v2 halfcheetah-random-gen-v2; do
-  for s in 0 1 2; do
-    for eta in 100 10 1000 1; do
-      $B sweep configs/sweeps/fig4-gen.yaml --only "darl-eta$eta-$task-s$s" --threads 1
-    done
-  done
-done
+# Packed: a task's 12 runs (4 η × 3 seeds) train as two models of 6, two processes at a time.
+$B sweep configs/sweeps/fig4-gen.yaml --pack 6 --threads 1 --jobs 2
 S=results/sweeps/fig4-gen
 $B table $S --out results/fig4-gen/table.md
 $B table $S --format csv --out results/fig4-gen/table.csv
