@@ -51,6 +51,9 @@ pub enum Command {
     },
     /// Roll out a policy — a baseline (random/zero) or a trained checkpoint — and report
     /// returns and D4RL scores.
+    #[command(
+        override_usage = "darl eval --task TASK [--policy random|zero] [OPTIONS]\n       darl eval --checkpoint RUN_OR_CHECKPOINT_DIR [--task TASK] [OPTIONS]"
+    )]
     Eval(EvalArgs),
     /// Train an offline agent (darl, n-darl, tqc, td3bc, bc) from a YAML config.
     Train(TrainArgs),
