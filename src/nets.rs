@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 
 use tch::nn::{self, Init, Module};
-use tch::{Device, Kind, Tensor};
+use tch::{Kind, Tensor};
 
 /// PyTorch's default `nn.Linear` init: U(−1/√fan_in, 1/√fan_in) for weights and biases.
 fn torch_default(fan_in: i64) -> Init {
@@ -198,12 +198,15 @@ pub struct Ensemble {
     bs: Vec<Tensor>,
     /// Kind of the matrix multiplies in `forward_members` (see [`matmul_in`]).
     pub matmul: Kind,
+    /// 0..n on the weights' device: the index of `forward_members`' identity gather.
+    identity: Tensor,
 }
 
 impl Ensemble {
     pub fn new(p: nn::Path, n: i64, input: i64, hidden: &[i64], output: i64) -> Self {
         let (ws, bs) = stacked_layers(&p, n, input, hidden, output);
-        Ensemble { n, output, ws, bs, matmul: Kind::Float }
+        let identity = Tensor::arange(n, (Kind::Int64, p.device()));
+        Ensemble { n, output, ws, bs, matmul: Kind::Float, identity }
     }
 
     /// `x`: `[batch, in]` → `[batch, n, out]`.
@@ -241,7 +244,7 @@ impl Ensemble {
         // last layer's gradient arrives as a strided view when S = 1 and as a copy when S > 1,
         // and the bias gradient (a sum over the batch) is summed in a different order, so a
         // packed member would drift from its single run by rounding.
-        let h = h.index_select(0, &Tensor::arange(self.n, (Kind::Int64, h.device())));
+        let h = h.index_select(0, &self.identity);
         // Contiguous for every S (a view when S = 1, a copy otherwise), so reductions over it
         // run in one order.
         h.view([members, nc, b, self.output]).permute([0, 2, 1, 3]).reshape([rows, nc, self.output]).contiguous()
@@ -400,14 +403,12 @@ pub fn load_named(vs: &nn::VarStore, prefix: &str, t: &BTreeMap<String, Tensor>)
     })
 }
 
-/// A float tensor from a slice, shaped `[rows, cols]`, on `device`.
-pub fn tensor2(data: &[f32], rows: usize, cols: usize, device: Device) -> Tensor {
-    Tensor::from_slice(data).reshape([rows as i64, cols as i64]).to_kind(Kind::Float).to_device(device)
-}
+pub use crate::data::batches::tensor2;
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tch::Device;
 
     #[test]
     fn ensemble_members_are_independent_mlps() {

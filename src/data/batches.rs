@@ -9,7 +9,7 @@ use tch::{Device, Kind, Tensor};
 use super::Transitions;
 
 /// A float tensor from a slice, shaped `[rows, cols]`, on `device`.
-fn tensor2(data: &[f32], rows: usize, cols: usize, device: Device) -> Tensor {
+pub fn tensor2(data: &[f32], rows: usize, cols: usize, device: Device) -> Tensor {
     Tensor::from_slice(data).reshape([rows as i64, cols as i64]).to_kind(Kind::Float).to_device(device)
 }
 
