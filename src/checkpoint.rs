@@ -41,10 +41,50 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
-fn write_synced(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+/// Writes `bytes` to `path` and fsyncs it. A failed write (a full disk) is one error naming
+/// the path and the OS's reason.
+pub fn write_synced(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     let mut f = File::create(path).map_err(io(path))?;
     f.write_all(bytes).map_err(io(path))?;
     f.sync_all().map_err(io(path))
+}
+
+/// Writes `bytes` to `path` atomically: a sibling temp file, fsync, rename. On failure the
+/// temp file is removed and `path` keeps its old contents.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    let r = write_synced(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path).map_err(io(path)));
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r
+}
+
+/// Serialises named tensors into memory (PyTorch's C++ archive format, what
+/// `Tensor::save_multi` writes). libtorch's file writer throws from a destructor when the disk
+/// fills, which aborts the process; writing the bytes ourselves turns that into an error.
+pub fn tensors_to_bytes(tensors: &[(String, Tensor)], path: &Path) -> Result<Vec<u8>, CheckpointError> {
+    #[derive(Clone, Default)]
+    struct Shared(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+    impl Write for Shared {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().map_err(|_| std::io::Error::other("poisoned buffer"))?.extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let buf = Shared::default();
+    let named: Vec<(&str, &Tensor)> = tensors.iter().map(|(k, t)| (k.as_str(), t)).collect();
+    Tensor::save_multi_to_stream(&named, buf.clone())
+        .map_err(|e| CheckpointError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+    let bytes = std::mem::take(&mut *buf.0.lock().map_err(|_| CheckpointError::Io {
+        path: path.to_path_buf(),
+        message: "poisoned buffer".into(),
+    })?);
+    Ok(bytes)
 }
 
 fn sync_dir(dir: &Path) -> Result<(), CheckpointError> {
@@ -85,19 +125,11 @@ pub fn save(run_dir: &Path, step: u64, tensors: &[(String, Tensor)], state: &[u8
         std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
     }
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-    let model = tmp.join("model.pt");
-    Tensor::save_multi(&tensors.iter().map(|(k, t)| (k.as_str(), t)).collect::<Vec<_>>(), &model)
-        .map_err(|e| CheckpointError::Io { path: model.clone(), message: e.to_string() })?;
-    File::open(&model).and_then(|f| f.sync_all()).map_err(io(&model))?;
-    write_synced(&tmp.join("state.json"), state)?;
-    let mut sha256 = BTreeMap::new();
-    for f in FILES {
-        let p = tmp.join(f);
-        sha256.insert(f.to_string(), sha256_hex(&std::fs::read(&p).map_err(io(&p))?));
+    // A failed write (a full disk) leaves the sealed checkpoints alone and frees its temp dir.
+    if let Err(e) = write_unsealed(&tmp, step, tensors, state) {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
     }
-    let manifest = serde_json::to_vec_pretty(&Manifest { step, sha256 }).unwrap_or_default();
-    write_synced(&tmp.join(MANIFEST), &manifest)?;
-    sync_dir(&tmp)?;
     let fin = root.join(step_dir_name(step));
     if fin.exists() {
         std::fs::remove_dir_all(&fin).map_err(io(&fin))?;
@@ -114,6 +146,20 @@ pub fn save(run_dir: &Path, step: u64, tensors: &[(String, Tensor)], state: &[u8
         }
     }
     Ok(fin)
+}
+
+/// The files of `checkpoints/.tmp-step-<N>/`, the manifest last.
+fn write_unsealed(tmp: &Path, step: u64, tensors: &[(String, Tensor)], state: &[u8]) -> Result<(), CheckpointError> {
+    let model = tmp.join("model.pt");
+    let model_bytes = tensors_to_bytes(tensors, &model)?;
+    write_synced(&model, &model_bytes)?;
+    write_synced(&tmp.join("state.json"), state)?;
+    let mut sha256 = BTreeMap::new();
+    sha256.insert(FILES[0].to_string(), sha256_hex(&model_bytes));
+    sha256.insert(FILES[1].to_string(), sha256_hex(state));
+    let manifest = serde_json::to_vec_pretty(&Manifest { step, sha256 }).unwrap_or_default();
+    write_synced(&tmp.join(MANIFEST), &manifest)?;
+    sync_dir(tmp)
 }
 
 /// Checks a checkpoint directory against its manifest; returns its step.
@@ -187,9 +233,7 @@ pub fn truncate_metrics(path: &Path, header: &str, step: u64) -> Result<usize, C
             _ => break,
         }
     }
-    let tmp = path.with_extension("csv.tmp");
-    write_synced(&tmp, out.as_bytes())?;
-    std::fs::rename(&tmp, path).map_err(io(path))?;
+    write_atomic(path, out.as_bytes())?;
     Ok(kept)
 }
 

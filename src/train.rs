@@ -379,8 +379,7 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
             }
             let _ = std::fs::remove_file(run_dir.join("eval.json"));
         }
-        std::fs::write(run_dir.join("config.yaml"), &cfg_yaml)
-            .with_context(|| format!("cannot write {}", run_dir.join("config.yaml").display()))?;
+        checkpoint::write_atomic(&run_dir.join("config.yaml"), cfg_yaml.as_bytes())?;
         let metrics_path = run_dir.join("metrics.csv");
         checkpoint::truncate_metrics(&metrics_path, METRICS_HEADER, start)?;
         let metrics = std::fs::OpenOptions::new()
@@ -480,8 +479,10 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
         if let Some(stats) = &stats {
             for ((m, s), e) in members.iter_mut().zip(stats).zip(&eval_recs) {
                 // One write per whole line: a kill leaves at most a torn last line, cut on resume.
-                m.metrics.write_all(metrics_line(step, s, e.as_ref()).as_bytes())?;
-                m.metrics.flush()?;
+                m.metrics
+                    .write_all(metrics_line(step, s, e.as_ref()).as_bytes())
+                    .and_then(|()| m.metrics.flush())
+                    .with_context(|| format!("cannot write {}", m.run_dir.join("metrics.csv").display()))?;
             }
         }
         let stop = stopped();
@@ -507,7 +508,7 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
         let mut prov = crate::provenance::Provenance::here(device, m.cfg.train.precision).with_config(&m.cfg_yaml);
         prov.dataset_sha256 = dataset_sha.clone();
         summary.provenance = Some(prov);
-        std::fs::write(m.run_dir.join("eval.json"), serde_json::to_string_pretty(&summary)?)?;
+        checkpoint::write_atomic(&m.run_dir.join("eval.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
         out.push(summary);
     }
     Ok(out)

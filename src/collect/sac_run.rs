@@ -14,6 +14,7 @@ use tch::{Device, Tensor};
 use super::rows::{deterministic_eval, sampled_eval, Behaviour, Rows, SacBehaviour, Uniform};
 use super::CollectOptions;
 use crate::agents::sac::{Sac, SacBatch, SacConfig};
+use crate::checkpoint;
 use crate::env::make_vec;
 use crate::scores;
 
@@ -184,12 +185,13 @@ impl SacRun {
         let tmp = self.dir.join("checkpoint.tmp");
         let fin = self.dir.join("checkpoint");
         if tmp.exists() {
-            std::fs::remove_dir_all(&tmp)?;
+            std::fs::remove_dir_all(&tmp).with_context(|| format!("cannot remove {}", tmp.display()))?;
         }
-        std::fs::create_dir_all(&tmp)?;
+        std::fs::create_dir_all(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
         let mut tensors = self.sac.state();
         tensors.extend(rows_tensors(&self.buffer));
-        Tensor::save_multi(&tensors.iter().map(|(k, t)| (k.as_str(), t)).collect::<Vec<_>>(), tmp.join("model.pt"))?;
+        let model = tmp.join("model.pt");
+        checkpoint::write_synced(&model, &checkpoint::tensors_to_bytes(&tensors, &model)?)?;
         let st = SacRunState {
             step: self.step,
             episodes: self.episodes,
@@ -199,11 +201,11 @@ impl SacRun {
             evals: self.evals.clone(),
             sac: self.sac.cfg.clone(),
         };
-        std::fs::write(tmp.join("state.json"), serde_json::to_string_pretty(&st)?)?;
+        checkpoint::write_synced(&tmp.join("state.json"), serde_json::to_string_pretty(&st)?.as_bytes())?;
         if fin.exists() {
-            std::fs::remove_dir_all(&fin)?;
+            std::fs::remove_dir_all(&fin).with_context(|| format!("cannot remove {}", fin.display()))?;
         }
-        std::fs::rename(&tmp, &fin)?;
+        std::fs::rename(&tmp, &fin).with_context(|| format!("cannot rename {} to {}", tmp.display(), fin.display()))?;
         Ok(())
     }
 
@@ -325,13 +327,9 @@ impl SacRun {
                     score_mean: s.score_mean,
                     det_return_mean: det_mean,
                 });
-                Tensor::save_multi(
-                    &crate::nets::named(&self.sac.actor.vs, "actor")
-                        .iter()
-                        .map(|(k, t)| (k.as_str(), t))
-                        .collect::<Vec<_>>(),
-                    self.snapshot_path(self.step),
-                )?;
+                let snap = self.snapshot_path(self.step);
+                let actor = crate::nets::named(&self.sac.actor.vs, "actor");
+                checkpoint::write_atomic(&snap, &checkpoint::tensors_to_bytes(&actor, &snap)?)?;
                 let dt = t0.elapsed().as_secs_f64().max(1e-9);
                 last_msg = format!(
                     "{:.0} env/s {:.0} grad/s | eval return {:.0}{} (mean action: {:.0}){last_stats}",
@@ -369,7 +367,7 @@ impl SacRun {
                 e.det_return_mean
             ));
         }
-        std::fs::write(self.dir.join("curve.csv"), curve)?;
+        checkpoint::write_atomic(&self.dir.join("curve.csv"), curve.as_bytes())?;
         pb.finish_and_clear();
         eprintln!("SAC {}: stopped at env step {} ({last_msg})", o.task.env_id, self.step);
         Ok(())

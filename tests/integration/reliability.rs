@@ -135,6 +135,67 @@ fn a_damaged_newest_checkpoint_falls_back_to_the_previous_one() {
     assert!(r.stderr.contains(&format!("resuming from step {}", STEPS - 100)), "{}", r.stderr);
 }
 
+/// A disk that fills during a checkpoint (a private 2 MiB tmpfs in a mount namespace, filled
+/// by tests/fixtures/disk_full.sh once two checkpoints are sealed): one error line naming the
+/// file and the OS's "No space left on device", exit 1, no libtorch abort; the sealed
+/// checkpoints stay valid, no temp dir is left, and once there is space `--resume` finishes
+/// byte-identically to the uninterrupted run.
+#[test]
+fn a_full_disk_during_a_checkpoint_is_one_clear_error_and_resume_is_exact() {
+    let reference = reference();
+    let root = scratch("rel").join("disk-full");
+    let _ = std::fs::remove_dir_all(&root);
+    let (mnt, out) = (root.join("mnt"), root.join("out"));
+    std::fs::create_dir_all(&mnt).unwrap();
+    std::fs::create_dir_all(&out).unwrap();
+    let cfg = write_config("ref.yaml", &config_text(""));
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/disk_full.sh");
+    // Root mounts in a plain mount namespace; anyone else needs a user namespace too.
+    // SAFETY: geteuid(2) has no preconditions.
+    let ns = if unsafe { libc::geteuid() } == 0 { "-m" } else { "-rm" };
+    let st = Command::new("unshare")
+        .arg(ns)
+        .arg("sh")
+        .arg(&script)
+        .args([&mnt, &out])
+        .arg(bin())
+        .arg(&cfg)
+        .arg(point_mass_dataset())
+        .env("PATH", "/usr/bin:/bin")
+        .status()
+        .expect("unshare(1) is needed for this test (util-linux)");
+    let error = std::fs::read_to_string(out.join("error")).unwrap_or_default();
+    assert!(st.success() && error.is_empty(), "disk_full.sh: {st}: {error}");
+    let read = |f: &str| std::fs::read_to_string(out.join(f)).unwrap_or_default();
+    let stderr = read("fill.stderr");
+    assert_eq!(read("fill.rc").trim(), "1", "{stderr}");
+    let last = stderr.lines().last().unwrap_or("");
+    assert!(last.starts_with("darl: error: ") && last.contains("No space left on device"), "{stderr}");
+    assert!(last.contains("/run/") && (last.contains("model.pt") || last.contains("metrics.csv")), "{stderr}");
+    assert!(!stderr.contains("terminate called") && !stderr.contains("c10::Error"), "{stderr}");
+    // What the failed run left: sealed checkpoints that verify, no temp dir.
+    let failed = out.join("after-fail");
+    let sealed = darl::checkpoint::list(&failed);
+    assert!(sealed.len() == 2 && sealed[0].0 >= 500, "{sealed:?}");
+    for (step, dir) in &sealed {
+        assert_eq!(darl::checkpoint::verify(dir).unwrap(), *step);
+    }
+    let names: Vec<String> = std::fs::read_dir(failed.join("checkpoints"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.iter().all(|n| !n.starts_with(".tmp-")), "{names:?}");
+    assert_eq!(read("resume.rc").trim(), "0", "{}", read("resume.stderr"));
+    let resumed = out.join("resumed");
+    assert_eq!(
+        std::fs::read(resumed.join("metrics.csv")).unwrap(),
+        std::fs::read(reference.join("metrics.csv")).unwrap(),
+        "metrics.csv differs from the uninterrupted run"
+    );
+    assert!(final_model(&resumed) == final_model(reference), "final weights differ from the uninterrupted run");
+}
+
 /// Bytes of every file under a directory, to prove it was left alone.
 fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     let mut v = Vec::new();
