@@ -1,7 +1,7 @@
 //! darl: DARL ("Distance-Aware Uncertainty Estimation for Offline RL") and its baselines, end
 //! to end — datasets, environments, training, evaluation and the paper's tables.
 //!
-//! Modules in dependency order: `python` (embedded interpreter), `config`, `scores`, `data`,
+//! Modules in dependency order: `fsx` (path-naming file calls), `python` (embedded interpreter), `config`, `scores`, `data`,
 //! `env`, `nets`, `uncertainty`, `agents`, `eval`, `checkpoint`, `train`, `collect`, `report`,
 //! `sweep`, `cli`.
 pub mod agents;
@@ -14,6 +14,7 @@ pub mod data;
 pub mod env;
 pub mod eval;
 pub mod experiments;
+pub mod fsx;
 pub mod nets;
 pub mod provenance;
 pub mod python;

@@ -478,7 +478,7 @@ pub fn loss_check_case() -> Result<BenchResult> {
 
 fn tempfile_dir() -> Result<std::path::PathBuf> {
     let d = std::env::temp_dir().join(format!("darl-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&d)?;
+    crate::fsx::create_dir_all(&d)?;
     Ok(d)
 }
 

@@ -51,7 +51,8 @@ pub struct BenchArgs {
     /// The compiled peer's results (bench/peer_pytorch.py --compile --json): a second ratio.
     #[arg(long)]
     pub peer_compiled: Option<PathBuf>,
-    /// Write the ratio table (markdown) here.
+    /// Write the ratio table (markdown) here; with --case packing its table, with another
+    /// --case its JSON record.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Packed runs per update case (seeds 0..N trained as one model); steps/s then counts
@@ -175,6 +176,25 @@ fn suite(a: &BenchArgs) -> Result<Vec<BenchResult>> {
     Ok(out)
 }
 
+/// One case's record as a line per number: `case: steps/s …, ms/batch …`, then the extras.
+fn human(r: &BenchResult) -> String {
+    let mut head = Vec::new();
+    for (name, v) in [("steps/s", r.steps_per_s), ("ms/batch", r.ms_per_batch), ("wall s", r.wall_s)] {
+        if let Some(v) = v {
+            head.push(format!("{name} {v:.2}"));
+        }
+    }
+    let mut out = format!("{}: {}\n", r.case, if head.is_empty() { "-".to_string() } else { head.join(", ") });
+    for (k, v) in &r.extra {
+        let v = match v.as_f64() {
+            Some(x) if v.is_f64() => format!("{x:.3}"),
+            _ => v.to_string(),
+        };
+        out.push_str(&format!("  {k}: {v}\n"));
+    }
+    out.trim_end().to_string()
+}
+
 /// Stamps a record with this binary's provenance.
 fn stamped(mut r: BenchResult, a: &BenchArgs) -> BenchResult {
     let precision = if a.precision == "bf16" { crate::config::Precision::Bf16 } else { crate::config::Precision::Fp32 };
@@ -186,7 +206,15 @@ fn stamped(mut r: BenchResult, a: &BenchArgs) -> BenchResult {
 pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
     if let Some(case) = a.case.clone() {
         let r = stamped(one(&a, &case)?, &a);
-        println!("{}", if a.json { serde_json::to_string_pretty(&r)? } else { format!("{r:?}") });
+        let json = serde_json::to_string_pretty(&r)?;
+        if case != "packing" {
+            println!("{}", if a.json { json.clone() } else { human(&r) });
+            if let Some(p) = &a.out {
+                crate::fsx::write(p, format!("{json}\n"))?;
+            }
+        } else if a.json {
+            println!("{json}");
+        }
         return Ok(());
     }
     let results: Vec<BenchResult> = suite(&a)?.into_iter().map(|r| stamped(r, &a)).collect();
@@ -201,7 +229,7 @@ pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
         print!("{table}");
     }
     if let Some(p) = &a.out {
-        std::fs::write(p, &table)?;
+        crate::fsx::write(p, &table)?;
     }
     Ok(())
 }

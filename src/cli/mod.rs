@@ -460,7 +460,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 return Ok(());
             }
             if let Some(base) = ablation {
-                std::fs::create_dir_all(&out)?;
+                crate::fsx::create_dir_all(&out)?;
                 let file = out.join(format!("ablation-vs-{base}.png"));
                 let rows = crate::report::plot_ablation(&crate::report::build_table(&runs), &base, &file)?;
                 for (t, a, v) in rows {

@@ -227,7 +227,7 @@ impl SacRun {
         if stop(&self.evals) || self.step >= budget {
             return Ok(());
         }
-        std::fs::create_dir_all(self.dir.join("snapshots"))?;
+        crate::fsx::create_dir_all(&self.dir.join("snapshots"))?;
         let mut env = make_vec(&o.task, 1)?;
         let mut eval_env = make_vec(&o.task, o.eval_episodes.clamp(1, 10))?;
         let spec = env.spec().clone();

@@ -83,7 +83,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 pub fn run(ds: &Dataset, opt: &NoiseOptions, out: &Path) -> Result<NoiseReport> {
     let t0 = Instant::now();
-    std::fs::create_dir_all(out)?;
+    crate::fsx::create_dir_all(out)?;
     let d = fit_data(ds)?;
     let estimators = fit_all(&d, &opt.uncertainty, &opt.baselines, opt.seed)?;
     tch::manual_seed(opt.seed as i64 + 1);
@@ -113,7 +113,7 @@ pub fn run(ds: &Dataset, opt: &NoiseOptions, out: &Path) -> Result<NoiseReport> 
     }
     let stem = ds.path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "dataset".into());
     let csv = out.join(format!("noise_{stem}.csv"));
-    let mut f = std::io::BufWriter::new(std::fs::File::create(&csv)?);
+    let mut f = std::io::BufWriter::new(crate::fsx::create(&csv)?);
     writeln!(f, "estimator,b,median_uncertainty,rescaled")?;
     for r in &rows {
         writeln!(f, "{},{},{},{}", r.estimator, r.b, r.median, r.rescaled)?;

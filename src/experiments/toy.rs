@@ -111,7 +111,7 @@ fn mode_distance(a: f32) -> f32 {
 
 pub fn run(opt: &ToyOptions, out: &Path) -> Result<ToyReport> {
     let t0 = Instant::now();
-    std::fs::create_dir_all(out)?;
+    crate::fsx::create_dir_all(out)?;
     let d = dataset(opt.samples, opt.seed);
     let n = d.states.len() as i64;
     let mean = d.states.iter().map(|v| *v as f64).sum::<f64>() / n as f64;
@@ -163,7 +163,7 @@ pub fn run(opt: &ToyOptions, out: &Path) -> Result<ToyReport> {
     }
     // CSV of the grid.
     let csv = out.join("toy_grid.csv");
-    let mut f = std::io::BufWriter::new(std::fs::File::create(&csv)?);
+    let mut f = std::io::BufWriter::new(crate::fsx::create(&csv)?);
     writeln!(f, "state,action,region,{}", scores.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(","))?;
     for i in 0..cs.len() {
         let r = match region[i] {

@@ -23,7 +23,7 @@ pub fn find_runs(dir: &Path) -> Result<Vec<(PathBuf, EvalSummary)>> {
             if p.is_dir() {
                 stack.push(p);
             } else if p.file_name().is_some_and(|n| n == "eval.json") {
-                let text = std::fs::read_to_string(&p)?;
+                let text = crate::fsx::read_to_string(&p)?;
                 let s: EvalSummary =
                     serde_json::from_str(&text).with_context(|| format!("{}: not a darl eval.json", p.display()))?;
                 out.push((p, s));
@@ -351,7 +351,7 @@ pub(crate) fn font_available() -> bool {
 /// One PNG per task: the mean evaluation score over seeds against gradient steps, with a ±std
 /// band, one line per algorithm. Returns the files written.
 pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(out_dir)?;
+    crate::fsx::create_dir_all(out_dir)?;
     let text = font_available();
     let mut by_task: BTreeMap<String, BTreeMap<String, Vec<&EvalSummary>>> = BTreeMap::new();
     for (_, s) in runs {

@@ -86,7 +86,7 @@ pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<
                 let (pack, _) = active.remove(i);
                 let code = st.code().unwrap_or(128 + 9);
                 for r in pack {
-                    std::fs::write(layout.exit_file(&r.name), format!("{code}\n"))?;
+                    crate::fsx::write(&layout.exit_file(&r.name), format!("{code}\n"))?;
                     let s = status(layout, r);
                     match &s {
                         RunStatus::Failed(_) | RunStatus::Pending => {

@@ -129,10 +129,10 @@ pub fn submit(layout: &Layout, sweep: &str, runs: &[RunSpec], opt: &SlurmOptions
         return Ok(None);
     }
     let dir = layout.out.join("slurm");
-    std::fs::create_dir_all(&dir)?;
+    crate::fsx::create_dir_all(&dir)?;
     let n = submissions(layout).len();
     let path = dir.join(format!("array-{n}.sh"));
-    std::fs::write(&path, script(layout, sweep, &todo, opt)?)?;
+    crate::fsx::write(&path, script(layout, sweep, &todo, opt)?)?;
     let o = Command::new("sbatch")
         .arg("--parsable")
         .arg(&path)
@@ -144,7 +144,7 @@ pub fn submit(layout: &Layout, sweep: &str, runs: &[RunSpec], opt: &SlurmOptions
     let job_id = String::from_utf8_lossy(&o.stdout).trim().split(';').next().unwrap_or("").to_string();
     let mut subs = submissions(layout);
     subs.push(Submission { job_id: job_id.clone(), runs: todo.clone(), script: path.clone() });
-    std::fs::write(jobs_path(layout), serde_json::to_string_pretty(&subs)?)?;
+    crate::fsx::write(&jobs_path(layout), serde_json::to_string_pretty(&subs)?)?;
     for (i, r) in todo.iter().enumerate() {
         println!("{r:<48} submitted as {job_id}_{i}");
     }

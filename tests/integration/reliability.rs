@@ -337,6 +337,19 @@ fn bad_devices_envs_and_directories_fail_cleanly() {
         &[],
         &["cannot write to the run directory", "a-file/run"],
     );
+    // Other outputs under a file: each error names the path (not a bare "File exists (os error 17)").
+    let ds_out = file.join("x.hdf5").display().to_string();
+    let pm = ["collect", "--task", "darl/PointMass-v0", "--level", "random", "--size", "50", "--out", &ds_out];
+    expect_error(&pm, &[], &["a-file: cannot create the directory", "is a file"]);
+    let plot_out = file.join("plots").display().to_string();
+    let runs = scratch("rel-plot");
+    if !runs.join("ref").exists() {
+        Command::new("cp").arg("-r").arg(reference()).arg(runs.join("ref")).status().unwrap();
+    }
+    let runs = runs.display().to_string();
+    expect_error(&["plot", &runs, "--out", &plot_out], &[], &["a-file/plots: cannot create the directory"]);
+    let toy_out = file.join("toy").display().to_string();
+    expect_error(&["toy", "--out", &toy_out], &[], &["a-file/toy: cannot create the directory"]);
     // A fresh start over a finished run, and a resume under a different config.
     let g = good.to_str().unwrap();
     expect_error(&["train", "--config", &cfg, "--dataset", ds, "--out", g], &[], &["already holds a run", "--resume"]);
