@@ -152,23 +152,24 @@ class Batch:
             env.close()
 
 
-def check_states(env_id, observations, actions, qpos, qvel, boundary, limit, adroit=None):
-    """D4RL's consistency check. For rows i < limit: set (qpos, qvel) and compare the env's
-    observation with observations[i]; then step actions[i] and compare with observations[i+1]
-    unless row i ends an episode (boundary[i]). Returns max errors and fractions within 1e-5."""
+def check_states(env_id, observations, next_observations, actions, qpos, qvel, has_next, step_tol, adroit=None):
+    """D4RL's consistency check. For each row i: set (qpos, qvel) and compare the env's
+    observation with observations[i]; then, where has_next[i], step actions[i] and compare
+    with next_observations[i]. Returns max errors and the fractions within 1e-5 (and, for the
+    steps, within step_tol)."""
     env = make(env_id, None, adroit)
     env.reset(seed=0)
     u = env.unwrapped
-    n = min(int(limit), len(observations))
+    n = len(observations)
     obs_err = np.zeros(n)
     step_err = []
     for i in range(n):
         u.set_state(qpos[i], qvel[i])
         o = np.asarray(u._get_obs(), dtype=np.float64)
         obs_err[i] = float(np.max(np.abs(o - observations[i])))
-        if i + 1 < len(observations) and not boundary[i]:
+        if has_next[i]:
             o2, *_ = env.step(actions[i])
-            step_err.append(float(np.max(np.abs(np.asarray(o2, np.float64) - observations[i + 1]))))
+            step_err.append(float(np.max(np.abs(np.asarray(o2, np.float64) - next_observations[i]))))
     env.close()
     step_err = np.asarray(step_err) if step_err else np.zeros(0)
     return {
@@ -178,6 +179,8 @@ def check_states(env_id, observations, actions, qpos, qvel, boundary, limit, adr
         "steps_checked": int(step_err.size),
         "step_max_err": float(step_err.max()) if step_err.size else 0.0,
         "step_frac_1e5": float((step_err <= 1e-5).mean()) if step_err.size else 1.0,
+        "step_frac_1e3": float((step_err <= step_tol).mean()) if step_err.size else 1.0,
+        "next_source": "",
     }
 
 

@@ -588,56 +588,18 @@ fn dataset_info(spec: &str, task: Option<&str>, keep_timeouts: bool, as_json: bo
 }
 
 fn dataset_check(spec: &str, task: &str, limit: usize, as_json: bool) -> Result<()> {
-    use numpy::{PyArray1, PyArrayMethods};
-    use pyo3::prelude::*;
     let path = data::resolve_path(spec)?;
     let ds = data::load(&path)?;
     let task = resolve_task(task)?;
     let env = GymVecEnv::new(&task, 1)?;
     ds.check_dims(env.spec().obs_dim, env.spec().act_dim)?;
-    let (Some(qpos), Some(qvel)) = (&ds.qpos, &ds.qvel) else {
-        bail!("{}: infos/qpos, infos/qvel: missing keys; the state-replay check needs them", path.display());
-    };
-    let limit = if limit == 0 { ds.rows() } else { limit.min(ds.rows()) };
-    let boundary: Vec<bool> = (0..ds.rows()).map(|i| ds.terminals[i] || ds.timeouts[i]).collect();
-    let report: serde_json::Value = Python::attach(|py| -> Result<serde_json::Value> {
-        let m = crate::python::glue(py, "darl_env")?;
-        let mat = |x: &data::Matrix| -> PyResult<Bound<'_, PyAny>> {
-            Ok(PyArray1::from_slice(py, &x.data[..limit.min(x.rows) * x.dim])
-                .reshape([limit.min(x.rows), x.dim])?
-                .into_any())
-        };
-        let take = (limit + 1).min(ds.rows());
-        let obs = PyArray1::from_slice(py, &ds.observations.data[..take * ds.obs_dim()])
-            .reshape([take, ds.obs_dim()])
-            .map_err(|e| anyhow::anyhow!(crate::python::format_err(py, &e)))?;
-        let r = (|| -> PyResult<Bound<'_, PyAny>> {
-            m.call_method1(
-                "check_states",
-                (
-                    task.env_id.as_str(),
-                    obs,
-                    mat(&ds.actions)?,
-                    mat(qpos)?,
-                    mat(qvel)?,
-                    PyArray1::from_slice(py, &boundary[..limit]),
-                    limit,
-                    task.adroit,
-                ),
-            )
-        })()
-        .map_err(|e| {
-            anyhow::anyhow!("state replay on {} failed: {}", task.env_id, crate::python::format_err(py, &e))
-        })?;
-        let js = py.import("json").and_then(|j| j.call_method1("dumps", (r,))).and_then(|s| s.extract::<String>());
-        let js = js.map_err(|e| anyhow::anyhow!(crate::python::format_err(py, &e)))?;
-        Ok(serde_json::from_str(&js)?)
-    })?;
-    let obs_frac = report["obs_frac_1e5"].as_f64().unwrap_or(0.0);
-    let mut v = report.clone();
+    drop(env);
+    let report = crate::env::replay::replay_states(&task, &ds, limit)?;
+    let failures = report.failures();
+    let mut v = serde_json::to_value(&report)?;
     v["path"] = json!(path);
     v["task"] = json!(task.name);
-    v["pass"] = json!(obs_frac >= 0.999);
+    v["pass"] = json!(failures.is_empty());
     if as_json {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -645,13 +607,8 @@ fn dataset_check(spec: &str, task: &str, limit: usize, as_json: bool) -> Result<
             println!("{k:>22}: {val}");
         }
     }
-    if obs_frac < 0.999 {
-        bail!(
-            "{}: state replay reproduced only {:.2} % of observations to 1e-5 (max error {})",
-            path.display(),
-            100.0 * obs_frac,
-            v["obs_max_err"]
-        );
+    if !failures.is_empty() {
+        bail!("{}: {}", path.display(), failures.join("; "));
     }
     Ok(())
 }

@@ -2,6 +2,7 @@
 //! pure-Rust fake for tests.
 pub mod fake;
 pub mod gym;
+pub mod replay;
 pub mod tasks;
 
 pub use fake::FakeEnv;

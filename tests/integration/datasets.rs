@@ -105,7 +105,22 @@ fn state_replay_check_passes_on_real_states_and_fails_on_tampered() {
     assert_eq!(v["rows_checked"], 120);
     assert!(v["obs_max_err"].as_f64().unwrap() < 1e-5, "{v}");
     assert!(v["step_frac_1e5"].as_f64().unwrap() > 0.99, "{v}");
+    assert_eq!(v["next_source"], "observations[i+1]");
     assert_eq!(v["pass"], true);
+    // With next_observations every row's step is checked (episode ends too).
+    let n = fixture("hopper_next.hdf5");
+    let r = darl(&["dataset", "check", n.as_str(), "--task", "hopper-medium-v2", "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let v = r.json();
+    assert_eq!(v["next_source"], "next_observations");
+    assert_eq!(v["steps_checked"], 120, "{v}");
+    assert!(v["step_frac_1e3"].as_f64().unwrap() == 1.0, "{v}");
+    // Actions shifted by one row: states replay, steps do not, and the check fails on the steps.
+    let m = fixture("hopper_misaligned.hdf5");
+    let r = darl(&["dataset", "check", m.as_str(), "--task", "hopper-medium-v2"]);
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    assert!(r.stderr.contains("stepping the actions reproduced only"), "{}", r.stderr);
+    assert!(!r.stderr.contains("state replay reproduced only"), "{}", r.stderr);
     let t = fixture("hopper_tampered.hdf5");
     let r = darl(&["dataset", "check", t.as_str(), "--task", "hopper-medium-v2"]);
     assert_eq!(r.code, 1);
