@@ -369,7 +369,6 @@ pub fn env_case(task: &str, n: usize, steps: usize) -> Result<BenchResult> {
 /// A 10-episode evaluation of an (untrained) actor over 10 envs, against the simulator's own
 /// time for the same number of steps (a pure-Python `env.step` loop).
 pub fn eval_case(task: &str, episodes: usize) -> Result<BenchResult> {
-    use pyo3::prelude::*;
     let task_s = crate::env::gym::resolve_task(task)?;
     let mut env = crate::env::make_vec(&task_s, episodes.min(10))?;
     let spec = env.spec().clone();
@@ -379,13 +378,7 @@ pub fn eval_case(task: &str, episodes: usize) -> Result<BenchResult> {
     let mut policy =
         crate::eval::ActorPolicy { actor: &actor, mean, std, obs_dim: spec.obs_dim, label: "bench".into() };
     let r = crate::eval::evaluate(env.as_mut(), &mut policy, episodes, 0)?;
-    let sim_s: f64 = Python::attach(|py| -> Result<f64> {
-        let m = crate::python::glue(py, "darl_env")?;
-        let v = m
-            .call_method1("time_steps", (task_s.env_id.as_str(), r.env_steps, task_s.max_episode_steps))
-            .map_err(|e| anyhow::anyhow!("darl_env.time_steps: {e}"))?;
-        v.extract::<f64>().map_err(|e| anyhow::anyhow!("{e}"))
-    })?;
+    let sim_s = crate::env::gym::time_steps(&task_s, r.env_steps, task_s.max_episode_steps)?;
     let mut extra = serde_json::Map::new();
     extra.insert("episodes".into(), episodes.into());
     extra.insert("env_steps".into(), r.env_steps.into());

@@ -306,8 +306,6 @@ pub(super) fn load_actor(
 pub(super) fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&Path>, fps: u32) -> Result<()> {
     use crate::env::VecEnv;
     use crate::eval::Policy;
-    use numpy::{PyArray1, PyArrayMethods};
-    use pyo3::prelude::*;
     if let Some(path) = video {
         // Checked before the rollout, not after it: the file must be creatable.
         let existed = path.exists();
@@ -353,20 +351,7 @@ pub(super) fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&
     if let Some(path) = video {
         let (h, w) = shape;
         let n = frames.len() / (h * w * 3).max(1);
-        Python::attach(|py| -> Result<()> {
-            let m = crate::python::glue(py, "darl_env")?;
-            let arr = PyArray1::from_vec(py, frames)
-                .reshape([n, h, w, 3])
-                .map_err(|e| anyhow::anyhow!(crate::python::format_err(py, &e)))?;
-            m.call_method1("write_video", (path.display().to_string(), arr, fps)).map_err(|e| {
-                anyhow::anyhow!(
-                    "cannot write {}: {} (for .mp4 install imageio-ffmpeg into .venv, or use a .gif path)",
-                    path.display(),
-                    crate::python::format_err(py, &e)
-                )
-            })?;
-            Ok(())
-        })?;
+        crate::env::gym::write_video(path, frames, n, h, w, fps)?;
         println!("wrote {n} frames to {}", path.display());
     }
     Ok(())

@@ -274,6 +274,25 @@ pub fn write_d4rl(path: &Path, columns: &[(&str, Column<'_>)], metadata: &[(&str
     })
 }
 
+/// Reads a labelled table from an `.npz`: `x`/`y` (Thyroid layout) or `kdd` (label in the last
+/// column). Returns `x` row-major `[n, d]`, `n`, `d` and the labels (true = anomaly).
+pub fn read_labelled_npz(path: &Path) -> Result<(Vec<f32>, usize, usize, Vec<bool>), DataError> {
+    use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+    python::ensure()?;
+    Python::attach(|py| {
+        let m = python::glue(py, "darl_io")?;
+        let r = m
+            .call_method1("read_ood", (path.display().to_string(),))
+            .map_err(|e| DataError::key(path, "<read>", format_err(py, &e)))?;
+        let (x, y): (PyReadonlyArray2<f32>, PyReadonlyArray1<f32>) =
+            r.extract().map_err(|e| DataError::key(path, "<arrays>", format!("unexpected arrays: {e}")))?;
+        let (n, d) = (x.shape()[0], x.shape()[1]);
+        let xs = x.as_slice().map_err(|e| DataError::key(path, "x", e.to_string()))?.to_vec();
+        let ys = y.as_slice().map_err(|e| DataError::key(path, "y", e.to_string()))?.iter().map(|v| *v > 0.5).collect();
+        Ok((xs, n, d, ys))
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use crate::python::PyEnvError;
 
-pub use hdf5::{is_d4rl_file, load, resolve_path, write_d4rl};
+pub use hdf5::{is_d4rl_file, load, read_labelled_npz, resolve_path, write_d4rl};
 
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {

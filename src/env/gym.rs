@@ -191,3 +191,35 @@ impl Env for GymEnv {
         Ok(Step { obs: s.obs, reward: s.rewards[0], terminated: s.terminated[0], truncated: s.truncated[0] })
     }
 }
+
+/// Writes `frames` (`[n, h, w, 3]` RGB bytes, row-major) to a GIF or MP4 at `fps` through
+/// imageio.
+pub fn write_video(path: &std::path::Path, frames: Vec<u8>, n: usize, h: usize, w: usize, fps: u32) -> Result<(), EnvError> {
+    python::ensure()?;
+    Python::attach(|py| {
+        let fail = |e: PyErr| EnvError::Make {
+            env_id: "video".into(),
+            detail: format!(
+                "cannot write {}: {} (for .mp4 install imageio-ffmpeg into .venv, or use a .gif path)",
+                path.display(),
+                format_err(py, &e)
+            ),
+        };
+        let m = python::glue(py, "darl_env")?;
+        let arr = PyArray1::from_vec(py, frames).reshape([n, h, w, 3]).map_err(fail)?;
+        m.call_method1("write_video", (path.display().to_string(), arr, fps)).map_err(fail)?;
+        Ok(())
+    })
+}
+
+/// Seconds a pure-Python loop of `steps` random-action `env.step` calls takes (the simulator's
+/// own cost, for the evaluation overhead bench).
+pub fn time_steps(task: &Task, steps: usize, max_episode_steps: Option<usize>) -> Result<f64, EnvError> {
+    python::ensure()?;
+    Python::attach(|py| {
+        let fail = |e: PyErr| EnvError::Step { env_id: task.env_id.clone(), call: "time_steps", detail: format_err(py, &e) };
+        let m = python::glue(py, "darl_env")?;
+        let v = m.call_method1("time_steps", (task.env_id.as_str(), steps, max_episode_steps)).map_err(fail)?;
+        v.extract::<f64>().map_err(fail)
+    })
+}

@@ -5,8 +5,6 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::prelude::*;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -26,19 +24,8 @@ pub struct Table {
 
 /// Reads `x`/`y` (Thyroid layout) or `kdd` (label in the last column) from an `.npz`.
 pub fn load(path: &Path) -> Result<Table> {
-    crate::python::ensure()?;
-    Python::attach(|py| -> Result<Table> {
-        let m = crate::python::glue(py, "darl_io")?;
-        let r = m
-            .call_method1("read_ood", (path.display().to_string(),))
-            .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), crate::python::format_err(py, &e)))?;
-        let (x, y): (PyReadonlyArray2<f32>, PyReadonlyArray1<f32>) =
-            r.extract().map_err(|e| anyhow::anyhow!("{}: unexpected arrays: {e}", path.display()))?;
-        let (n, d) = (x.shape()[0], x.shape()[1]);
-        let xs = x.as_slice().map_err(|e| anyhow::anyhow!("{e}"))?.to_vec();
-        let ys = y.as_slice().map_err(|e| anyhow::anyhow!("{e}"))?.iter().map(|v| *v > 0.5).collect();
-        Ok(Table { x: xs, n, d, y: ys })
-    })
+    let (x, n, d, y) = crate::data::read_labelled_npz(path)?;
+    Ok(Table { x, n, d, y })
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
