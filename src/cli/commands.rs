@@ -167,6 +167,12 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
         let (c, d) = m.split_once('=').with_context(|| format!("--member {m}: expected CONFIG=RUN_DIR"))?;
         runs.push((train_config(Some(Path::new(c)), &a)?, PathBuf::from(d), true));
     }
+    if a.out.is_none() && a.resume.is_none() && a.member.is_empty() {
+        // The default lies under the project, not the current directory: say where.
+        for (_, dir, _) in &runs {
+            eprintln!("darl train: run dir {} (the project's results/runs; --out DIR puts it elsewhere)", dir.display());
+        }
+    }
     let first = runs[0].0.clone();
     crate::train::pick_device(first.device)?;
     // Everything about the run dirs is settled before the (slow) loads, and nothing is written

@@ -8,7 +8,8 @@ use crate::data;
 /// What `toy` and `noise` share: where to write, the seed, the baselines' training steps.
 #[derive(clap::Args, Debug)]
 pub struct EstimatorArgs {
-    /// Output directory (default: results/toy or results/noise in the project).
+    /// Output directory (default: ./toy or ./noise in the current directory; the committed
+    /// figures in the project's results/ are rewritten only when named here).
     #[arg(long)]
     pub out: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
@@ -20,12 +21,35 @@ pub struct EstimatorArgs {
     pub json: bool,
 }
 
+/// `--out`, or `./<name>` in the current directory, which may not be the project's committed
+/// `results/<name>` (that takes an explicit `--out`). Printed when defaulted.
+fn experiment_out(out: Option<PathBuf>, name: &str) -> Result<PathBuf> {
+    if let Some(o) = out {
+        return Ok(o);
+    }
+    let dir = std::env::current_dir().context("cannot read the current directory")?.join(name);
+    let committed = crate::sweep::project_path(&format!("results/{name}"));
+    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => a == b,
+    };
+    if same(&dir, &committed) {
+        anyhow::bail!(
+            "{}: the default output is the project's committed figures; pass --out {} to regenerate them",
+            dir.display(),
+            committed.display()
+        );
+    }
+    eprintln!("darl {name}: writing to {}", dir.display());
+    Ok(dir)
+}
+
 pub(super) fn toy_cmd(a: EstimatorArgs) -> Result<()> {
     let EstimatorArgs { out, seed, steps, json } = a;
     use crate::experiments::toy;
     let base = crate::uncertainty::baselines::BaselinesConfig { steps, ..Default::default() };
     let opt = toy::ToyOptions { seed, baselines: base, ..Default::default() };
-    let r = toy::run(&opt, &out.unwrap_or_else(|| crate::sweep::project_path("results/toy")))?;
+    let r = toy::run(&opt, &experiment_out(out, "toy")?)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
@@ -43,10 +67,11 @@ pub(super) fn toy_cmd(a: EstimatorArgs) -> Result<()> {
 pub(super) fn noise_cmd(dataset: &str, samples: usize, a: EstimatorArgs) -> Result<()> {
     let EstimatorArgs { out, seed, steps, json } = a;
     use crate::experiments::noise;
+    let out = experiment_out(out, "noise")?;
     let ds = data::load(&data::resolve_path(dataset)?)?;
     let base = crate::uncertainty::baselines::BaselinesConfig { steps, ..Default::default() };
     let opt = noise::NoiseOptions { samples, seed, uncertainty: Default::default(), baselines: base };
-    let r = noise::run(&ds, &opt, &out.unwrap_or_else(|| crate::sweep::project_path("results/noise")))?;
+    let r = noise::run(&ds, &opt, &out)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {

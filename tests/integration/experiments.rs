@@ -70,6 +70,26 @@ fn toy_separates_near_from_far_for_darl() {
     assert_eq!(csv.lines().count(), 1 + 101 * 61);
 }
 
+/// Without --out, toy and noise write under the current directory, and refuse to default onto
+/// the project's committed results/toy and results/noise.
+#[test]
+fn toy_and_noise_never_default_onto_the_committed_figures() {
+    let results = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("results");
+    let before = std::fs::read(results.join("toy/toy_uncertainty.png")).ok();
+    for args in [vec!["toy", "--steps", "1"], vec!["noise", "--dataset", "missing.hdf5"]] {
+        let o = std::process::Command::new(bin())
+            .args(&args)
+            .current_dir(&results)
+            .env("PATH", "/usr/bin:/bin")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains("committed figures") && err.contains("--out"), "{args:?}: {err}");
+    }
+    assert_eq!(std::fs::read(results.join("toy/toy_uncertainty.png")).ok(), before, "results/toy was touched");
+}
+
 /// Counts of zero are refused with exit 1 and a message naming the flag (not a config file),
 /// before any work.
 #[test]
