@@ -80,10 +80,12 @@ pub fn tensors_to_bytes(tensors: &[(String, Tensor)], path: &Path) -> Result<Vec
     let named: Vec<(&str, &Tensor)> = tensors.iter().map(|(k, t)| (k.as_str(), t)).collect();
     Tensor::save_multi_to_stream(&named, buf.clone())
         .map_err(|e| CheckpointError::Io { path: path.to_path_buf(), message: e.to_string() })?;
-    let bytes = std::mem::take(&mut *buf.0.lock().map_err(|_| CheckpointError::Io {
-        path: path.to_path_buf(),
-        message: "poisoned buffer".into(),
-    })?);
+    let bytes = std::mem::take(
+        &mut *buf
+            .0
+            .lock()
+            .map_err(|_| CheckpointError::Io { path: path.to_path_buf(), message: "poisoned buffer".into() })?,
+    );
     Ok(bytes)
 }
 

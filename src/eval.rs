@@ -81,64 +81,104 @@ pub fn evaluate(
     episodes: usize,
     seed: u64,
 ) -> anyhow::Result<EvalResult> {
+    let mut r = evaluate_blocks(env, &mut [policy], episodes, &[seed])?;
+    Ok(r.remove(0))
+}
+
+/// Evaluates several policies at once in one vectorised env: policy b owns the envs
+/// `b·n .. (b+1)·n` (n = num_envs / policies) and runs `episodes` episodes there, episode i
+/// reset with seed `seeds[b] + i`. Every block schedules its episodes exactly as [`evaluate`]
+/// does on an n-env batch, so each policy's result equals its own evaluation; the envs of all
+/// blocks step in one call. Timings (`wall_s`, `env_s`) are the shared totals.
+pub fn evaluate_blocks(
+    env: &mut dyn VecEnv,
+    policies: &mut [&mut dyn Policy],
+    episodes: usize,
+    seeds: &[u64],
+) -> anyhow::Result<Vec<EvalResult>> {
     let t0 = Instant::now();
     let spec = env.spec().clone();
-    let (n, od, ad) = (env.num_envs(), spec.obs_dim, spec.act_dim);
-    let mut res = EvalResult { returns: vec![0.0; episodes], lengths: vec![0; episodes], ..Default::default() };
-    let mut slot: Vec<Option<usize>> = vec![None; n];
-    let mut obs = vec![0.0f32; n * od];
-    let mut next_ep = 0;
-    for i in 0..n.min(episodes) {
-        let o = env.reset_one(i, seed + next_ep as u64)?;
-        obs[i * od..(i + 1) * od].copy_from_slice(&o);
-        slot[i] = Some(next_ep);
-        next_ep += 1;
-    }
-    let mut actions = vec![0.0f32; n * ad];
-    while slot.iter().any(|s| s.is_some()) {
-        let active: Vec<usize> = (0..n).filter(|&i| slot[i].is_some()).collect();
-        let eps: Vec<usize> = active.iter().map(|&i| slot[i].unwrap_or(0)).collect();
-        let mut batch_obs = Vec::with_capacity(active.len() * od);
-        for &i in &active {
-            batch_obs.extend_from_slice(&obs[i * od..(i + 1) * od]);
+    let (nb, od, ad) = (policies.len(), spec.obs_dim, spec.act_dim);
+    anyhow::ensure!(nb >= 1 && seeds.len() == nb, "{nb} policies but {} seeds", seeds.len());
+    let total = env.num_envs();
+    anyhow::ensure!(
+        total % nb == 0 && total >= nb,
+        "{total} envs cannot be split evenly over {nb} policies (need a multiple of {nb})"
+    );
+    let n = total / nb;
+    let mut res: Vec<EvalResult> = (0..nb)
+        .map(|_| EvalResult { returns: vec![0.0; episodes], lengths: vec![0; episodes], ..Default::default() })
+        .collect();
+    // slot[i]: the episode env i is running (envs of block b are b·n .. (b+1)·n).
+    let mut slot: Vec<Option<usize>> = vec![None; total];
+    let mut obs = vec![0.0f32; total * od];
+    let mut next_ep = vec![0usize; nb];
+    for b in 0..nb {
+        for i in b * n..b * n + n.min(episodes) {
+            let o = env.reset_one(i, seeds[b] + next_ep[b] as u64)?;
+            obs[i * od..(i + 1) * od].copy_from_slice(&o);
+            slot[i] = Some(next_ep[b]);
+            next_ep[b] += 1;
         }
-        let tp = Instant::now();
-        let a = policy.act(&batch_obs, &eps)?;
-        res.policy_s += tp.elapsed().as_secs_f64();
-        anyhow::ensure!(
-            a.len() == active.len() * ad,
-            "policy returned {} values, expected {}",
-            a.len(),
-            active.len() * ad
-        );
+    }
+    let mut actions = vec![0.0f32; total * ad];
+    let mut policy_s = 0.0;
+    let mut env_s = 0.0;
+    while slot.iter().any(|s| s.is_some()) {
         actions.iter_mut().for_each(|v| *v = 0.0);
-        for (k, &i) in active.iter().enumerate() {
-            actions[i * ad..(i + 1) * ad].copy_from_slice(&a[k * ad..(k + 1) * ad]);
+        let mut active_all = Vec::new();
+        for (b, policy) in policies.iter_mut().enumerate() {
+            let active: Vec<usize> = (b * n..(b + 1) * n).filter(|&i| slot[i].is_some()).collect();
+            if active.is_empty() {
+                continue;
+            }
+            let eps: Vec<usize> = active.iter().map(|&i| slot[i].unwrap_or(0)).collect();
+            let mut batch_obs = Vec::with_capacity(active.len() * od);
+            for &i in &active {
+                batch_obs.extend_from_slice(&obs[i * od..(i + 1) * od]);
+            }
+            let tp = Instant::now();
+            let a = policy.act(&batch_obs, &eps)?;
+            policy_s += tp.elapsed().as_secs_f64();
+            anyhow::ensure!(
+                a.len() == active.len() * ad,
+                "policy returned {} values, expected {}",
+                a.len(),
+                active.len() * ad
+            );
+            for (k, &i) in active.iter().enumerate() {
+                actions[i * ad..(i + 1) * ad].copy_from_slice(&a[k * ad..(k + 1) * ad]);
+            }
+            res[b].env_steps += active.len();
+            active_all.extend(active);
         }
         spec.clip_actions(&mut actions);
         let mask: Vec<bool> = slot.iter().map(|s| s.is_some()).collect();
         let te = Instant::now();
         let st = env.step(&actions, &mask)?;
-        res.env_s += te.elapsed().as_secs_f64();
-        res.env_steps += active.len();
-        for &i in &active {
+        env_s += te.elapsed().as_secs_f64();
+        for &i in &active_all {
             let Some(ep) = slot[i] else { continue };
-            res.returns[ep] += st.rewards[i];
-            res.lengths[ep] += 1;
+            let b = i / n;
+            res[b].returns[ep] += st.rewards[i];
+            res[b].lengths[ep] += 1;
             obs[i * od..(i + 1) * od].copy_from_slice(&st.obs[i * od..(i + 1) * od]);
             if st.terminated[i] || st.truncated[i] {
-                if next_ep < episodes {
-                    let o = env.reset_one(i, seed + next_ep as u64)?;
+                if next_ep[b] < episodes {
+                    let o = env.reset_one(i, seeds[b] + next_ep[b] as u64)?;
                     obs[i * od..(i + 1) * od].copy_from_slice(&o);
-                    slot[i] = Some(next_ep);
-                    next_ep += 1;
+                    slot[i] = Some(next_ep[b]);
+                    next_ep[b] += 1;
                 } else {
                     slot[i] = None;
                 }
             }
         }
     }
-    res.wall_s = t0.elapsed().as_secs_f64();
+    let wall_s = t0.elapsed().as_secs_f64();
+    for r in &mut res {
+        (r.wall_s, r.env_s, r.policy_s) = (wall_s, env_s, policy_s);
+    }
     Ok(res)
 }
 
@@ -210,6 +250,30 @@ mod tests {
         let a = evaluate(&mut fake(2), &mut RandomPolicy::new(&spec, 1), 4, 0).unwrap();
         let b = evaluate(&mut fake(2), &mut RandomPolicy::new(&spec, 2), 4, 100).unwrap();
         assert_ne!(a.returns, b.returns);
+    }
+
+    /// A packed evaluation equals each policy's own: same returns, lengths and step counts.
+    #[test]
+    fn blocks_equal_separate_evaluations() {
+        let spec = fake(1).envs[0].spec().clone();
+        for (n, episodes) in [(3, 3), (2, 5)] {
+            let alone: Vec<EvalResult> = [(1u64, 10u64), (2, 20), (3, 30)]
+                .iter()
+                .map(|&(p, s)| evaluate(&mut fake(n), &mut RandomPolicy::new(&spec, p), episodes, s).unwrap())
+                .collect();
+            let (mut a, mut b, mut c) =
+                (RandomPolicy::new(&spec, 1), RandomPolicy::new(&spec, 2), RandomPolicy::new(&spec, 3));
+            let packed =
+                evaluate_blocks(&mut fake(3 * n), &mut [&mut a, &mut b, &mut c], episodes, &[10, 20, 30]).unwrap();
+            for (p, q) in packed.iter().zip(&alone) {
+                assert_eq!((&p.returns, &p.lengths, p.env_steps), (&q.returns, &q.lengths, q.env_steps));
+            }
+            assert_ne!(packed[0].returns, packed[1].returns);
+        }
+        let mut z = ZeroPolicy { act_dim: 2 };
+        let mut y = ZeroPolicy { act_dim: 2 };
+        let e = evaluate_blocks(&mut fake(3), &mut [&mut z, &mut y], 2, &[0, 0]).unwrap_err().to_string();
+        assert!(e.contains("3 envs cannot be split evenly over 2 policies"), "{e}");
     }
 
     #[test]

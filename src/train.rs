@@ -21,7 +21,7 @@ use crate::config::{Config, DeviceChoice};
 use crate::data::Dataset;
 use crate::data::{DeviceData, StateNorm};
 use crate::env::VecEnv;
-use crate::eval::{evaluate, ActorPolicy};
+use crate::eval::{evaluate_blocks, ActorPolicy};
 pub use crate::eval::{EvalRecord, EvalSummary};
 use crate::scores::{self, Family};
 
@@ -311,8 +311,18 @@ struct Member<'m> {
     cfg_sha: String,
 }
 
+/// What every stage shares: the data's statistics, the env's shape and the state tensors.
+struct Shared {
+    norm: StateNorm,
+    max_action: f64,
+    spec: crate::env::EnvSpec,
+    mean: Tensor,
+    std: Tensor,
+}
+
 /// Trains one run, or S packed runs as one model, and writes each run's directory. Returns
-/// one evaluation summary per member, in order.
+/// one evaluation summary per member, in order. The loop (Algorithm 1): sample each member's
+/// minibatch, one update of the packed agent, then log, evaluate and checkpoint when due.
 pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     let t0 = Instant::now();
     let first = &inp.members.first().context("no run to train")?.cfg;
@@ -335,15 +345,67 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     // noise come from each member's `rng`).
     let cfgs: Vec<Config> = inp.members.iter().map(|m| m.cfg.clone()).collect();
     let mut agent = agents::build(&cfgs, od, ad, max_action, &data.obs, &data.actions, device)?;
-    let starts: Vec<u64> = inp.members.iter().map(|m| m.plan.checkpoint.as_ref().map_or(0, |c| c.0)).collect();
+    let (mean, std) = norm.tensors(device);
+    let sh = Shared { norm, max_action, spec, mean, std };
+    let (mut members, start) = open_members(&inp.members, &sh, agent.as_mut())?;
+    let (t, steps) = (&first.train, first.train.steps);
+
+    let name = run_name(&members);
+    let pb = progress_bar(inp.progress, &name, start, steps);
+    let stopped = || inp.stop.as_ref().is_some_and(|f| f.load(Ordering::SeqCst));
+    let mut plain =
+        PlainProgress::new(format!("darl train {name}"), start, !std::io::IsTerminal::is_terminal(&std::io::stderr()));
+    for step in start + 1..=steps {
+        // Member-major rows: member i owns rows i·B .. (i+1)·B, drawn from its own stream.
+        let batch = Batch::concat(members.iter_mut().map(|m| data.sample(&mut m.rng, t.batch_size, ad)).collect());
+        let is_eval = step % t.eval_every == 0 || step == steps;
+        let stats = agent.update(&batch, step, is_eval || step % t.log_every == 0);
+        for (m, s) in members.iter().zip(stats.iter().flatten()) {
+            check_finite(m, s, step)?;
+        }
+        let evals = if is_eval {
+            evaluate_members(&mut members, agent.as_ref(), &sh, &mut *inp.env, inp.family, step)?
+        } else {
+            vec![None; members.len()]
+        };
+        if is_eval {
+            pb.set_message(format!("eval score {}", eval_message(&evals)));
+        }
+        // Without a terminal (nohup, sweeps, Slurm) the bar is hidden: a plain line instead.
+        if plain.due(is_eval) {
+            eprintln!("{}", plain.line(step, steps, members[0].evals.last()));
+        }
+        if let Some(stats) = &stats {
+            write_metrics(&mut members, step, stats, &evals)?;
+        }
+        let stop = stopped();
+        if step % t.checkpoint_every == 0 || step == steps || stop {
+            for (i, m) in members.iter().enumerate() {
+                checkpoint_member(step, i, m, agent.as_ref(), &sh)?;
+            }
+        }
+        pb.inc(1);
+        if stop && step < steps {
+            pb.finish_and_clear();
+            return Err(TrainError::Interrupted { step, run_dir: members[0].run_dir.to_path_buf() }.into());
+        }
+    }
+    pb.finish_and_clear();
+    finish(&members, inp.dataset, device, t0.elapsed().as_secs_f64(), start, steps)
+}
+
+/// Prepare / resume: each member's stream, evaluations and weights (from its checkpoint when
+/// it resumes), its `config.yaml`, and its `metrics.csv` cut back to the start step.
+fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -> Result<(Vec<Member<'m>>, u64)> {
+    let starts: Vec<u64> = runs.iter().map(|m| m.plan.checkpoint.as_ref().map_or(0, |c| c.0)).collect();
     let start = starts[0];
     if starts.iter().any(|s| *s != start) {
         let at: Vec<String> =
-            inp.members.iter().zip(&starts).map(|(m, s)| format!("{} at step {s}", m.run_dir.display())).collect();
+            runs.iter().zip(&starts).map(|(m, s)| format!("{} at step {s}", m.run_dir.display())).collect();
         bail!("packed runs must continue from one step, but {}; continue them one at a time", at.join(", "));
     }
     let mut members = Vec::new();
-    for (i, m) in inp.members.iter().enumerate() {
+    for (i, m) in runs.iter().enumerate() {
         let cfg = &m.cfg;
         let run_dir = m.run_dir.as_path();
         let cfg_yaml = cfg.to_yaml();
@@ -359,7 +421,7 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
                 }
                 .into());
             }
-            if st.norm != norm {
+            if st.norm != sh.norm {
                 bail!(
                     "{}: the dataset's state statistics differ from the checkpoint's: not the same dataset",
                     dir.display()
@@ -388,122 +450,138 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
             .with_context(|| format!("cannot open {}", metrics_path.display()))?;
         members.push(Member { cfg, run_dir, rng, evals, metrics, cfg_yaml, cfg_sha });
     }
-    let steps = first.train.steps;
+    let steps = runs[0].cfg.train.steps;
     if start > steps {
-        bail!("{}: the checkpoint is at step {start}, past train.steps = {steps}", members[0].run_dir.display());
+        bail!("{}: the checkpoint is at step {start}, past train.steps = {steps}", runs[0].run_dir.display());
     }
+    Ok((members, start))
+}
 
-    let (mean_t, std_t) = norm.tensors(device);
+/// `darl,tqc hopper-… s0,1`: the labels (consecutive repeats once), the task and the seeds.
+fn run_name(members: &[Member]) -> String {
     let seeds: Vec<String> = members.iter().map(|m| m.cfg.seed.to_string()).collect();
-    let labels: Vec<&str> = members.iter().map(|m| m.cfg.label()).collect();
-    let mut labels_dedup = labels.clone();
-    labels_dedup.dedup();
-    let name = format!("{} {} s{}", labels_dedup.join(","), first.task, seeds.join(","));
-    let pb = if inp.progress { ProgressBar::new(steps) } else { ProgressBar::hidden() };
+    let mut labels: Vec<&str> = members.iter().map(|m| m.cfg.label()).collect();
+    labels.dedup();
+    format!("{} {} s{}", labels.join(","), members[0].cfg.task, seeds.join(","))
+}
+
+fn progress_bar(show: bool, name: &str, start: u64, steps: u64) -> ProgressBar {
+    let pb = if show { ProgressBar::new(steps) } else { ProgressBar::hidden() };
     pb.set_style(
         ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {per_sec} ETA {eta} {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    pb.set_prefix(name.clone());
+    pb.set_prefix(name.to_string());
     pb.set_position(start);
-    let ckpt = |step: u64, i: usize, m: &Member, agent: &dyn Agent| -> Result<()> {
-        let tensors = agent.state(i);
-        if let Some(tensor) = first_non_finite(&tensors) {
-            return Err(TrainError::Diverged {
-                step,
-                what: format!("tensor {tensor}"),
-                value: "NaN/Inf".into(),
-                run_dir: m.run_dir.to_path_buf(),
-                last_good: checkpoint::list(m.run_dir).first().map(|c| c.0),
-            }
-            .into());
-        }
-        let st = CheckpointState {
-            step,
-            rng_seed: m.rng.get_seed(),
-            rng_stream: m.rng.get_stream(),
-            rng_word_pos: m.rng.get_word_pos().to_string(),
-            norm: norm.clone(),
-            config_yaml: m.cfg_yaml.clone(),
-            config_sha256: m.cfg_sha.clone(),
-            evals: m.evals.clone(),
-            max_action,
-            obs_dim: spec.obs_dim,
-            act_dim: spec.act_dim,
-        };
-        checkpoint::save(m.run_dir, step, &tensors, serde_json::to_string_pretty(&st)?.as_bytes())?;
-        Ok(())
-    };
-    let stopped = || inp.stop.as_ref().is_some_and(|f| f.load(Ordering::SeqCst));
-    let mut plain =
-        PlainProgress::new(format!("darl train {name}"), start, !std::io::IsTerminal::is_terminal(&std::io::stderr()));
-    let t = &first.train;
-    for step in start + 1..=steps {
-        // Member-major rows: member i owns rows i·B .. (i+1)·B, drawn from its own stream.
-        let parts: Vec<Batch> = members.iter_mut().map(|m| data.sample(&mut m.rng, t.batch_size, ad)).collect();
-        let batch = Batch::concat(parts);
-        let is_eval = step % t.eval_every == 0 || step == steps;
-        let log = is_eval || step % t.log_every == 0;
-        let stats = agent.update(&batch, step, log);
-        for (m, s) in members.iter().zip(stats.iter().flatten()) {
-            check_finite(m, s, step)?;
-        }
-        let mut eval_recs: Vec<Option<EvalRecord>> = vec![None; members.len()];
-        if is_eval {
-            let mut msg = Vec::new();
-            for (i, m) in members.iter_mut().enumerate() {
-                let actor = agent.actor(i);
-                let mut policy = ActorPolicy {
-                    actor: &actor,
-                    mean: mean_t.shallow_clone(),
-                    std: std_t.shallow_clone(),
-                    obs_dim: spec.obs_dim,
-                    label: m.cfg.algo.name().into(),
-                };
-                let r = evaluate(inp.env, &mut policy, t.eval_episodes, m.cfg.seed + 100)?;
-                let s = scores::summarize(&r.returns, inp.family);
-                let rec = EvalRecord { step, return_mean: s.return_mean, score_mean: s.score_mean };
-                msg.push(match rec.score_mean {
-                    Some(sc) => format!("{sc:.1}"),
-                    None => format!("return {:.1}", rec.return_mean),
-                });
-                m.evals.push(rec.clone());
-                eval_recs[i] = Some(rec);
-            }
-            pb.set_message(format!("eval score {}", msg.join(" / ")));
-        }
-        // Without a terminal (nohup, sweeps, Slurm) the bar is hidden: a plain line instead.
-        if plain.due(is_eval) {
-            eprintln!("{}", plain.line(step, steps, members[0].evals.last()));
-        }
-        if let Some(stats) = &stats {
-            for ((m, s), e) in members.iter_mut().zip(stats).zip(&eval_recs) {
-                // One write per whole line: a kill leaves at most a torn last line, cut on resume.
-                m.metrics
-                    .write_all(metrics_line(step, s, e.as_ref()).as_bytes())
-                    .and_then(|()| m.metrics.flush())
-                    .with_context(|| format!("cannot write {}", m.run_dir.join("metrics.csv").display()))?;
-            }
-        }
-        let stop = stopped();
-        if step % t.checkpoint_every == 0 || step == steps || stop {
-            for (i, m) in members.iter().enumerate() {
-                ckpt(step, i, m, agent.as_ref())?;
-            }
-        }
-        pb.inc(1);
-        if stop && step < steps {
-            pb.finish_and_clear();
-            return Err(TrainError::Interrupted { step, run_dir: members[0].run_dir.to_path_buf() }.into());
-        }
-    }
-    pb.finish_and_clear();
-    let wall = t0.elapsed().as_secs_f64();
+    pb
+}
+
+/// Evaluate: every member's actor in one vectorised env (member i owns the envs
+/// i·n .. (i+1)·n), episode e of member i seeded `seed_i + 100 + e` as in a single run. The
+/// records are appended to each member's evaluations and returned.
+fn evaluate_members(
+    members: &mut [Member],
+    agent: &dyn Agent,
+    sh: &Shared,
+    env: &mut dyn VecEnv,
+    family: Option<Family>,
+    step: u64,
+) -> Result<Vec<Option<EvalRecord>>> {
+    let actors: Vec<agents::Actor> = (0..members.len()).map(|i| agent.actor(i)).collect();
+    let mut policies: Vec<ActorPolicy> = actors
+        .iter()
+        .zip(members.iter())
+        .map(|(actor, m)| ActorPolicy {
+            actor,
+            mean: sh.mean.shallow_clone(),
+            std: sh.std.shallow_clone(),
+            obs_dim: sh.spec.obs_dim,
+            label: m.cfg.algo.name().into(),
+        })
+        .collect();
+    let mut refs: Vec<&mut dyn crate::eval::Policy> =
+        policies.iter_mut().map(|p| p as &mut dyn crate::eval::Policy).collect();
+    let seeds: Vec<u64> = members.iter().map(|m| m.cfg.seed + 100).collect();
+    let results = evaluate_blocks(env, &mut refs, members[0].cfg.train.eval_episodes, &seeds)?;
     let mut out = Vec::new();
-    let dataset_sha = crate::provenance::file_sha256(&inp.dataset.path).ok();
-    for m in &members {
+    for (m, r) in members.iter_mut().zip(results) {
+        let s = scores::summarize(&r.returns, family);
+        let rec = EvalRecord { step, return_mean: s.return_mean, score_mean: s.score_mean };
+        m.evals.push(rec.clone());
+        out.push(Some(rec));
+    }
+    Ok(out)
+}
+
+fn eval_message(evals: &[Option<EvalRecord>]) -> String {
+    let parts: Vec<String> = evals
+        .iter()
+        .flatten()
+        .map(|rec| match rec.score_mean {
+            Some(sc) => format!("{sc:.1}"),
+            None => format!("return {:.1}", rec.return_mean),
+        })
+        .collect();
+    parts.join(" / ")
+}
+
+/// One `metrics.csv` line per member; one write per whole line, so a kill leaves at most a
+/// torn last line, cut on resume.
+fn write_metrics(members: &mut [Member], step: u64, stats: &[UpdateStats], evals: &[Option<EvalRecord>]) -> Result<()> {
+    for ((m, s), e) in members.iter_mut().zip(stats).zip(evals) {
+        m.metrics
+            .write_all(metrics_line(step, s, e.as_ref()).as_bytes())
+            .and_then(|()| m.metrics.flush())
+            .with_context(|| format!("cannot write {}", m.run_dir.join("metrics.csv").display()))?;
+    }
+    Ok(())
+}
+
+/// Checkpoint: member i's tensors, stream position, evaluations and config, sealed in
+/// `checkpoints/step-<N>/` (a non-finite tensor is refused: the last good checkpoint stays).
+fn checkpoint_member(step: u64, i: usize, m: &Member, agent: &dyn Agent, sh: &Shared) -> Result<()> {
+    let tensors = agent.state(i);
+    if let Some(tensor) = first_non_finite(&tensors) {
+        return Err(TrainError::Diverged {
+            step,
+            what: format!("tensor {tensor}"),
+            value: "NaN/Inf".into(),
+            run_dir: m.run_dir.to_path_buf(),
+            last_good: checkpoint::list(m.run_dir).first().map(|c| c.0),
+        }
+        .into());
+    }
+    let st = CheckpointState {
+        step,
+        rng_seed: m.rng.get_seed(),
+        rng_stream: m.rng.get_stream(),
+        rng_word_pos: m.rng.get_word_pos().to_string(),
+        norm: sh.norm.clone(),
+        config_yaml: m.cfg_yaml.clone(),
+        config_sha256: m.cfg_sha.clone(),
+        evals: m.evals.clone(),
+        max_action: sh.max_action,
+        obs_dim: sh.spec.obs_dim,
+        act_dim: sh.spec.act_dim,
+    };
+    checkpoint::save(m.run_dir, step, &tensors, serde_json::to_string_pretty(&st)?.as_bytes())?;
+    Ok(())
+}
+
+/// Each member's `eval.json`: its evaluations, budget, wall time and provenance.
+fn finish(
+    members: &[Member],
+    dataset: &Dataset,
+    device: Device,
+    wall: f64,
+    start: u64,
+    steps: u64,
+) -> Result<Vec<EvalSummary>> {
+    let mut out = Vec::new();
+    let dataset_sha = crate::provenance::file_sha256(&dataset.path).ok();
+    for m in members {
         let mut summary =
-            EvalSummary::from_evals(m.cfg, &inp.dataset.path.display().to_string(), &m.evals, wall, steps - start);
+            EvalSummary::from_evals(m.cfg, &dataset.path.display().to_string(), &m.evals, wall, steps - start);
         summary.steps = steps;
         let mut prov = crate::provenance::Provenance::here(device, m.cfg.train.precision).with_config(&m.cfg_yaml);
         prov.dataset_sha256 = dataset_sha.clone();

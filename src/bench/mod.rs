@@ -368,24 +368,49 @@ pub fn env_case(task: &str, n: usize, steps: usize) -> Result<BenchResult> {
 
 /// A 10-episode evaluation of an (untrained) actor over 10 envs, against the simulator's own
 /// time for the same number of steps (a pure-Python `env.step` loop).
-pub fn eval_case(task: &str, episodes: usize) -> Result<BenchResult> {
+pub fn eval_case(task: &str, episodes: usize, members: usize) -> Result<BenchResult> {
     let task_s = crate::env::gym::resolve_task(task)?;
-    let mut env = crate::env::make_vec(&task_s, episodes.min(10))?;
+    let members = members.max(1);
+    // As packed training evaluates: one block of envs per member, all stepped in one call.
+    let mut env = crate::env::make_vec(&task_s, episodes.min(10) * members)?;
     let spec = env.spec().clone();
-    let actor = crate::agents::Actor::new(spec.obs_dim as i64, spec.act_dim as i64, &[256, 256], 1.0, Device::Cpu);
+    let actors: Vec<crate::agents::Actor> = (0..members)
+        .map(|i| {
+            tch::manual_seed(i as i64);
+            crate::agents::Actor::new(spec.obs_dim as i64, spec.act_dim as i64, &[256, 256], 1.0, Device::Cpu)
+        })
+        .collect();
     let norm = StateNorm { mean: vec![0.0; spec.obs_dim], std: vec![1.0; spec.obs_dim] };
-    let (mean, std) = norm.tensors(Device::Cpu);
-    let mut policy =
-        crate::eval::ActorPolicy { actor: &actor, mean, std, obs_dim: spec.obs_dim, label: "bench".into() };
-    let r = crate::eval::evaluate(env.as_mut(), &mut policy, episodes, 0)?;
-    let sim_s = crate::env::gym::time_steps(&task_s, r.env_steps, task_s.max_episode_steps)?;
+    let mut policies: Vec<crate::eval::ActorPolicy> = actors
+        .iter()
+        .map(|actor| {
+            let (mean, std) = norm.tensors(Device::Cpu);
+            crate::eval::ActorPolicy { actor, mean, std, obs_dim: spec.obs_dim, label: "bench".into() }
+        })
+        .collect();
+    let mut refs: Vec<&mut dyn crate::eval::Policy> =
+        policies.iter_mut().map(|p| p as &mut dyn crate::eval::Policy).collect();
+    let seeds: Vec<u64> = (0..members as u64).map(|i| 1000 * i).collect();
+    // A first pass warms libtorch's per-shape kernels up (untrained actors end episodes early,
+    // so one cold pass is mostly that); the second is measured.
+    crate::eval::evaluate_blocks(env.as_mut(), &mut refs, episodes, &seeds)?;
+    let rs = crate::eval::evaluate_blocks(env.as_mut(), &mut refs, episodes, &seeds)?;
+    let env_steps: usize = rs.iter().map(|r| r.env_steps).sum();
+    let (wall_s, policy_s) = (rs[0].wall_s, rs[0].policy_s);
+    let sim_s = crate::env::gym::time_steps(&task_s, env_steps, task_s.max_episode_steps)?;
     let mut extra = serde_json::Map::new();
     extra.insert("episodes".into(), episodes.into());
-    extra.insert("env_steps".into(), r.env_steps.into());
+    extra.insert("members".into(), members.into());
+    extra.insert("env_steps".into(), env_steps.into());
     extra.insert("sim_s".into(), sim_s.into());
-    extra.insert("overhead_ratio".into(), (r.wall_s / sim_s.max(1e-9)).into());
-    extra.insert("policy_s".into(), r.policy_s.into());
-    Ok(BenchResult { case: format!("eval-{task}-{episodes}ep"), wall_s: Some(r.wall_s), extra, ..Default::default() })
+    extra.insert("overhead_ratio".into(), (wall_s / sim_s.max(1e-9)).into());
+    extra.insert("policy_s".into(), policy_s.into());
+    let case = if members == 1 {
+        format!("eval-{task}-{episodes}ep")
+    } else {
+        format!("eval-{task}-{episodes}ep-x{members}")
+    };
+    Ok(BenchResult { case, wall_s: Some(wall_s), extra, ..Default::default() })
 }
 
 /// The peer's losses on darl's inputs: quantile Huber (Eq. 4), the truncated target, the

@@ -65,6 +65,9 @@ pub struct BenchArgs {
     /// Matmul precision of the update cases: fp32 or bf16 (train.precision).
     #[arg(long, default_value = "fp32", value_parser = ["fp32", "bf16"])]
     pub precision: String,
+    /// libtorch intra-op threads (0: libtorch's default, all cores). Sweeps train with 1.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
     /// Print JSON (one object for --case, else a list).
     #[arg(long)]
     pub json: bool,
@@ -96,7 +99,7 @@ fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
         "uncertainty" => bench::uncertainty_case("uncertainty", &s, a.dataset_size, a.repeats * 4),
         "kd-build" => bench::kd_build_case(a.dataset_size),
         "env" => bench::env_case(&a.task, 10, 20_000),
-        "eval" => bench::eval_case(&a.task, 10),
+        "eval" => bench::eval_case(&a.task, 10, a.members),
         "train-memory" => bench::memory_case(a.dataset_size, 300, a.members),
         "loss-check" => bench::loss_check_case(),
         "gemm" => bench::gemm_case(),
@@ -161,7 +164,8 @@ fn suite(a: &BenchArgs) -> Result<Vec<BenchResult>> {
     push(bench::kd_build_case(1_000_000)?);
     push(bench::env_case("hopper", 1, 5_000)?);
     push(bench::env_case("hopper", 10, 20_000)?);
-    push(bench::eval_case("hopper", 10)?);
+    push(bench::eval_case("hopper", 10, 1)?);
+    push(bench::eval_case("hopper", 10, 4)?);
     let exe = std::env::current_exe()?;
     let o = std::process::Command::new(exe)
         .args(["bench", "--case", "train-memory", "--dataset-size", "2000000", "--json"])
@@ -204,6 +208,9 @@ fn stamped(mut r: BenchResult, a: &BenchArgs) -> BenchResult {
 }
 
 pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
+    if a.threads > 0 {
+        tch::set_num_threads(a.threads as i32);
+    }
     if let Some(case) = a.case.clone() {
         let r = stamped(one(&a, &case)?, &a);
         let json = serde_json::to_string_pretty(&r)?;

@@ -170,7 +170,10 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
     if a.out.is_none() && a.resume.is_none() && a.member.is_empty() {
         // The default lies under the project, not the current directory: say where.
         for (_, dir, _) in &runs {
-            eprintln!("darl train: run dir {} (the project's results/runs; --out DIR puts it elsewhere)", dir.display());
+            eprintln!(
+                "darl train: run dir {} (the project's results/runs; --out DIR puts it elsewhere)",
+                dir.display()
+            );
         }
     }
     let first = runs[0].0.clone();
@@ -229,8 +232,9 @@ fn train_members(members: Vec<crate::train::MemberRun>, a: &TrainArgs) -> Result
     let ds_spec = first.dataset.clone().unwrap_or_else(|| first.task.clone());
     let path = data::resolve_path(&ds_spec)?;
     let dataset = data::load(&path)?;
+    // Packed members evaluate together: each gets its own block of envs in one batch.
     let n_env = first.train.eval_envs.min(first.train.eval_episodes).max(1);
-    let mut env = crate::env::make_vec(&task, n_env)?;
+    let mut env = crate::env::make_vec(&task, n_env * members.len())?;
     for m in &members {
         for w in &m.plan.warnings {
             eprintln!("darl: warning: {}: {w}", m.run_dir.display());

@@ -194,7 +194,14 @@ impl Env for GymEnv {
 
 /// Writes `frames` (`[n, h, w, 3]` RGB bytes, row-major) to a GIF or MP4 at `fps` through
 /// imageio.
-pub fn write_video(path: &std::path::Path, frames: Vec<u8>, n: usize, h: usize, w: usize, fps: u32) -> Result<(), EnvError> {
+pub fn write_video(
+    path: &std::path::Path,
+    frames: Vec<u8>,
+    n: usize,
+    h: usize,
+    w: usize,
+    fps: u32,
+) -> Result<(), EnvError> {
     python::ensure()?;
     Python::attach(|py| {
         let fail = |e: PyErr| EnvError::Make {
@@ -217,7 +224,8 @@ pub fn write_video(path: &std::path::Path, frames: Vec<u8>, n: usize, h: usize, 
 pub fn time_steps(task: &Task, steps: usize, max_episode_steps: Option<usize>) -> Result<f64, EnvError> {
     python::ensure()?;
     Python::attach(|py| {
-        let fail = |e: PyErr| EnvError::Step { env_id: task.env_id.clone(), call: "time_steps", detail: format_err(py, &e) };
+        let fail =
+            |e: PyErr| EnvError::Step { env_id: task.env_id.clone(), call: "time_steps", detail: format_err(py, &e) };
         let m = python::glue(py, "darl_env")?;
         let v = m.call_method1("time_steps", (task.env_id.as_str(), steps, max_episode_steps)).map_err(fail)?;
         v.extract::<f64>().map_err(fail)

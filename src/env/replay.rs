@@ -79,7 +79,9 @@ pub fn replay_states(task: &Task, ds: &Dataset, limit: usize) -> Result<ReplayRe
             detail: python::format_err(py, &e),
         };
         let rows = |x: &Matrix, from: usize, count: usize| -> PyResult<Bound<'_, PyAny>> {
-            Ok(PyArray1::from_slice(py, &x.data[from * x.dim..(from + count) * x.dim]).reshape([count, x.dim])?.into_any())
+            Ok(PyArray1::from_slice(py, &x.data[from * x.dim..(from + count) * x.dim])
+                .reshape([count, x.dim])?
+                .into_any())
         };
         // Next observations and which rows have one to compare with.
         let (next, has_next, source) = match &ds.next_observations {
