@@ -405,11 +405,8 @@ pub fn eval_case(task: &str, episodes: usize, members: usize) -> Result<BenchRes
     extra.insert("sim_s".into(), sim_s.into());
     extra.insert("overhead_ratio".into(), (wall_s / sim_s.max(1e-9)).into());
     extra.insert("policy_s".into(), policy_s.into());
-    let case = if members == 1 {
-        format!("eval-{task}-{episodes}ep")
-    } else {
-        format!("eval-{task}-{episodes}ep-x{members}")
-    };
+    let case =
+        if members == 1 { format!("eval-{task}-{episodes}ep") } else { format!("eval-{task}-{episodes}ep-x{members}") };
     Ok(BenchResult { case, wall_s: Some(wall_s), extra, ..Default::default() })
 }
 

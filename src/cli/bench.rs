@@ -13,8 +13,10 @@ pub struct BenchArgs {
     /// table). Without it: the whole suite at Hopper and HalfCheetah sizes.
     #[arg(long)]
     pub case: Option<String>,
+    /// Observation size of the synthetic data (Hopper's 11).
     #[arg(long, default_value_t = 11)]
     pub obs_dim: i64,
+    /// Action size of the synthetic data (Hopper's 3).
     #[arg(long, default_value_t = 3)]
     pub act_dim: i64,
     /// Critics (default: the shipped config's).
@@ -29,6 +31,7 @@ pub struct BenchArgs {
     /// Actor hidden widths, e.g. 256,256.
     #[arg(long, value_delimiter = ',')]
     pub actor_hidden: Option<Vec<i64>>,
+    /// Minibatch size per member.
     #[arg(long, default_value_t = 256)]
     pub batch: i64,
     /// Dataset size for update cases (DARL's KD-tree holds all of it).
@@ -37,6 +40,7 @@ pub struct BenchArgs {
     /// Timed seconds per update case (split into --repeats windows; the median is reported).
     #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
+    /// Timed windows per case (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
     /// A real dataset for the update and uncertainty cases (its dims replace --obs-dim/--act-dim).

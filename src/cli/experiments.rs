@@ -12,11 +12,13 @@ pub struct EstimatorArgs {
     /// figures in the project's results/ are rewritten only when named here).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Seed of the data, the estimators' networks and the baselines' training.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Training steps of each baseline.
     #[arg(long, default_value_t = 3000)]
     pub steps: usize,
+    /// Print JSON.
     #[arg(long)]
     pub json: bool,
 }

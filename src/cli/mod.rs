@@ -62,13 +62,16 @@ pub enum Command {
         /// A run directory (its newest valid checkpoint) or a checkpoint directory.
         #[arg(long)]
         checkpoint: PathBuf,
+        /// Episodes to roll out (each printed with its return and score).
         #[arg(long, default_value_t = 1)]
         episodes: usize,
+        /// Reset seed of episode 0 (episode i uses seed + i).
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Write rgb frames of the episodes to this file (.mp4 needs imageio-ffmpeg; .gif works with Pillow).
         #[arg(long)]
         video: Option<PathBuf>,
+        /// Frames per second of the video.
         #[arg(long, default_value_t = 30)]
         fps: u32,
     },
@@ -103,6 +106,7 @@ pub enum Command {
     },
     /// Learning curves (mean ± std over seeds) per task as PNG, from the runs under a dir.
     Plot {
+        /// A directory of run directories (each with eval.json), e.g. a sweep's runs/.
         runs_dir: PathBuf,
         /// Output directory (default RUNS_DIR/plots).
         #[arg(long)]
@@ -149,11 +153,13 @@ pub enum Command {
         /// η values, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "1,10,100,1000")]
         eta: Vec<f64>,
+        /// Seed of the sampled transitions and the out-of-distribution reference.
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Also write the rows as CSV here.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Print JSON.
         #[arg(long)]
         json: bool,
     },
@@ -165,6 +171,7 @@ pub enum Command {
         /// Random 50/50 splits (mean ± std over them).
         #[arg(long, default_value_t = 10)]
         splits: usize,
+        /// Seed of the random train/test splits.
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// k of the k-th-neighbour distance R_k.
@@ -179,6 +186,7 @@ pub enum Command {
         /// Write the markdown table (with the paper's published rows) here.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Print JSON.
         #[arg(long)]
         json: bool,
     },
@@ -338,6 +346,7 @@ pub enum DatasetCommand {
     /// D4RL's state-replay check: set (qpos, qvel), compare observations; step actions, compare
     /// next observations. Fails when fewer than 99.9 % of observations are reproduced to 1e-5.
     Check {
+        /// The dataset: a path, or a name found under the project's data/.
         path: String,
         /// Task whose environment replays the states (e.g. hopper-medium-v2).
         #[arg(long)]
@@ -652,4 +661,34 @@ pub fn print_eval(r: &EvalReport, as_json: bool) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// Every argument of every subcommand (positional ones too) says what it does in `--help`.
+    #[test]
+    fn every_argument_has_help_text() {
+        fn walk(cmd: &clap::Command, path: &str, missing: &mut Vec<String>) {
+            for arg in cmd.get_arguments() {
+                let id = arg.get_id().as_str();
+                if id == "help" || id == "version" {
+                    continue;
+                }
+                if arg.get_help().is_none() && arg.get_long_help().is_none() {
+                    missing.push(format!("{path} {id}"));
+                }
+            }
+            for sub in cmd.get_subcommands() {
+                if sub.get_about().is_none() && sub.get_long_about().is_none() {
+                    missing.push(format!("{path} {} (the subcommand)", sub.get_name()));
+                }
+                walk(sub, &format!("{path} {}", sub.get_name()), missing);
+            }
+        }
+        let mut missing = Vec::new();
+        walk(&super::Cli::command(), "darl", &mut missing);
+        assert!(missing.is_empty(), "arguments without help text:\n{}", missing.join("\n"));
+    }
 }

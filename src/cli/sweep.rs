@@ -65,6 +65,7 @@ pub struct SweepCommon {
 pub enum SweepAction {
     /// Each run's state (done, running, queued in Slurm, resumable, failed, pending).
     Status {
+        /// The sweep file (configs/sweeps/*.yaml).
         file: PathBuf,
         #[command(flatten)]
         common: SweepCommon,
