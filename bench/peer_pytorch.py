@@ -329,6 +329,75 @@ def check_loss(path):
                       "twin_mse": twin.item()}))
 
 
+def check_update(path_in, path_out):
+    """Two DARL updates in plain PyTorch autograd from darl's weights, minibatches, smoothing
+    noise and drop counts (written by darl's test `one_update_equals_pytorch_autograd`); the
+    resulting weights go back in darl's layout. Actor layers: `actor.actor.l<i>.weight` [out,
+    in] (nn.Linear's); critic layer l: `critic.critic.w<l>` [N, in, out], `b<l>` [N, 1, out]."""
+    z = np.load(path_in)
+    t = {k: torch.from_numpy(z[k]) for k in z.files}
+    cfg = dict(c_min=int(t["c_min"]), c_max=int(t["c_max"]))
+    n_layers = sum(1 for k in t if k.startswith("critic.critic.w"))
+    n_crit = t["critic.critic.w0"].shape[0]
+
+    a_layers = sum(1 for k in t if k.startswith("actor.actor.l") and k.endswith(".weight"))
+
+    def actor_from(prefix):
+        ws = [t[f"{prefix}.actor.l{i}.weight"] for i in range(a_layers)]
+        m = Actor(ws[0].shape[1], ws[-1].shape[0], [w.shape[0] for w in ws[:-1]])
+        with torch.no_grad():
+            for i, lin in enumerate(m.net[::2]):
+                lin.weight.copy_(t[f"{prefix}.actor.l{i}.weight"])
+                lin.bias.copy_(t[f"{prefix}.actor.l{i}.bias"])
+        return m
+
+    def critic_from(prefix):
+        ws = [t[f"{prefix}.critic.w{l}"] for l in range(n_layers)]
+        m = QuantileCritics(0, ws[0].shape[1], [w.shape[2] for w in ws[:-1]], n_crit, ws[-1].shape[2])
+        with torch.no_grad():
+            for j, net in enumerate(m.nets):
+                for l, lin in enumerate(net[::2]):
+                    lin.weight.copy_(t[f"{prefix}.critic.w{l}"][j].T)
+                    lin.bias.copy_(t[f"{prefix}.critic.b{l}"][j, 0])
+        return m
+
+    ag = Agent.__new__(Agent)
+    ag.algo, ag.cfg, ag.unc, ag.it = "darl", cfg, None, 0
+    ag.actor, ag.actor_target = actor_from("actor"), actor_from("actor_target")
+    ag.critic, ag.critic_target = critic_from("critic"), critic_from("critic_target")
+    nq = t[f"critic.critic.w{n_layers - 1}"].shape[2]
+    ag.taus = (torch.arange(nq).float() + 0.5) / nq
+    ag.actor_opt = torch.optim.Adam(ag.actor.parameters(), lr=LR)
+    ag.critic_opt = torch.optim.Adam(ag.critic.parameters(), lr=LR)
+    steps = sorted({int(k.split(".")[0][1:]) for k in t if k.startswith("b") and "." in k})
+    for k in steps:
+        b = {f: t[f"b{k}.{f}"] for f in ("obs", "actions", "reward", "next_obs", "terminal", "noise", "drop")}
+        ag.it = k
+        with torch.no_grad():
+            noise = (b["noise"] * POLICY_NOISE).clamp(-NOISE_CLIP, NOISE_CLIP)
+            a2 = (ag.actor_target(b["next_obs"]) + noise).clamp(-1.0, 1.0)
+        loss = ag.critic_loss(b["obs"], b["actions"], b["reward"], b["next_obs"], a2, 1 - b["terminal"], b["drop"].long())
+        ag.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        ag.critic_opt.step()
+        if k % POLICY_FREQ == 0:
+            actor_loss = ag.actor_loss(b["obs"], b["actions"])
+            ag.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            ag.actor_opt.step()
+            ag.polyak()
+    out = {}
+    for prefix, m in (("actor", ag.actor), ("actor_target", ag.actor_target)):
+        for i, lin in enumerate(m.net[::2]):
+            out[f"{prefix}.actor.l{i}.weight"] = lin.weight.detach().numpy()
+            out[f"{prefix}.actor.l{i}.bias"] = lin.bias.detach().numpy()
+    for prefix, m in (("critic", ag.critic), ("critic_target", ag.critic_target)):
+        for l in range(n_layers):
+            out[f"{prefix}.critic.w{l}"] = torch.stack([net[2 * l].weight.detach().T for net in m.nets]).numpy()
+            out[f"{prefix}.critic.b{l}"] = torch.stack([net[2 * l].bias.detach()[None] for net in m.nets]).numpy()
+    np.savez(path_out, **out)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--case")
@@ -344,8 +413,11 @@ def main():
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--check-loss")
+    ap.add_argument("--check-update", nargs=2, metavar=("IN", "OUT"))
     ap.add_argument("--compile", action="store_true", help="torch.compile the update (see the module doc)")
     args = ap.parse_args()
+    if args.check_update:
+        return check_update(*args.check_update)
     if args.check_loss:
         return check_loss(args.check_loss)
     if args.case:

@@ -314,3 +314,93 @@ mod equivalence {
         assert!(drops.iter().any(|(_, _, m)| *m > 0.0), "{drops:?}");
     }
 }
+
+#[cfg(test)]
+mod pytorch {
+    use super::*;
+    use std::collections::BTreeMap;
+
+    /// Golden check against PyTorch: four DARL updates (critic every step; actor and Polyak
+    /// every second), from the same weights, minibatches, smoothing noise and adaptive drop
+    /// counts, equal plain PyTorch autograd of the pairwise quantile Huber loss (Eq. 4) and the
+    /// TD3+BC actor loss (Eq. 1) with torch.optim.Adam (`bench/peer_pytorch.py --check-update`):
+    /// every tensor's total update within 0.1 % plus 4 float32 ulps. darl's critic gradient is
+    /// a closed form, so this is what shows it is the loss's. (Checked by hand: one more dropped
+    /// atom, or α × 1.01, in the peer makes it fail.)
+    #[test]
+    fn one_update_equals_pytorch_autograd() {
+        let yaml = "algo: darl\ntask: hopper-medium-v2\nseed: 0\ntrain: {steps: 2, batch_size: 64}\n\
+            actor: {hidden: [16, 16]}\ncritic: {n_critics: 3, n_quantiles: 5, hidden: [16, 16]}\n\
+            truncation: {eta: 10.0, c_min: 2, c_max: 12}\n";
+        let cfg = Config::from_yaml(yaml, std::path::Path::new("t.yaml")).unwrap();
+        let cpu = (Kind::Float, Device::Cpu);
+        let (m, od, ad, b) = (2000i64, 5i64, 2i64, 64i64);
+        let (s, a) = (Tensor::randn([m, od], cpu), Tensor::randn([m, ad], cpu) * 0.1);
+        let u = Rc::new(DistanceUncertainty::fit(&s, &a, &cfg.uncertainty, 0).unwrap());
+        let nets = ActorCritic::new(&cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
+        let mut agent = Darl::new(std::slice::from_ref(&cfg), nets, vec![Some(u.clone())], Device::Cpu);
+        let is_weight = |k: &str| !k.contains("_opt.") && !k.starts_with("stats.");
+        let weights = |ag: &Darl| -> BTreeMap<String, Tensor> {
+            ag.state(0).into_iter().filter(|(k, _)| is_weight(k)).map(|(k, t)| (k, t.copy())).collect()
+        };
+        let start = weights(&agent);
+        let mut npz: Vec<(String, Tensor)> = start.iter().map(|(k, t)| (k.clone(), t.shallow_clone())).collect();
+        npz.push(("c_min".into(), Tensor::from(2i64)));
+        npz.push(("c_max".into(), Tensor::from(12i64)));
+        let mut above_min = 0;
+        for step in 1..=4u64 {
+            let idx = Tensor::randint(m, [b], (Kind::Int64, Device::Cpu));
+            let batch = Batch {
+                obs: s.index_select(0, &idx),
+                actions: a.index_select(0, &idx),
+                reward: Tensor::randn([b], cpu),
+                next_obs: s.index_select(0, &idx.roll([1], [0])),
+                terminal: Tensor::rand([b], cpu).lt(0.2).to_kind(Kind::Float),
+                noise: Tensor::randn([b, ad], cpu),
+            };
+            // The drop counts this update uses: U(s', π(s')) through the exact query.
+            let pi = tch::no_grad(|| agent.nets.actor.forward(&batch.next_obs));
+            let r = u.index.kth_distance(&tch::no_grad(|| u.features(&batch.next_obs, &pi)));
+            let drop = drop_counts(&u.calibrate(&u.raw_from_distances(&r, Device::Cpu)), 10.0, 2, 12);
+            above_min += drop.gt(2).sum(Kind::Int64).int64_value(&[]);
+            for (f, t) in [
+                ("obs", &batch.obs),
+                ("actions", &batch.actions),
+                ("reward", &batch.reward),
+                ("next_obs", &batch.next_obs),
+                ("terminal", &batch.terminal),
+                ("noise", &batch.noise),
+                ("drop", &drop),
+            ] {
+                npz.push((format!("b{step}.{f}"), t.copy()));
+            }
+            agent.update(&batch, step, false);
+        }
+        assert!(above_min > 5, "only {above_min} targets above C_min: the adaptive part is not exercised");
+        let dir = tempfile::tempdir().unwrap();
+        let (inp, out) = (dir.path().join("in.npz"), dir.path().join("out.npz"));
+        Tensor::write_npz(&npz.iter().map(|(k, t)| (k.as_str(), t)).collect::<Vec<_>>(), &inp).unwrap();
+        let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/peer_pytorch.py");
+        let o = std::process::Command::new(crate::python::interpreter())
+            .arg(&script)
+            .arg("--check-update")
+            .args([&inp, &out])
+            .output()
+            .expect("run the .venv interpreter");
+        assert!(o.status.success(), "peer --check-update: {}", String::from_utf8_lossy(&o.stderr));
+        let peer: BTreeMap<String, Tensor> = Tensor::read_npz(&out).unwrap().into_iter().collect();
+        let end = weights(&agent);
+        assert_eq!(peer.keys().collect::<Vec<_>>(), end.keys().collect::<Vec<_>>());
+        for (k, ours) in &end {
+            // Compare the updates themselves (end − start), so the check is as tight as the
+            // steps are small: Adam moves a weight by ~lr per step.
+            let (d_ours, d_peer) = (ours - &start[k], &peer[k] - &start[k]);
+            let moved = d_ours.abs().max().double_value(&[]);
+            let diff = (&d_ours - &d_peer).abs().max().double_value(&[]);
+            // Tolerance: 0.1 % of the step, plus a few float32 ulps of the weights themselves.
+            let ulps = 4.0 * f32::EPSILON as f64 * ours.abs().max().double_value(&[]);
+            assert!(moved > 0.0, "{k} did not move");
+            assert!(diff <= 1e-3 * moved + ulps, "{k}: update differs from PyTorch's by {diff:e} (moved {moved:e})");
+        }
+    }
+}
