@@ -19,9 +19,9 @@ $B info --json | tee "$DEST/info.json"
 grep -q '"cuda_available": true' "$DEST/info.json" || { log "libtorch sees no CUDA device: stop"; exit 1; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$DEST/check.log" || true
 
-log "tests (train --device cuda runs inside bad_train_inputs_fail_cleanly)"
+log "tests (train --device cuda runs inside bad_train_inputs_fail_cleanly and bad_devices_envs_and_directories_fail_cleanly)"
 LIBTORCH_USE_PYTORCH=1 PYO3_PYTHON=$PWD/.venv/bin/python \
-  cargo test --release --test integration -- --test-threads=2 train:: 2>&1 | tee "$DEST/tests.log" | tail -3
+  cargo test --release --test integration -- --test-threads=2 train:: reliability::bad_devices 2>&1 | tee "$DEST/tests.log" | tail -3
 
 log "bench: the DARL update on cuda, S = 1 and 6 packed members, fp32 and bf16"
 for p in fp32 bf16; do

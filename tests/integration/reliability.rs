@@ -292,13 +292,20 @@ fn bad_devices_envs_and_directories_fail_cleanly() {
     let (good, snap, fresh) = guarded("misc");
     let cfg = write_config("ok.yaml", &config_text(""));
     let ds = point_mass_dataset();
-    // --device cuda on a machine without CUDA (skipped where CUDA works).
-    if !darl(&["info"]).stdout.contains("\"cuda_available\": true") {
-        expect_error(
-            &["train", "--config", &cfg, "--dataset", ds, "--out", &fresh, "--device", "cuda"],
-            &[],
-            &["--device cuda", "CUDA is not usable"],
-        );
+    // --device cuda: a clear error without CUDA; where CUDA works, a short run on it.
+    let cuda = darl(&["info", "--json"]).json()["cuda_available"].as_bool().expect("info --json: cuda_available");
+    let cuda_args = ["train", "--config", &cfg, "--dataset", ds, "--out", &fresh, "--device", "cuda"];
+    if !cuda {
+        expect_error(&cuda_args, &[], &["--device cuda", "CUDA is not usable"]);
+    } else {
+        let mut args = cuda_args.to_vec();
+        args.extend(["--steps", "200", "--eval-every", "100"]);
+        let r = darl(&args);
+        assert_eq!(r.code, 0, "--device cuda where CUDA works: {}", r.stderr);
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(Path::new(&fresh).join("eval.json")).unwrap()).unwrap();
+        assert_eq!(v["provenance"]["device"], "cuda:0", "{v}");
+        std::fs::remove_dir_all(&fresh).unwrap();
     }
     // An environment id the installed gymnasium lacks.
     let no_env = write_config("noenv.yaml", &config_text("").replace("darl/PointMass-v0", "NoSuchEnv-v9"));
