@@ -182,6 +182,53 @@ pub fn evaluate_blocks(
     Ok(res)
 }
 
+/// Episodes rolled out one after another in env 0 (for watching and recording), with the
+/// rgb frames when `record`.
+pub struct Rollout {
+    pub returns: Vec<f64>,
+    pub lengths: Vec<usize>,
+    /// `[n, h, w, 3]` bytes, row-major; empty unless recorded.
+    pub frames: Vec<u8>,
+    /// (n, h, w) of `frames`.
+    pub frame_shape: (usize, usize, usize),
+}
+
+/// Runs `episodes` episodes in env 0 of `env`, episode i reset with `seed + i`; with
+/// `record`, the env's rgb frame before each step (the env must render rgb_array).
+pub fn rollout(
+    env: &mut crate::env::GymVecEnv,
+    policy: &mut dyn Policy,
+    episodes: usize,
+    seed: u64,
+    record: bool,
+) -> anyhow::Result<Rollout> {
+    let od = env.spec().obs_dim;
+    let mut out = Rollout { returns: Vec::new(), lengths: Vec::new(), frames: Vec::new(), frame_shape: (0, 0, 0) };
+    for ep in 0..episodes {
+        let mut obs = env.reset_one(0, seed + ep as u64)?;
+        let (mut ret, mut len) = (0.0, 0usize);
+        loop {
+            if record {
+                let (h, w, f) = env.render()?;
+                out.frame_shape = (out.frame_shape.0 + 1, h, w);
+                out.frames.extend_from_slice(&f);
+            }
+            let mut a = policy.act(&obs, &[ep])?;
+            env.spec().clip_actions(&mut a);
+            let s = VecEnv::step(env, &a, &[true])?;
+            ret += s.rewards[0];
+            len += 1;
+            obs = s.obs[..od].to_vec();
+            if s.terminated[0] || s.truncated[0] {
+                break;
+            }
+        }
+        out.returns.push(ret);
+        out.lengths.push(len);
+    }
+    Ok(out)
+}
+
 /// The JSON that `darl eval` prints.
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalReport {

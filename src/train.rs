@@ -592,6 +592,53 @@ fn finish(
     Ok(out)
 }
 
+/// Loads the members' dataset (the first member's `dataset`, else its task's) and evaluation
+/// env (one block of `min(eval_envs, eval_episodes)` envs per member, stepped together) and
+/// trains them; `stop` is the signal flag of [`TrainInputs::stop`].
+pub fn load_and_train(members: Vec<MemberRun>, stop: Option<Arc<AtomicBool>>) -> Result<Vec<EvalSummary>> {
+    let first = &members.first().context("no run to train")?.cfg;
+    let device = pick_device(first.device)?;
+    let task = crate::env::gym::resolve_task(&first.task)?;
+    let path = crate::data::resolve_path(first.dataset.as_deref().unwrap_or(&first.task))?;
+    let dataset = crate::data::load(&path)?;
+    let n_env = first.train.eval_envs.min(first.train.eval_episodes).max(1);
+    let mut env = crate::env::make_vec(&task, n_env * members.len())?;
+    train(TrainInputs {
+        members,
+        dataset: &dataset,
+        env: env.as_mut(),
+        family: task.family,
+        device,
+        progress: true,
+        stop,
+    })
+}
+
+/// The checkpoint a path names: a checkpoint directory, or a run directory's newest valid one
+/// (saying on stderr which newer ones were skipped and why).
+pub fn checkpoint_dir(p: &Path) -> Result<PathBuf> {
+    if !p.join("model.pt").exists() && p.join("checkpoints").is_dir() {
+        let (_, dir, warnings) = checkpoint::newest_valid(p)?;
+        for w in warnings {
+            eprintln!("darl: warning: {w}");
+        }
+        return Ok(dir);
+    }
+    Ok(checkpoint::resolve(p)?)
+}
+
+/// A checkpoint's actor: (config, state, actor, device).
+pub fn load_actor(ck: &Path) -> Result<(Config, CheckpointState, agents::Actor, Device)> {
+    let dir = checkpoint_dir(ck)?;
+    let st = load_checkpoint_state(&dir)?;
+    let cfg = Config::from_yaml(&st.config_yaml, &dir.join("state.json"))?;
+    let tensors = load_checkpoint_tensors(&dir)?;
+    let device = pick_device(cfg.device).unwrap_or(Device::Cpu);
+    let actor = agents::Actor::new(st.obs_dim as i64, st.act_dim as i64, &cfg.actor.hidden, st.max_action, device);
+    crate::nets::load_named(&actor.vs, "actor", &tensors)?;
+    Ok((cfg, st, actor, device))
+}
+
 /// A logged update whose watched loss or mean Q is not finite ends the run (nothing is saved
 /// for this step).
 fn check_finite(m: &Member, s: &UpdateStats, step: u64) -> Result<()> {

@@ -226,15 +226,6 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
 
 /// Loads the data and env of `members` (one run or a pack) and trains them.
 fn train_members(members: Vec<crate::train::MemberRun>, a: &TrainArgs) -> Result<()> {
-    let first = members[0].cfg.clone();
-    let device = crate::train::pick_device(first.device)?;
-    let task = resolve_task(&first.task)?;
-    let ds_spec = first.dataset.clone().unwrap_or_else(|| first.task.clone());
-    let path = data::resolve_path(&ds_spec)?;
-    let dataset = data::load(&path)?;
-    // Packed members evaluate together: each gets its own block of envs in one batch.
-    let n_env = first.train.eval_envs.min(first.train.eval_episodes).max(1);
-    let mut env = crate::env::make_vec(&task, n_env * members.len())?;
     for m in &members {
         for w in &m.plan.warnings {
             eprintln!("darl: warning: {}: {w}", m.run_dir.display());
@@ -250,15 +241,7 @@ fn train_members(members: Vec<crate::train::MemberRun>, a: &TrainArgs) -> Result
         signal_hook::flag::register(sig, stop.clone())?;
     }
     let dirs: Vec<PathBuf> = members.iter().map(|m| m.run_dir.clone()).collect();
-    let summaries = crate::train::train(crate::train::TrainInputs {
-        members,
-        dataset: &dataset,
-        env: env.as_mut(),
-        family: task.family,
-        device,
-        progress: true,
-        stop: Some(stop),
-    })?;
+    let summaries = crate::train::load_and_train(members, Some(stop))?;
     if a.json {
         let v =
             if summaries.len() == 1 { serde_json::to_value(&summaries[0])? } else { serde_json::to_value(&summaries)? };
@@ -285,37 +268,7 @@ fn train_members(members: Vec<crate::train::MemberRun>, a: &TrainArgs) -> Result
     Ok(())
 }
 
-/// The checkpoint a path names: a checkpoint directory, or a run directory's newest valid one.
-pub fn checkpoint_dir(p: &Path) -> Result<PathBuf> {
-    if !p.join("model.pt").exists() && p.join("checkpoints").is_dir() {
-        // A run directory: its newest valid checkpoint, saying which ones were skipped and why.
-        let (_, dir, warnings) = crate::checkpoint::newest_valid(p)?;
-        for w in warnings {
-            eprintln!("darl: warning: {w}");
-        }
-        return Ok(dir);
-    }
-    Ok(crate::checkpoint::resolve(p)?)
-}
-
-/// Loads a checkpoint's actor: (config, state, actor, device).
-pub(super) fn load_actor(
-    ck: &Path,
-) -> Result<(crate::config::Config, crate::train::CheckpointState, crate::agents::Actor, tch::Device)> {
-    let dir = checkpoint_dir(ck)?;
-    let st = crate::train::load_checkpoint_state(&dir)?;
-    let cfg = crate::config::Config::from_yaml(&st.config_yaml, &dir.join("state.json"))?;
-    let tensors = crate::train::load_checkpoint_tensors(&dir)?;
-    let device = crate::train::pick_device(cfg.device).unwrap_or(tch::Device::Cpu);
-    let actor =
-        crate::agents::Actor::new(st.obs_dim as i64, st.act_dim as i64, &cfg.actor.hidden, st.max_action, device);
-    crate::nets::load_named(&actor.vs, "actor", &tensors)?;
-    Ok((cfg, st, actor, device))
-}
-
 pub(super) fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&Path>, fps: u32) -> Result<()> {
-    use crate::env::VecEnv;
-    use crate::eval::Policy;
     if let Some(path) = video {
         // Checked before the rollout, not after it: the file must be creatable.
         let existed = path.exists();
@@ -328,40 +281,20 @@ pub(super) fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&
             let _ = std::fs::remove_file(path);
         }
     }
-    let (cfg, st, actor, device) = load_actor(ck)?;
+    let (cfg, st, actor, device) = crate::train::load_actor(ck)?;
     let task = resolve_task(&cfg.task)?;
     let mut env = GymVecEnv::with_render(&task, 1, video.map(|_| "rgb_array"))?;
     let (mean, std) = st.norm.tensors(device);
     let mut policy =
         crate::eval::ActorPolicy { actor: &actor, mean, std, obs_dim: st.obs_dim, label: cfg.algo.name().into() };
-    let mut frames: Vec<u8> = Vec::new();
-    let mut shape = (0usize, 0usize);
-    for ep in 0..episodes {
-        let mut obs = env.reset_one(0, seed + ep as u64)?;
-        let (mut ret, mut len) = (0.0, 0usize);
-        loop {
-            if video.is_some() {
-                let (h, w, f) = env.render()?;
-                shape = (h, w);
-                frames.extend_from_slice(&f);
-            }
-            let mut a = policy.act(&obs, &[ep])?;
-            env.spec().clip_actions(&mut a);
-            let s = VecEnv::step(&mut env, &a, &[true])?;
-            ret += s.rewards[0];
-            len += 1;
-            obs = s.obs[..st.obs_dim].to_vec();
-            if s.terminated[0] || s.truncated[0] {
-                break;
-            }
-        }
-        let score = task.family.map(|f| format!(", score {:.1}", f.normalize(ret))).unwrap_or_default();
+    let r = crate::eval::rollout(&mut env, &mut policy, episodes, seed, video.is_some())?;
+    for (ep, (ret, len)) in r.returns.iter().zip(&r.lengths).enumerate() {
+        let score = task.family.map(|f| format!(", score {:.1}", f.normalize(*ret))).unwrap_or_default();
         println!("episode {ep} (seed {}): return {ret:.1}, length {len}{score}", seed + ep as u64);
     }
     if let Some(path) = video {
-        let (h, w) = shape;
-        let n = frames.len() / (h * w * 3).max(1);
-        crate::env::gym::write_video(path, frames, n, h, w, fps)?;
+        let (n, h, w) = r.frame_shape;
+        crate::env::gym::write_video(path, r.frames, n, h, w, fps)?;
         println!("wrote {n} frames to {}", path.display());
     }
     Ok(())
@@ -370,8 +303,8 @@ pub(super) fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&
 pub(super) fn eval_checkpoint(a: EvalArgs) -> Result<()> {
     use crate::eval::ActorPolicy;
     let Some(ck) = &a.checkpoint else { bail!("--checkpoint is required") };
-    let dir = checkpoint_dir(ck)?;
-    let (cfg, st, actor, device) = load_actor(&dir)?;
+    let dir = crate::train::checkpoint_dir(ck)?;
+    let (cfg, st, actor, device) = crate::train::load_actor(&dir)?;
     let task = resolve_task(a.task.as_deref().unwrap_or(&cfg.task))?;
     let n = if a.num_envs == 0 { a.episodes.min(10) } else { a.num_envs.min(a.episodes) };
     let mut env = crate::env::make_vec(&task, n)?;

@@ -135,7 +135,7 @@ pub(super) fn calibrate_cmd(
     if samples == 0 || etas.is_empty() || etas.iter().any(|e| !(*e >= 0.0)) {
         anyhow::bail!("--samples must be ≥ 1 and every --eta ≥ 0");
     }
-    let (cfg, st, actor, device) = super::commands::load_actor(ck)?;
+    let (cfg, st, actor, device) = crate::train::load_actor(ck)?;
     let task = crate::env::gym::resolve_task(&cfg.task)?;
     let ds = data::load(&data::resolve_path(cfg.dataset.as_deref().unwrap_or(&cfg.task))?)?;
     let spec = crate::env::make_vec(&task, 1)?.spec().clone();

@@ -15,8 +15,8 @@ mod bench;
 mod commands;
 mod experiments;
 mod sweep;
+pub use crate::train::checkpoint_dir;
 pub use bench::BenchArgs;
-pub use commands::checkpoint_dir;
 use commands::{collect_cmd, eval_checkpoint, rollout_cmd, train_cmd};
 pub use sweep::{Launcher, SweepAction, SweepArgs, SweepCommon};
 
