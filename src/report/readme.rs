@@ -1,7 +1,7 @@
 //! Generated README tables: blocks between `<!-- results: PATH -->` and `<!-- /results -->` in
 //! README.md and results/README.md are rewritten from the committed result file PATH
 //! (relative to the project root): a `table.csv` (`darl table --format csv`) is rendered as a
-//! markdown table, a `table.md` is copied without its "(paper)" columns. `darl readme` writes
+//! markdown table, a `.md` file's first table is copied without its "(paper)" columns. `darl readme` writes
 //! them; `darl readme --check` (the test `readme_tables_match_results`) fails when a block
 //! differs from what would be written.
 use std::path::Path;
@@ -67,11 +67,13 @@ fn from_csv(text: &str) -> Result<String> {
     Ok(out)
 }
 
-/// The table lines of a `darl table` markdown file, without its "(paper)" columns.
+/// The first table of a markdown file (a `darl table` file, a bench report), without its
+/// "(paper)" columns.
 fn from_md(text: &str) -> String {
     let rows: Vec<Vec<String>> = text
         .lines()
-        .filter(|l| l.trim_start().starts_with('|'))
+        .skip_while(|l| !l.trim_start().starts_with('|'))
+        .take_while(|l| l.trim_start().starts_with('|'))
         .map(|l| l.trim().trim_matches('|').split('|').map(|c| c.trim().to_string()).collect())
         .collect();
     let Some(head) = rows.first() else { return String::new() };
@@ -138,7 +140,7 @@ mod tests {
         std::fs::write(dir.path().join("t.csv"), csv).unwrap();
         std::fs::write(
             dir.path().join("t.md"),
-            "Cells: …\n\n| task | bc | DARL (paper) |\n| --- | --- | --- |\n| h | 1.0 | 32.3 |\n",
+            "Cells: …\n\n| task | bc | DARL (paper) |\n| --- | --- | --- |\n| h | 1.0 | 32.3 |\n\nA second table:\n\n| x | y |\n| --- | --- |\n| 9 | 8 |\n",
         )
         .unwrap();
         let text =
@@ -147,6 +149,7 @@ mod tests {
         assert!(new.contains("| hopper-x | 4.0 ± 0.4 / 6.7 ± 0.6 (n=3) | **6.0 ± 0.1 / 7.5 ± 0.1 (n=3)** |"), "{new}");
         assert!(!new.contains("stale") && new.starts_with("a\n") && new.contains("<!-- /results -->\nb\n"), "{new}");
         assert!(new.contains("| task | bc |\n") && !new.contains("32.3"), "{new}");
+        assert!(!new.contains("| 9 | 8 |"), "only the first table of a .md: {new}");
         // Idempotent.
         assert_eq!(rewrite(&new, dir.path()).unwrap(), new);
         assert!(rewrite("<!-- results: t.csv -->\n", dir.path()).is_err());
