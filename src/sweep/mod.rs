@@ -68,7 +68,10 @@ pub struct SweepSpec {
 #[serde(deny_unknown_fields)]
 pub struct Group {
     /// Base config path; `{algo}` and `{task}` are substituted (relative to the project root).
-    pub config: String,
+    /// Without it, each run starts from its algorithm's defaults for the task, as
+    /// `darl train --algo A --task T` does; `set:` then plays the part of `--set`.
+    #[serde(default)]
+    pub config: Option<String>,
     pub algos: Vec<String>,
     pub tasks: Vec<String>,
     #[serde(default = "default_seeds")]
@@ -168,9 +171,18 @@ pub fn expand(spec: &SweepSpec, path: &Path, out: &Path, ov: &Overrides) -> Resu
         }
         for algo in &g.algos {
             for task in &g.tasks {
-                let base_path = project_path(&g.config.replace("{algo}", algo).replace("{task}", task));
-                let text = std::fs::read_to_string(&base_path)
-                    .map_err(|e| spec_err(path, format!("groups[{gi}].config {}: {e}", base_path.display())))?;
+                let (base_path, text) = match &g.config {
+                    Some(c) => {
+                        let p = project_path(&c.replace("{algo}", algo).replace("{task}", task));
+                        let text = std::fs::read_to_string(&p)
+                            .map_err(|e| spec_err(path, format!("groups[{gi}].config {}: {e}", p.display())))?;
+                        (p, text)
+                    }
+                    None => (
+                        PathBuf::from(format!("{} groups[{gi}] (defaults of {algo} for {task})", path.display())),
+                        Config::defaults_yaml(algo, task).map_err(|e| spec_err(path, format!("groups[{gi}]: {e}")))?,
+                    ),
+                };
                 let base: serde_yaml::Value =
                     serde_yaml::from_str(&text).map_err(|e| spec_err(path, format!("{}: {e}", base_path.display())))?;
                 for combo in &combos {
@@ -406,5 +418,28 @@ mod tests {
         let spec: SweepSpec = serde_yaml::from_str(&bad).unwrap();
         let e = expand(&spec, Path::new("s.yaml"), d.path(), &Overrides::default()).unwrap_err().to_string();
         assert!(e.contains("truncation.eta") && e.contains("darl-eta-1-hopper"), "{e}");
+    }
+
+    /// A group without `config:` starts from the algorithm's defaults for the task, exactly as
+    /// `darl train --algo A --task T` does; `set:` overrides like `--set`.
+    #[test]
+    fn groups_without_a_config_use_the_algorithm_defaults() {
+        let d = tempfile::tempdir().unwrap();
+        let y =
+            "name: t\ngroups:\n  - algos: [tqc, td3bc]\n    tasks: [hopper-medium-v2]\n    set: {train.steps: 11}\n";
+        let spec: SweepSpec = serde_yaml::from_str(y).unwrap();
+        let runs = expand(&spec, Path::new("s.yaml"), d.path(), &Overrides::default()).unwrap();
+        for r in &runs {
+            let want = Config::from_yaml(
+                &Config::defaults_yaml(r.config.algo.name(), "hopper-medium-v2").unwrap(),
+                Path::new("d.yaml"),
+            )
+            .unwrap();
+            assert_eq!(r.config.train.steps, 11);
+            let mut got = r.config.clone();
+            got.train.steps = want.train.steps;
+            assert_eq!(got.to_yaml(), want.to_yaml(), "{}", r.name);
+        }
+        assert_eq!(runs[0].config.truncation.c_max, 10, "tqc's defaults");
     }
 }
