@@ -186,6 +186,24 @@ fn a_full_disk_during_a_checkpoint_is_one_clear_error_and_resume_is_exact() {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .collect();
     assert!(names.iter().all(|n| !n.starts_with(".tmp-")), "{names:?}");
+    // A resume onto a completely full disk: one clear error at its first write, nothing lost.
+    let full = read("full.stderr");
+    assert_eq!(read("full.rc").trim(), "1", "{full}");
+    let last = full.lines().last().unwrap_or("");
+    assert!(last.starts_with("darl: error: ") && last.contains("No space left on device"), "{full}");
+    assert!(last.contains("/run/"), "the error names the file: {full}");
+    assert!(!full.contains("terminate called"), "{full}");
+    let after = out.join("after-full");
+    assert_eq!(
+        darl::checkpoint::list(&after).iter().map(|c| c.0).collect::<Vec<_>>(),
+        sealed.iter().map(|c| c.0).collect::<Vec<_>>()
+    );
+    for (step, dir) in darl::checkpoint::list(&after) {
+        assert_eq!(darl::checkpoint::verify(&dir).unwrap(), step);
+    }
+    for f in ["metrics.csv", "config.yaml"] {
+        assert_eq!(std::fs::read(after.join(f)).unwrap(), std::fs::read(failed.join(f)).unwrap(), "{f} was changed");
+    }
     assert_eq!(read("resume.rc").trim(), "0", "{}", read("resume.stderr"));
     let resumed = out.join("resumed");
     assert_eq!(
