@@ -5,6 +5,9 @@
 # Rerunning continues: finished runs are skipped, interrupted ones resume from their checkpoints.
 name: fig4-gen
 out: results/sweeps/fig4-gen
+# η = 100 is darl's default: those 9 runs are fig3-gen's darl runs (same resolved config apart
+# from the label), copied from there once they have finished instead of trained again.
+reuse: [results/sweeps/fig3-gen]
 groups:
   - config: configs/{algo}/{task}.yaml
     algos: [darl]

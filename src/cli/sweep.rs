@@ -113,6 +113,13 @@ pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
     sweep::prepare(&spec, &layout.out)?;
     layout.write_configs(&runs)?;
     println!("sweep {}: {} runs in {}", spec.name, runs.len(), layout.out.display());
+    let reuse: Vec<PathBuf> = spec.reuse.iter().map(|d| sweep::project_path(d)).collect();
+    for d in reuse.iter().filter(|d| !d.join("runs").is_dir()) {
+        println!("reuse: {} has no runs yet; nothing taken from it", d.display());
+    }
+    for (name, src) in sweep::reuse_finished(&layout, &runs, &reuse)? {
+        println!("{name:<48} reused: the same run finished in {}", src.display());
+    }
     match a.launcher {
         Launcher::Local => {
             let cores = std::thread::available_parallelism().map_or(1, |n| n.get());

@@ -60,6 +60,11 @@ pub struct SweepSpec {
     /// `{out}` in an argument is the sweep's output directory.
     #[serde(default)]
     pub prepare: Vec<Vec<String>>,
+    /// Other sweeps' output directories (relative paths are under the project root). A run of
+    /// this grid whose resolved config equals a finished run's there in everything but `label`
+    /// is taken from there instead of trained again (see [`reuse_finished`]).
+    #[serde(default)]
+    pub reuse: Vec<String>,
     pub groups: Vec<Group>,
 }
 
@@ -360,6 +365,87 @@ pub fn pack_args(layout: &Layout, pack: &[&RunSpec]) -> Vec<String> {
     args
 }
 
+/// The file a reused run's directory carries: where its results came from.
+pub const REUSED_FILE: &str = "reused.json";
+
+/// The same config apart from the column name: the same training run.
+fn same_run(a: &Config, b: &Config) -> bool {
+    let (mut a, mut b) = (a.clone(), b.clone());
+    a.label = None;
+    b.label = None;
+    a.to_yaml() == b.to_yaml()
+}
+
+/// For every run of `runs` that has not started here (no checkpoint, not running, not done),
+/// looks for a finished run with the same resolved config apart from `label` in the `runs/`
+/// of each directory of `reuse_dirs`, and copies its results into this sweep's run dir:
+/// `config.yaml` (this grid's, i.e. with this grid's label), `metrics.csv`, `eval.json` (its
+/// `algo` set to this grid's label; provenance kept, so it names the source's code and config
+/// hash) and [`REUSED_FILE`] naming the source. Checkpoints are not copied. Returns (run, source
+/// dir) for each run taken over. Deterministic training makes this the run itself, not a proxy:
+/// fig4-gen's η = 100 cells are fig3-gen's darl cells (η = 100 is the default).
+pub fn reuse_finished(
+    layout: &Layout,
+    runs: &[RunSpec],
+    reuse_dirs: &[PathBuf],
+) -> Result<Vec<(String, PathBuf)>, SweepError> {
+    // Finished runs of the other sweeps: (dir, config).
+    let mut finished: Vec<(PathBuf, Config)> = Vec::new();
+    for d in reuse_dirs {
+        let rd = d.join("runs");
+        if !rd.is_dir() {
+            continue; // that sweep has not started (here)
+        }
+        let entries = std::fs::read_dir(&rd).map_err(io_err(&rd))?;
+        let mut dirs: Vec<PathBuf> = entries.flatten().map(|e| e.path()).filter(|p| p.is_dir()).collect();
+        dirs.sort();
+        for dir in dirs {
+            let cp = dir.join("config.yaml");
+            let Ok(text) = std::fs::read_to_string(&cp) else { continue };
+            let Ok(cfg) = Config::from_yaml(&text, &cp) else { continue };
+            if is_done(&dir, &cfg) {
+                finished.push((dir, cfg));
+            }
+        }
+    }
+    let mut taken = Vec::new();
+    for r in runs {
+        if !matches!(status(layout, r), RunStatus::Pending) {
+            continue;
+        }
+        let Some((src, src_cfg)) = finished.iter().find(|(_, c)| same_run(c, &r.config)) else { continue };
+        let dst = layout.run_dir(&r.name);
+        std::fs::create_dir_all(&dst).map_err(io_err(&dst))?;
+        let eval_src = src.join("eval.json");
+        let text = std::fs::read_to_string(&eval_src).map_err(io_err(&eval_src))?;
+        let mut eval: crate::eval::EvalSummary =
+            serde_json::from_str(&text).map_err(|e| spec_err(&eval_src, e.to_string()))?;
+        eval.algo = r.config.label().to_string();
+        let copy = |name: &str| -> Result<(), SweepError> {
+            let (a, b) = (src.join(name), dst.join(name));
+            std::fs::copy(&a, &b).map(|_| ()).map_err(io_err(&b))
+        };
+        copy("metrics.csv")?;
+        let root = Path::new(env!("DARL_BUILD_ROOT"));
+        let from = src.strip_prefix(root).unwrap_or(src);
+        let note = serde_json::json!({
+            "from": from.display().to_string(),
+            "source_label": src_cfg.label(),
+            "why": "the same resolved config as this run apart from `label`; results copied, not retrained",
+        });
+        let write = |name: &str, bytes: String| -> Result<(), SweepError> {
+            let p = dst.join(name);
+            crate::checkpoint::write_atomic(&p, bytes.as_bytes()).map_err(|e| spec_err(&p, e.to_string()))
+        };
+        write(REUSED_FILE, serde_json::to_string_pretty(&note).unwrap_or_default() + "\n")?;
+        write("config.yaml", r.config.to_yaml())?;
+        // eval.json last: it is what marks the run done.
+        write("eval.json", serde_json::to_string_pretty(&eval).unwrap_or_default() + "\n")?;
+        taken.push((r.name.clone(), src.clone()));
+    }
+    Ok(taken)
+}
+
 /// Runs the sweep's `prepare` commands (in this process's binary), in order.
 pub fn prepare(spec: &SweepSpec, out: &Path) -> anyhow::Result<()> {
     let exe = std::env::current_exe()?;
@@ -441,5 +527,59 @@ mod tests {
             assert_eq!(got.to_yaml(), want.to_yaml(), "{}", r.name);
         }
         assert_eq!(runs[0].config.truncation.c_max, 10, "tqc's defaults");
+    }
+
+    /// A run whose resolved config equals a finished run of another sweep apart from its label
+    /// is copied from there (relabelled, with a note naming the source); a run that differs in
+    /// anything else, or whose source has not finished, is left to train.
+    #[test]
+    fn finished_runs_of_another_sweep_are_reused_only_when_the_config_matches() {
+        let d = tempfile::tempdir().unwrap();
+        let base = d.path().join("base.yaml");
+        std::fs::write(&base, "algo: darl\ntask: x\ntruncation: {eta: 100.0}\ntrain: {steps: 10}\n").unwrap();
+        let grid = |name: &str, axes: &str| -> (Layout, Vec<RunSpec>) {
+            let y = format!(
+                "name: {name}\ngroups:\n  - config: {}\n    algos: [darl]\n    tasks: [x]\n    seeds: [0, 1]\n{axes}",
+                base.display()
+            );
+            let spec: SweepSpec = serde_yaml::from_str(&y).unwrap();
+            let out = d.path().join(name);
+            let runs = expand(&spec, Path::new("s.yaml"), &out, &Overrides::default()).unwrap();
+            let layout = Layout { out };
+            layout.write_configs(&runs).unwrap();
+            (layout, runs)
+        };
+        // The other sweep: seed 0 finished, seed 1 only started (no eval.json).
+        let (src, src_runs) = grid("fig3", "");
+        for r in &src_runs {
+            let dir = src.run_dir(&r.name);
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(dir.join("config.yaml"), r.config.to_yaml()).unwrap();
+            std::fs::write(dir.join("metrics.csv"), format!("step,critic_loss\n10,{}\n", r.config.seed)).unwrap();
+        }
+        let rec = crate::eval::EvalRecord { step: 10, return_mean: 5.0, score_mean: Some(1.5) };
+        let summary = crate::eval::EvalSummary::from_evals(&src_runs[0].config, "ds", &[rec], 1.0, 10);
+        let s0 = src.run_dir(&src_runs[0].name);
+        std::fs::write(s0.join("eval.json"), serde_json::to_string(&summary).unwrap()).unwrap();
+
+        let (here, runs) = grid("fig4", "    axes: {truncation.eta: [100, 1000]}\n");
+        let taken = reuse_finished(&here, &runs, &[src.out.clone(), d.path().join("absent")]).unwrap();
+        assert_eq!(taken, vec![("darl-eta100-x-s0".to_string(), s0.clone())]);
+        let dst = here.run_dir("darl-eta100-x-s0");
+        let e: crate::eval::EvalSummary =
+            serde_json::from_str(&std::fs::read_to_string(dst.join("eval.json")).unwrap()).unwrap();
+        assert_eq!((e.algo.as_str(), e.last10_score, e.steps), ("darl-eta100", Some(1.5), 10));
+        assert_eq!(std::fs::read_to_string(dst.join("metrics.csv")).unwrap(), "step,critic_loss\n10,0\n");
+        let cfg = Config::from_yaml(&std::fs::read_to_string(dst.join("config.yaml")).unwrap(), &dst).unwrap();
+        assert_eq!(cfg.label.as_deref(), Some("darl-eta100"));
+        let note = std::fs::read_to_string(dst.join(REUSED_FILE)).unwrap();
+        assert!(note.contains(&s0.display().to_string()), "{note}");
+        assert_eq!(status(&here, &runs[0]), RunStatus::Done);
+        // η = 1000 differs in a real key; seed 1's source never finished: both still to train.
+        for r in &runs[1..] {
+            assert_eq!(status(&here, r), RunStatus::Pending, "{}", r.name);
+        }
+        // Rerunning takes nothing more.
+        assert!(reuse_finished(&here, &runs, &[src.out.clone()]).unwrap().is_empty());
     }
 }
