@@ -274,6 +274,182 @@ pub struct Adam {
     v: Vec<Tensor>,
 }
 
+/// The scalars of one Adam step, as PyTorch's float32 kernels see them (each scalar operand
+/// of a float32 tensor op is rounded to float32 first).
+#[derive(Clone, Copy, Debug)]
+struct AdamStep {
+    /// 1 − β1: the lerp weight of the first moment.
+    w1: f32,
+    beta2: f32,
+    one_minus_beta2: f32,
+    /// √(1 − β2^t).
+    sqrt_bc2: f32,
+    eps: f32,
+    /// −lr / (1 − β1^t).
+    step: f32,
+    /// The same scalars in f64, for the tensor-op form (libtorch rounds them itself).
+    f64s: [f64; 6],
+}
+
+impl AdamStep {
+    fn new(a: &Adam, bc1: f64, bc2: f64) -> Self {
+        let f64s = [1.0 - a.beta1, a.beta2, 1.0 - a.beta2, bc2.sqrt(), a.eps, -a.lr / bc1];
+        let f = |i: usize| f64s[i] as f32;
+        AdamStep { w1: f(0), beta2: f(1), one_minus_beta2: f(2), sqrt_bc2: f(3), eps: f(4), step: f(5), f64s }
+    }
+}
+
+/// One Adam update of one parameter as libtorch ops: the reference form (any device/dtype).
+fn adam_ops(p: &Tensor, g: &Tensor, m: &Tensor, v: &Tensor, c: &AdamStep) {
+    let [w1, beta2, one_minus_beta2, sqrt_bc2, eps, step] = c.f64s;
+    let (mut p, mut m, mut v) = (p.shallow_clone(), m.shallow_clone(), v.shallow_clone());
+    let _ = m.lerp_(g, w1);
+    let _ = v.g_mul_scalar_(beta2);
+    let _ = v.addcmul_(g, &(g * one_minus_beta2));
+    let denom = (v.sqrt() / sqrt_bc2) + eps;
+    let _ = p.addcdiv_(&(&m * step), &denom);
+}
+
+/// Whether a tensor can go through the fused kernel: float32, on the CPU, contiguous, `n`
+/// elements.
+fn fusable(t: &Tensor, n: usize) -> bool {
+    t.device() == tch::Device::Cpu && t.kind() == Kind::Float && t.is_contiguous() && t.numel() == n
+}
+
+/// The moments' update, in the order and rounding of [`adam_ops`]'s libtorch kernels on x86-64
+/// (checked bit for bit by `fused_adam_is_bit_identical_to_the_op_sequence`): lerp is one fused
+/// multiply-add, the second moment is β2·v + g·(g·(1 − β2)) with the last product and sum fused.
+#[inline(always)]
+fn moments_elem(g: f32, m: &mut f32, v: &mut f32, c: &AdamStep) {
+    *m = c.w1.mul_add(g - *m, *m);
+    *v = g.mul_add(g * c.one_minus_beta2, *v * c.beta2);
+}
+
+/// The parameter's update from m and d = √v (libtorch's own sqrt, which is not always the
+/// correctly rounded one): p + (m·step) / (d / √bc2 + eps), each a single rounding.
+#[inline(always)]
+fn apply_elem(p: &mut f32, m: f32, d: f32, c: &AdamStep) {
+    *p += (m * c.step) / (d / c.sqrt_bc2 + c.eps);
+}
+
+fn moments_slice(g: &[f32], m: &mut [f32], v: &mut [f32], c: &AdamStep) {
+    for ((g, m), v) in g.iter().zip(m.iter_mut()).zip(v.iter_mut()) {
+        moments_elem(*g, m, v, c);
+    }
+}
+
+fn apply_slice(p: &mut [f32], m: &[f32], d: &[f32], c: &AdamStep) {
+    for ((p, m), d) in p.iter_mut().zip(m).zip(d) {
+        apply_elem(p, *m, *d, c);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn moments_slice_fma(g: &[f32], m: &mut [f32], v: &mut [f32], c: &AdamStep) {
+    moments_slice(g, m, v, c)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn apply_slice_fma(p: &mut [f32], m: &[f32], d: &[f32], c: &AdamStep) {
+    apply_slice(p, m, d, c)
+}
+
+fn has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// A chunk of elements: (written, read, read-or-written) pointers and a length.
+struct Job(*mut f32, *const f32, *mut f32, usize);
+// SAFETY: the jobs of one pass cover disjoint ranges (of distinct tensors or of one tensor);
+// each job is run by exactly one thread.
+unsafe impl Send for Job {}
+unsafe impl Sync for Job {}
+
+/// Runs `f` over chunks of (a, b, c) tensor triples, split over libtorch's thread count.
+fn for_chunks(triples: &[[&Tensor; 3]], f: &(dyn Fn(&Job) + Sync)) {
+    const CHUNK: usize = 1 << 15;
+    let mut jobs = Vec::new();
+    for [a, b, c] in triples {
+        let n = a.numel();
+        let ptr = |t: &Tensor| t.data_ptr() as *mut f32;
+        let (ap, bp, cp) = (ptr(a), ptr(b) as *const f32, ptr(c));
+        let mut at = 0;
+        while at < n {
+            let len = CHUNK.min(n - at);
+            // SAFETY: at + len ≤ n, each tensor's element count (checked by `fusable`).
+            unsafe { jobs.push(Job(ap.add(at), bp.add(at), cp.add(at), len)) };
+            at += len;
+        }
+    }
+    let threads = (tch::get_num_threads().max(1) as usize).min(jobs.len().max(1));
+    if threads <= 1 {
+        jobs.iter().for_each(f);
+        return;
+    }
+    let per = jobs.len().div_ceil(threads);
+    std::thread::scope(|s| {
+        let mut parts = jobs.chunks(per);
+        let first = parts.next().unwrap_or(&[]);
+        for part in parts {
+            s.spawn(move || part.iter().for_each(f));
+        }
+        first.iter().for_each(f);
+    });
+}
+
+/// The update of [`adam_ops`] for every (param, grad, m, v) of `work` (each checked by
+/// [`fusable`]) in three passes instead of libtorch's nine kernels and five temporaries:
+/// the moments, libtorch's sqrt of v, the parameter.
+fn adam_fused(work: &[[&Tensor; 4]], c: &AdamStep) {
+    let fma = has_fma();
+    // SAFETY (both closures): a Job's pointers are valid for j.3 elements of contiguous
+    // float32 tensors that nothing else touches during the step, and jobs do not overlap.
+    let moments = |j: &Job| {
+        let (m, g, v) = unsafe {
+            (
+                std::slice::from_raw_parts_mut(j.0, j.3),
+                std::slice::from_raw_parts(j.1, j.3),
+                std::slice::from_raw_parts_mut(j.2, j.3),
+            )
+        };
+        #[cfg(target_arch = "x86_64")]
+        if fma {
+            // SAFETY: the CPU has the features the function is compiled for.
+            return unsafe { moments_slice_fma(g, m, v, c) };
+        }
+        moments_slice(g, m, v, c)
+    };
+    let apply = |j: &Job| {
+        let (p, m, d) = unsafe {
+            (
+                std::slice::from_raw_parts_mut(j.0, j.3),
+                std::slice::from_raw_parts(j.1, j.3),
+                std::slice::from_raw_parts(j.2 as *const f32, j.3),
+            )
+        };
+        #[cfg(target_arch = "x86_64")]
+        if fma {
+            // SAFETY: as above.
+            return unsafe { apply_slice_fma(p, m, d, c) };
+        }
+        apply_slice(p, m, d, c)
+    };
+    let mv: Vec<[&Tensor; 3]> = work.iter().map(|[_, g, m, v]| [*m, *g, *v]).collect();
+    for_chunks(&mv, &moments);
+    let roots: Vec<Tensor> = work.iter().map(|[_, _, _, v]| v.sqrt()).collect();
+    let pmd: Vec<[&Tensor; 3]> = work.iter().zip(&roots).map(|([p, _, m, _], d)| [*p, *m, d]).collect();
+    for_chunks(&pmd, &apply);
+}
+
 impl Adam {
     pub fn new(vs: &nn::VarStore, lr: f64) -> Self {
         let params = vs.trainable_variables();
@@ -295,18 +471,21 @@ impl Adam {
         self.step += 1;
         let bc1 = 1.0 - self.beta1.powi(self.step as i32);
         let bc2 = 1.0 - self.beta2.powi(self.step as i32);
+        let c = AdamStep::new(self, bc1, bc2);
         tch::no_grad(|| {
-            for ((p, m), v) in self.params.iter_mut().zip(self.m.iter_mut()).zip(self.v.iter_mut()) {
-                let g = p.grad();
+            let grads: Vec<Tensor> = self.params.iter().map(|p| p.grad()).collect();
+            let mut fused: Vec<[&Tensor; 4]> = Vec::new();
+            for (((p, g), m), v) in self.params.iter().zip(&grads).zip(&self.m).zip(&self.v) {
                 if !g.defined() {
                     continue;
                 }
-                let _ = m.lerp_(&g, 1.0 - self.beta1);
-                let _ = v.g_mul_scalar_(self.beta2);
-                let _ = v.addcmul_(&g, &(&g * (1.0 - self.beta2)));
-                let denom = (v.sqrt() / bc2.sqrt()) + self.eps;
-                let _ = p.addcdiv_(&(&*m * (-self.lr / bc1)), &denom);
+                if [p, g, m, v].iter().all(|t| fusable(t, p.numel())) {
+                    fused.push([p, g, m, v]);
+                } else {
+                    adam_ops(p, g, m, v, &c);
+                }
             }
+            adam_fused(&fused, &c);
         });
     }
 
@@ -409,6 +588,65 @@ pub use crate::data::batches::tensor2;
 mod tests {
     use super::*;
     use tch::Device;
+
+    /// The fused Adam kernel gives, bit for bit, what libtorch's op sequence gives ([`adam_ops`],
+    /// the form every earlier run trained with): sizes with and without a vector tail, gradients
+    /// over many magnitudes (and exact zeros), one and two threads, the first steps (large bias
+    /// corrections) and later ones.
+    #[test]
+    fn fused_adam_is_bit_identical_to_the_op_sequence() {
+        let threads = tch::get_num_threads();
+        for (nthreads, sizes) in [(1, [1i64, 7, 125, 4099]), (2, [70_003, 33_000, 8, 256])] {
+            tch::set_num_threads(nthreads);
+            tch::manual_seed(11);
+            let a = Adam { lr: 3e-4, beta1: 0.9, beta2: 0.999, eps: 1e-8, step: 0, params: vec![], m: vec![], v: vec![] };
+            let make = |n: i64| Tensor::randn([n], (Kind::Float, Device::Cpu));
+            let ps: Vec<Tensor> = sizes.iter().map(|&n| make(n)).collect();
+            let (mut ms, mut vs): (Vec<Tensor>, Vec<Tensor>) =
+                (sizes.iter().map(|&n| make(n) * 0.0).collect(), sizes.iter().map(|&n| make(n) * 0.0).collect());
+            let (pf, mf, vf): (Vec<Tensor>, Vec<Tensor>, Vec<Tensor>) = (
+                ps.iter().map(|t| t.copy()).collect(),
+                ms.iter().map(|t| t.copy()).collect(),
+                vs.iter().map(|t| t.copy()).collect(),
+            );
+            let mut pr: Vec<Tensor> = ps.iter().map(|t| t.copy()).collect();
+            for step in 1..=20i32 {
+                let bc1 = 1.0 - a.beta1.powi(step);
+                let bc2 = 1.0 - a.beta2.powi(step);
+                let c = AdamStep::new(&a, bc1, bc2);
+                let grads: Vec<Tensor> = sizes
+                    .iter()
+                    .map(|&n| {
+                        let scale = (Tensor::randn([n], (Kind::Float, Device::Cpu)) * 4.0).exp();
+                        let keep = Tensor::rand([n], (Kind::Float, Device::Cpu)).gt(0.05).to_kind(Kind::Float);
+                        make(n) * scale * keep
+                    })
+                    .collect();
+                for i in 0..sizes.len() {
+                    adam_ops(&pr[i], &grads[i], &ms[i], &vs[i], &c);
+                }
+                let work: Vec<[&Tensor; 4]> = (0..sizes.len()).map(|i| [&pf[i], &grads[i], &mf[i], &vf[i]]).collect();
+                assert!(work.iter().all(|w| w.iter().all(|t| fusable(t, w[0].numel()))));
+                adam_fused(&work, &c);
+                for i in 0..sizes.len() {
+                    for (name, r, f) in [("param", &pr[i], &pf[i]), ("m", &ms[i], &mf[i]), ("v", &vs[i], &vf[i])] {
+                        let differ = r.ne_tensor(f).sum(Kind::Int64).int64_value(&[]);
+                        if differ > 0 {
+                            let idx = r.ne_tensor(f).nonzero();
+                            eprintln!("{name} size {} step {step} idx {:?}", sizes[i], Vec::<i64>::try_from(idx.flatten(0, -1)).unwrap());
+                            let j = idx.flatten(0,-1).int64_value(&[0]);
+                            eprintln!("  ref {:e} fused {:e}; m {:e} {:e} v {:e} {:e} g {:e}", r.double_value(&[j]), f.double_value(&[j]), ms[i].double_value(&[j]), mf[i].double_value(&[j]), vs[i].double_value(&[j]), vf[i].double_value(&[j]), grads[i].double_value(&[j]));
+                        }
+                        assert_eq!(differ, 0, "{nthreads} threads, step {step}, size {}: {name} differs in {differ} elements", sizes[i]);
+                    }
+                }
+            }
+            pr.clear();
+            ms.clear();
+            vs.clear();
+        }
+        tch::set_num_threads(threads);
+    }
 
     #[test]
     fn ensemble_members_are_independent_mlps() {
