@@ -374,7 +374,11 @@ struct Job(*mut f32, *const f32, *mut f32, usize);
 unsafe impl Send for Job {}
 unsafe impl Sync for Job {}
 
-/// Runs `f` over chunks of (a, b, c) tensor triples, split over libtorch's thread count.
+/// Elements from which a fused Adam pass is split over threads.
+const PARALLEL_FROM: usize = 1 << 20;
+
+/// Runs `f` over chunks of (a, b, c) tensor triples, split over libtorch's thread count when
+/// there are at least [`PARALLEL_FROM`] elements.
 fn for_chunks(triples: &[[&Tensor; 3]], f: &(dyn Fn(&Job) + Sync)) {
     const CHUNK: usize = 1 << 15;
     let mut jobs = Vec::new();
@@ -390,7 +394,11 @@ fn for_chunks(triples: &[[&Tensor; 3]], f: &(dyn Fn(&Job) + Sync)) {
             at += len;
         }
     }
-    let threads = (tch::get_num_threads().max(1) as usize).min(jobs.len().max(1));
+    // Threads only where the work is large: spawning them for small networks costs more than
+    // the update (measured 3× slower steps for 32-unit nets on a loaded 2-core machine).
+    let total: usize = jobs.iter().map(|j| j.3).sum();
+    let threads = if total < PARALLEL_FROM { 1 } else { tch::get_num_threads().max(1) as usize };
+    let threads = threads.min(jobs.len().max(1));
     if threads <= 1 {
         jobs.iter().for_each(f);
         return;
@@ -596,7 +604,7 @@ mod tests {
     #[test]
     fn fused_adam_is_bit_identical_to_the_op_sequence() {
         let threads = tch::get_num_threads();
-        for (nthreads, sizes) in [(1, [1i64, 7, 125, 4099]), (2, [70_003, 33_000, 8, 256])] {
+        for (nthreads, sizes) in [(1, [1i64, 7, 125, 4099]), (2, [800_003, 330_000, 8, 256])] {
             tch::set_num_threads(nthreads);
             tch::manual_seed(11);
             let a = Adam { lr: 3e-4, beta1: 0.9, beta2: 0.999, eps: 1e-8, step: 0, params: vec![], m: vec![], v: vec![] };

@@ -224,6 +224,39 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
     result
 }
 
+/// SIGINT/SIGTERM set the returned flag: the run finishes its step, checkpoints and exits.
+/// A second signal a second or more after the first exits at once (130, no checkpoint); one
+/// that comes sooner is the same request delivered twice (a terminal's Ctrl-C reaches
+/// `darl sweep` and its runs, and the sweep passes it on), so it is ignored.
+fn stop_on_signals() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
+    use std::sync::Arc;
+    fn monotonic_ms() -> i64 {
+        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: clock_gettime writes the struct we own; it is async-signal-safe.
+        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+        ts.tv_sec * 1000 + ts.tv_nsec / 1_000_000 + 1 // ≥ 1: 0 means "no signal yet"
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let first_ms = Arc::new(AtomicI64::new(0));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        let (stop, first_ms) = (stop.clone(), first_ms.clone());
+        // SAFETY: the handler only touches atomics and calls clock_gettime and _exit, all
+        // async-signal-safe.
+        unsafe {
+            signal_hook::low_level::register(sig, move || {
+                let now = monotonic_ms();
+                match first_ms.compare_exchange(0, now, Ordering::SeqCst, Ordering::SeqCst) {
+                    Ok(_) => stop.store(true, Ordering::SeqCst),
+                    Err(t0) if now - t0 >= 1000 => libc::_exit(130),
+                    Err(_) => {}
+                }
+            })?;
+        }
+    }
+    Ok(stop)
+}
+
 /// Loads the data and env of `members` (one run or a pack) and trains them.
 fn train_members(members: Vec<crate::train::MemberRun>, a: &TrainArgs) -> Result<()> {
     for m in &members {
@@ -234,12 +267,7 @@ fn train_members(members: Vec<crate::train::MemberRun>, a: &TrainArgs) -> Result
             eprintln!("darl: resuming from step {step} ({})", dir.display());
         }
     }
-    // SIGINT/SIGTERM: finish the step, checkpoint, exit; a second signal exits at once.
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone())?;
-        signal_hook::flag::register(sig, stop.clone())?;
-    }
+    let stop = stop_on_signals()?;
     let dirs: Vec<PathBuf> = members.iter().map(|m| m.run_dir.clone()).collect();
     let summaries = crate::train::load_and_train(members, Some(stop))?;
     if a.json {

@@ -36,6 +36,7 @@ pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<
     }
     let mut queue: VecDeque<Vec<&RunSpec>> = packs(layout, &todo, opt.pack).into();
     let mut active: Vec<(Vec<&RunSpec>, Child)> = Vec::new();
+    let mut forwarded = false;
     while !queue.is_empty() || !active.is_empty() {
         while active.len() < opt.jobs.max(1) && !stop.load(Ordering::SeqCst) {
             let Some(pack) = queue.pop_front() else { break };
@@ -71,7 +72,8 @@ pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<
             }
             active.push((pack, child));
         }
-        if stop.load(Ordering::SeqCst) {
+        if stop.load(Ordering::SeqCst) && !forwarded {
+            // Once: a run takes a second signal a second later as "exit now, no checkpoint".
             for (_, ch) in &active {
                 // SAFETY: kill(2) on a child's pid; it cannot touch this process's memory.
                 unsafe {
@@ -79,6 +81,7 @@ pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<
                 }
             }
             queue.clear();
+            forwarded = true;
         }
         let mut i = 0;
         while i < active.len() {

@@ -59,6 +59,11 @@ fn clock_rand(lo: usize, hi: usize) -> usize {
 /// Starts a run, waits until it has written `rows` metrics rows, sends `signal`, returns the
 /// exit status and stderr.
 fn interrupt(name: &str, signal: &str, rows: usize) -> (PathBuf, Option<i32>, String) {
+    interrupt_n(name, signal, rows, 1)
+}
+
+/// [`interrupt`] with `times` signals 5 ms apart.
+fn interrupt_n(name: &str, signal: &str, rows: usize, times: usize) -> (PathBuf, Option<i32>, String) {
     let out = scratch("rel").join(name);
     let cfg = write_config("ref.yaml", &config_text(""));
     let mut c = Command::new(bin());
@@ -72,8 +77,13 @@ fn interrupt(name: &str, signal: &str, rows: usize) -> (PathBuf, Option<i32>, St
         std::thread::sleep(Duration::from_millis(2));
     }
     let sig = if signal == "KILL" { libc::SIGKILL } else { libc::SIGTERM };
-    // SAFETY: kill(2) of our own child.
-    assert_eq!(unsafe { libc::kill(child.id() as i32, sig) }, 0);
+    for i in 0..times {
+        if i > 0 {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        // SAFETY: kill(2) of our own child.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, sig) }, 0);
+    }
     let o = child.wait_with_output().unwrap();
     (out, o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
 }
@@ -113,6 +123,29 @@ fn sigterm_writes_a_checkpoint_and_says_how_to_resume() {
     assert!(out.join(format!("checkpoints/step-{stopped:010}/manifest.json")).exists(), "{stderr}");
     let r = resume_and_compare(&out);
     assert!(r.stderr.contains(&format!("resuming from step {stopped}")), "{}", r.stderr);
+}
+
+/// Ctrl-C in a terminal reaches `darl sweep` and its runs, and the sweep passes it on: two
+/// signals a few ms apart are one request, so the run still checkpoints where it stopped
+/// (it used to take the second as "exit now" and lose everything since the last periodic
+/// checkpoint).
+#[test]
+fn two_signals_in_quick_succession_still_checkpoint() {
+    reference();
+    let rows = clock_rand(5, 200);
+    let (out, code, stderr) = interrupt_n("term2", "TERM", rows, 2);
+    assert_eq!(code, Some(130), "{stderr}");
+    let stopped: u64 = stderr
+        .split("after step ")
+        .nth(1)
+        .unwrap_or_else(|| panic!("no checkpoint message: {stderr}"))
+        .split(';')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(out.join(format!("checkpoints/step-{stopped:010}/manifest.json")).exists(), "{stderr}");
+    resume_and_compare(&out);
 }
 
 #[test]
