@@ -607,7 +607,8 @@ mod tests {
         for (nthreads, sizes) in [(1, [1i64, 7, 125, 4099]), (2, [800_003, 330_000, 8, 256])] {
             tch::set_num_threads(nthreads);
             tch::manual_seed(11);
-            let a = Adam { lr: 3e-4, beta1: 0.9, beta2: 0.999, eps: 1e-8, step: 0, params: vec![], m: vec![], v: vec![] };
+            let a =
+                Adam { lr: 3e-4, beta1: 0.9, beta2: 0.999, eps: 1e-8, step: 0, params: vec![], m: vec![], v: vec![] };
             let make = |n: i64| Tensor::randn([n], (Kind::Float, Device::Cpu));
             let ps: Vec<Tensor> = sizes.iter().map(|&n| make(n)).collect();
             let (mut ms, mut vs): (Vec<Tensor>, Vec<Tensor>) =
@@ -641,11 +642,28 @@ mod tests {
                         let differ = r.ne_tensor(f).sum(Kind::Int64).int64_value(&[]);
                         if differ > 0 {
                             let idx = r.ne_tensor(f).nonzero();
-                            eprintln!("{name} size {} step {step} idx {:?}", sizes[i], Vec::<i64>::try_from(idx.flatten(0, -1)).unwrap());
-                            let j = idx.flatten(0,-1).int64_value(&[0]);
-                            eprintln!("  ref {:e} fused {:e}; m {:e} {:e} v {:e} {:e} g {:e}", r.double_value(&[j]), f.double_value(&[j]), ms[i].double_value(&[j]), mf[i].double_value(&[j]), vs[i].double_value(&[j]), vf[i].double_value(&[j]), grads[i].double_value(&[j]));
+                            eprintln!(
+                                "{name} size {} step {step} idx {:?}",
+                                sizes[i],
+                                Vec::<i64>::try_from(idx.flatten(0, -1)).unwrap()
+                            );
+                            let j = idx.flatten(0, -1).int64_value(&[0]);
+                            eprintln!(
+                                "  ref {:e} fused {:e}; m {:e} {:e} v {:e} {:e} g {:e}",
+                                r.double_value(&[j]),
+                                f.double_value(&[j]),
+                                ms[i].double_value(&[j]),
+                                mf[i].double_value(&[j]),
+                                vs[i].double_value(&[j]),
+                                vf[i].double_value(&[j]),
+                                grads[i].double_value(&[j])
+                            );
                         }
-                        assert_eq!(differ, 0, "{nthreads} threads, step {step}, size {}: {name} differs in {differ} elements", sizes[i]);
+                        assert_eq!(
+                            differ, 0,
+                            "{nthreads} threads, step {step}, size {}: {name} differs in {differ} elements",
+                            sizes[i]
+                        );
                     }
                 }
             }
