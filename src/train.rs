@@ -332,9 +332,7 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     if tr.is_empty() {
         bail!("{}: no transitions left after the time-limit rule", inp.dataset.path.display());
     }
-    if first.train.threads > 0 {
-        tch::set_num_threads(first.train.threads as i32);
-    }
+    set_threads(first.train.threads);
     let device = inp.device;
     let norm = StateNorm::fit(&tr, first.train.normalize_states, first.train.state_norm_eps);
     let data = DeviceData::new(&tr, &norm, device);
@@ -566,6 +564,17 @@ fn checkpoint_member(step: u64, i: usize, m: &Member, agent: &dyn Agent, sh: &Sh
     };
     checkpoint::save(m.run_dir, step, &tensors, serde_json::to_string_pretty(&st)?.as_bytes())?;
     Ok(())
+}
+
+/// `train.threads` (0 = the defaults: all cores) for libtorch's intra-op pool and for rayon's
+/// global pool, where the k-NN batch queries run. Without the second, a one-thread run of a
+/// two-job sweep still searched the KD-tree on every core. Rayon's pool is sized once per
+/// process; a later call leaves it as it is.
+pub fn set_threads(threads: usize) {
+    if threads > 0 {
+        tch::set_num_threads(threads as i32);
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+    }
 }
 
 /// Each member's `eval.json`: its evaluations, budget, wall time and provenance.

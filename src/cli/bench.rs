@@ -212,9 +212,7 @@ fn stamped(mut r: BenchResult, a: &BenchArgs) -> BenchResult {
 }
 
 pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
-    if a.threads > 0 {
-        tch::set_num_threads(a.threads as i32);
-    }
+    crate::train::set_threads(a.threads);
     if let Some(case) = a.case.clone() {
         let r = stamped(one(&a, &case)?, &a);
         let json = serde_json::to_string_pretty(&r)?;
