@@ -40,6 +40,14 @@ pub fn resolve_path(spec: &str) -> Result<PathBuf, DataError> {
             return Ok(rooted);
         }
         tried.push(rooted.display().to_string());
+        // A bare set name (`hopper-random-gen-v2`): `darl collect` writes it to <root>/data/.
+        if p.components().count() == 1 && p.extension().is_none() {
+            let made = PathBuf::from(env!("DARL_BUILD_ROOT")).join("data").join(format!("{spec}.hdf5"));
+            if made.exists() {
+                return Ok(made);
+            }
+            tried.push(made.display().to_string());
+        }
     }
     let home = std::env::var_os("HOME").map(PathBuf::from);
     let mut d4rl_dirs = Vec::new();
@@ -74,7 +82,14 @@ pub fn resolve_path(spec: &str) -> Result<PathBuf, DataError> {
         }
         tried.push(c.display().to_string());
     }
-    Err(DataError::NotFound { spec: spec.to_string(), tried: tried.join(", ") })
+    // A generated set that has not been made yet: say how to make it.
+    let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let hint = if stem.ends_with("-gen-v2") {
+        format!("; make it with: darl collect --recipe configs/datasets.yaml --only {stem}")
+    } else {
+        String::new()
+    };
+    Err(DataError::NotFound { spec: spec.to_string(), tried: tried.join(", "), hint })
 }
 
 /// Maps a Python exception from py/darl_io.py to an error naming the file and the key.
@@ -350,5 +365,21 @@ mod tests {
         let e = resolve_path("walker2d-expert-v2").unwrap_err().to_string();
         assert!(e.contains("walker2d_expert-v2.hdf5"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn generated_set_names_resolve_under_the_project_data_dir() {
+        // `darl collect` writes <root>/data/<name>.hdf5; the bare name finds it from any cwd.
+        let name = format!("zz-resolve-test-{}-gen-v2", std::process::id());
+        let data = PathBuf::from(env!("DARL_BUILD_ROOT")).join("data");
+        std::fs::create_dir_all(&data).unwrap();
+        let file = data.join(format!("{name}.hdf5"));
+        let e = resolve_path(&name).unwrap_err().to_string();
+        assert!(e.contains(&file.display().to_string()), "{e}");
+        assert!(e.contains(&format!("darl collect --recipe configs/datasets.yaml --only {name}")), "{e}");
+        std::fs::write(&file, b"x").unwrap();
+        let got = resolve_path(&name);
+        std::fs::remove_file(&file).ok();
+        assert_eq!(got.unwrap(), file);
     }
 }

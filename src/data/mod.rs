@@ -16,8 +16,8 @@ pub enum DataError {
     Python(#[from] PyEnvError),
     #[error("{path}: {key}: {message}")]
     Key { path: PathBuf, key: String, message: String },
-    #[error("dataset '{spec}' not found (looked at: {tried})")]
-    NotFound { spec: String, tried: String },
+    #[error("dataset '{spec}' not found (looked at: {tried}){hint}")]
+    NotFound { spec: String, tried: String, hint: String },
 }
 
 impl DataError {
