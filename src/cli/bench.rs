@@ -110,13 +110,13 @@ fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
         "packing" => {
             let (rows, table) = bench::packing_table(&s, a.seconds, a.repeats, &[1, 2, 4, 8])?;
             let md = format!(
-                "# darl bench: packed training\n\nMachine: {}. Written by `target/release/darl bench --case packing \
-                 --out results/bench-packing.md`: DARL updates at Hopper sizes (batch {} per member, dataset {} \
+                "# darl bench: packed training\n\nMachine: {}. Written by `{}`: DARL updates at Hopper sizes (batch {} per member, dataset {} \
                  synthetic transitions, shipped networks), S runs (seeds 0..S) trained as one model, median of {} \
                  windows of {:.0} s after warm-up, back to back in one process. member-steps/s = S × packed steps/s \
                  (what a sweep gets per run); \"vs S=1 fp32\" divides by the single fp32 run's rate; the bound is the \
                  fp32 batched-GEMM rate below.\n\n{table}",
                 cpu_line(),
+                invocation(),
                 a.batch,
                 a.dataset_size,
                 a.repeats,
@@ -201,6 +201,11 @@ fn human(r: &BenchResult) -> String {
         out.push_str(&format!("  {k}: {v}\n"));
     }
     out.trim_end().to_string()
+}
+
+/// The command line that wrote a table, as typed (program name as given, arguments verbatim).
+fn invocation() -> String {
+    std::env::args().collect::<Vec<_>>().join(" ")
 }
 
 /// Stamps a record with this binary's provenance.
