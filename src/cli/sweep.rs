@@ -156,16 +156,21 @@ pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
 }
 
 fn status_cmd(file: &std::path::Path, c: &SweepCommon, as_json: bool) -> Result<()> {
-    let (_, layout, runs) = load(file, c)?;
+    let (spec, layout, runs) = load(file, c)?;
     // Slurm's view only where this sweep was submitted there.
     let queued = if slurm::submissions(&layout).is_empty() { Default::default() } else { slurm::queued(&layout)? };
+    // Pending runs that the next `darl sweep` copies from a `reuse:` sweep instead of training.
+    let reuse: Vec<PathBuf> = spec.reuse.iter().map(|d| sweep::project_path(d)).collect();
+    let reusable: std::collections::HashMap<String, PathBuf> =
+        sweep::reusable(&layout, &runs, &reuse)?.into_iter().map(|(r, src, _)| (r.name.clone(), src)).collect();
     let mut rows = Vec::new();
     for r in &runs {
-        let st = match (sweep::status(&layout, r), queued.get(&r.name)) {
-            (RunStatus::Done, _) => "done".to_string(),
-            (RunStatus::Running, Some(q)) => format!("running (slurm {q})"),
-            (_, Some(q)) => format!("queued (slurm {q})"),
-            (s, None) => s.to_string(),
+        let st = match (sweep::status(&layout, r), queued.get(&r.name), reusable.get(&r.name)) {
+            (RunStatus::Done, _, _) => "done".to_string(),
+            (RunStatus::Running, Some(q), _) => format!("running (slurm {q})"),
+            (_, Some(q), _) => format!("queued (slurm {q})"),
+            (_, None, Some(src)) => format!("pending: reusable from {}", src.display()),
+            (s, None, None) => s.to_string(),
         };
         rows.push((r.name.clone(), st));
     }

@@ -389,6 +389,47 @@ pub fn reuse_finished(
     runs: &[RunSpec],
     reuse_dirs: &[PathBuf],
 ) -> Result<Vec<(String, PathBuf)>, SweepError> {
+    let mut taken = Vec::new();
+    for (r, src, src_cfg) in reusable(layout, runs, reuse_dirs)? {
+        let dst = layout.run_dir(&r.name);
+        std::fs::create_dir_all(&dst).map_err(io_err(&dst))?;
+        let eval_src = src.join("eval.json");
+        let text = std::fs::read_to_string(&eval_src).map_err(io_err(&eval_src))?;
+        let mut eval: crate::eval::EvalSummary =
+            serde_json::from_str(&text).map_err(|e| spec_err(&eval_src, e.to_string()))?;
+        eval.algo = r.config.label().to_string();
+        let copy = |name: &str| -> Result<(), SweepError> {
+            let (a, b) = (src.join(name), dst.join(name));
+            std::fs::copy(&a, &b).map(|_| ()).map_err(io_err(&b))
+        };
+        copy("metrics.csv")?;
+        let root = Path::new(env!("DARL_BUILD_ROOT"));
+        let from = src.strip_prefix(root).unwrap_or(&src);
+        let note = serde_json::json!({
+            "from": from.display().to_string(),
+            "source_label": src_cfg.label(),
+            "why": "the same resolved config as this run apart from `label`; results copied, not retrained",
+        });
+        let write = |name: &str, bytes: String| -> Result<(), SweepError> {
+            let p = dst.join(name);
+            crate::checkpoint::write_atomic(&p, bytes.as_bytes()).map_err(|e| spec_err(&p, e.to_string()))
+        };
+        write(REUSED_FILE, serde_json::to_string_pretty(&note).unwrap_or_default() + "\n")?;
+        write("config.yaml", r.config.to_yaml())?;
+        // eval.json last: it is what marks the run done.
+        write("eval.json", serde_json::to_string_pretty(&eval).unwrap_or_default() + "\n")?;
+        taken.push((r.name.clone(), src));
+    }
+    Ok(taken)
+}
+
+/// The pending runs of `runs` that [`reuse_finished`] would take, each with the finished run
+/// it would copy and that run's config; reads only (what `darl sweep status` shows).
+pub fn reusable<'a>(
+    layout: &Layout,
+    runs: &'a [RunSpec],
+    reuse_dirs: &[PathBuf],
+) -> Result<Vec<(&'a RunSpec, PathBuf, Config)>, SweepError> {
     // Finished runs of the other sweeps: (dir, config).
     let mut finished: Vec<(PathBuf, Config)> = Vec::new();
     for d in reuse_dirs {
@@ -408,42 +449,16 @@ pub fn reuse_finished(
             }
         }
     }
-    let mut taken = Vec::new();
+    let mut out = Vec::new();
     for r in runs {
         if !matches!(status(layout, r), RunStatus::Pending) {
             continue;
         }
-        let Some((src, src_cfg)) = finished.iter().find(|(_, c)| same_run(c, &r.config)) else { continue };
-        let dst = layout.run_dir(&r.name);
-        std::fs::create_dir_all(&dst).map_err(io_err(&dst))?;
-        let eval_src = src.join("eval.json");
-        let text = std::fs::read_to_string(&eval_src).map_err(io_err(&eval_src))?;
-        let mut eval: crate::eval::EvalSummary =
-            serde_json::from_str(&text).map_err(|e| spec_err(&eval_src, e.to_string()))?;
-        eval.algo = r.config.label().to_string();
-        let copy = |name: &str| -> Result<(), SweepError> {
-            let (a, b) = (src.join(name), dst.join(name));
-            std::fs::copy(&a, &b).map(|_| ()).map_err(io_err(&b))
-        };
-        copy("metrics.csv")?;
-        let root = Path::new(env!("DARL_BUILD_ROOT"));
-        let from = src.strip_prefix(root).unwrap_or(src);
-        let note = serde_json::json!({
-            "from": from.display().to_string(),
-            "source_label": src_cfg.label(),
-            "why": "the same resolved config as this run apart from `label`; results copied, not retrained",
-        });
-        let write = |name: &str, bytes: String| -> Result<(), SweepError> {
-            let p = dst.join(name);
-            crate::checkpoint::write_atomic(&p, bytes.as_bytes()).map_err(|e| spec_err(&p, e.to_string()))
-        };
-        write(REUSED_FILE, serde_json::to_string_pretty(&note).unwrap_or_default() + "\n")?;
-        write("config.yaml", r.config.to_yaml())?;
-        // eval.json last: it is what marks the run done.
-        write("eval.json", serde_json::to_string_pretty(&eval).unwrap_or_default() + "\n")?;
-        taken.push((r.name.clone(), src.clone()));
+        if let Some((src, cfg)) = finished.iter().find(|(_, c)| same_run(c, &r.config)) {
+            out.push((r, src.clone(), cfg.clone()));
+        }
     }
-    Ok(taken)
+    Ok(out)
 }
 
 /// Runs the sweep's `prepare` commands (in this process's binary), in order.
@@ -563,7 +578,12 @@ mod tests {
         std::fs::write(s0.join("eval.json"), serde_json::to_string(&summary).unwrap()).unwrap();
 
         let (here, runs) = grid("fig4", "    axes: {truncation.eta: [100, 1000]}\n");
-        let taken = reuse_finished(&here, &runs, &[src.out.clone(), d.path().join("absent")]).unwrap();
+        let dirs = [src.out.clone(), d.path().join("absent")];
+        let would: Vec<String> =
+            reusable(&here, &runs, &dirs).unwrap().iter().map(|(r, _, _)| r.name.clone()).collect();
+        let taken = reuse_finished(&here, &runs, &dirs).unwrap();
+        // `reusable` (what `sweep status` shows) names exactly the runs that are then taken.
+        assert_eq!(would, taken.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>());
         assert_eq!(taken, vec![("darl-eta100-x-s0".to_string(), s0.clone())]);
         let dst = here.run_dir("darl-eta100-x-s0");
         let e: crate::eval::EvalSummary =
@@ -581,5 +601,6 @@ mod tests {
         }
         // Rerunning takes nothing more.
         assert!(reuse_finished(&here, &runs, &[src.out.clone()]).unwrap().is_empty());
+        assert!(reusable(&here, &runs, &[src.out.clone()]).unwrap().is_empty());
     }
 }
