@@ -35,14 +35,15 @@ pub fn resolve_path(spec: &str) -> Result<PathBuf, DataError> {
     let mut tried = vec![p.display().to_string()];
     // Paths in configs/ are relative to the project root (the binary runs from anywhere).
     if p.is_relative() {
-        let rooted = PathBuf::from(env!("DARL_BUILD_ROOT")).join(&p);
+        let root = PathBuf::from(env!("DARL_BUILD_ROOT"));
+        let rooted = root.join(&p);
         if rooted.exists() {
             return Ok(rooted);
         }
         tried.push(rooted.display().to_string());
         // A bare set name (`hopper-random-gen-v2`): `darl collect` writes it to <root>/data/.
         if p.components().count() == 1 && p.extension().is_none() {
-            let made = PathBuf::from(env!("DARL_BUILD_ROOT")).join("data").join(format!("{spec}.hdf5"));
+            let made = root.join("data").join(format!("{spec}.hdf5"));
             if made.exists() {
                 return Ok(made);
             }
