@@ -104,11 +104,24 @@ fn resume_and_compare(out: &Path) -> Run {
 #[test]
 fn sigkill_at_a_random_step_then_resume_is_byte_identical() {
     reference();
-    let rows = clock_rand(5, 200); // a row every 10 steps: steps 50 … 2000
+    // A row every 10 steps, a checkpoint every 100, and the row of step 110 is written after
+    // the checkpoint of step 100 is sealed: from row 11 on (steps 110 … 2000) a resume point
+    // always exists. (Rows 5–9 let the kill land before any checkpoint, 1 run in 40: the
+    // resume then started from step 0 and this test failed in CI.)
+    let rows = clock_rand(11, 200);
     let (out, code, _) = interrupt("kill9", "KILL", rows);
     assert_eq!(code, None, "killed by a signal");
     let r = resume_and_compare(&out);
-    assert!(r.stderr.contains("resuming from step"), "{}", r.stderr);
+    // The newest sealed checkpoint is a multiple of checkpoint_every, at least 100 and at most
+    // the step of the last row seen.
+    let from: u64 = r
+        .stderr
+        .split("resuming from step ")
+        .nth(1)
+        .and_then(|t| t.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no 'resuming from step': {}", r.stderr));
+    assert!(from >= 100 && from % 100 == 0, "resumed from step {from}: {}", r.stderr);
 }
 
 #[test]
