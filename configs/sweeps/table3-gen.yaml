@@ -4,9 +4,10 @@
 # Random and medium-replay come first in the grid's order; medium last. Matmuls in bf16 (AMX on
 # this CPU; weights, Adam, targets, losses and k-NN in fp32): on results/bf16-gen's comparison
 # bf16 learned the same as fp32 and a packed darl step ran 1.5x faster (docs/DEVIATIONS.md).
-# Datasets: `darl collect --recipe configs/datasets.yaml`. Run it packed (one process per
-# algorithm × task, its 3 seeds as one model; darl, td3bc and bc cannot share a model):
-#   target/release/darl sweep configs/sweeps/table3-gen.yaml --pack 3 --threads 1
+# Datasets: `darl collect --recipe configs/datasets.yaml`. `bash results/table3-gen/run.sh` runs
+# it one run per core (`--pack 1 --threads 1 --jobs 2`; why: its comments), training the cells
+# whose set exists while the missing sets are made. `--pack 3` would train each algorithm × task's
+# 3 seeds as one model (darl, td3bc and bc cannot share one), but gains little on 2 CPU cores.
 # Rerunning continues: finished runs are skipped, interrupted ones resume from their checkpoints.
 name: table3-gen
 out: results/sweeps/table3-gen

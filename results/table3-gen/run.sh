@@ -1,17 +1,38 @@
 #!/usr/bin/env bash
 # Table 3 on the generated sets, B = 100,000 gradient steps (configs/sweeps/table3-gen.yaml).
 # Resumable: rerun it until `darl sweep status` says 81 of 81 done; the table grows as runs finish.
-# Runs one at a time per core (--pack 1 --jobs 2 --threads 1): on this 2-core CPU a packed run
-# gains little per member (bf16, 2 threads: 1.17x at 4 members, results/bench-packing.md; fp32
-# tqc, one thread: 35.9 / 35.5 / 33.6 member-steps/s at 1 / 3 / 6 members, `darl bench --case
-# tqc --members S --threads 1`, 2026-12-15) but takes S times longer to finish, and a run that
-# has not finished when a session's machine goes is lost.
+# Runs one at a time per core (--pack 1 --threads 1): on this 2-core CPU a packed run gains
+# little per member (bf16, 2 threads: 1.17x at 4 members, results/bench-packing.md; fp32 tqc,
+# one thread: 35.9 / 35.5 / 33.6 member-steps/s at 1 / 3 / 6 members, `darl bench --case tqc
+# --members S --threads 1`, 2026-12-15) but takes S times longer to finish, and a run that has
+# not finished when a session's machine goes is lost.
+# While datasets are missing, one core makes them (SAC; walker2d medium-replay alone took
+# 76 min here) and the other trains the cells whose set exists, in the grid's order; once every
+# set exists both cores train. A set appears only when complete (collect writes it atomically).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 B=target/release/darl
-$B collect --recipe configs/datasets.yaml --threads 1          # the nine sets (skips existing ones)
-$B sweep configs/sweeps/table3-gen.yaml --pack 1 --threads 1 --jobs 2
-$B sweep status configs/sweeps/table3-gen.yaml
+SWEEP=configs/sweeps/table3-gen.yaml
+TASKS="hopper-random halfcheetah-random walker2d-random hopper-medium-replay halfcheetah-medium-replay
+       walker2d-medium-replay hopper-medium halfcheetah-medium walker2d-medium"
+missing() { for t in $TASKS; do [ -f "data/$t-gen-v2.hdf5" ] || echo "$t"; done; }
+if [ -n "$(missing)" ]; then
+  $B collect --recipe configs/datasets.yaml --threads 1 &   # the nine sets (skips existing ones)
+  COLLECT=$!
+  while kill -0 $COLLECT 2>/dev/null; do
+    only=()
+    for t in $TASKS; do [ -f "data/$t-gen-v2.hdf5" ] && only+=(--only "*-$t-gen-v2-*"); done
+    if [ ${#only[@]} -gt 0 ]; then
+      # Trains every not-yet-finished cell of the sets that exist, then returns.
+      $B sweep $SWEEP "${only[@]}" --pack 1 --threads 1 --jobs 1
+    fi
+    [ -z "$(missing)" ] && break
+    sleep 60
+  done
+  wait $COLLECT
+fi
+$B sweep $SWEEP --pack 1 --threads 1 --jobs 2
+$B sweep status $SWEEP
 $B table results/sweeps/table3-gen --out results/table3-gen/table.md
 $B table results/sweeps/table3-gen --format csv --out results/table3-gen/table.csv
 $B plot results/sweeps/table3-gen --out results/table3-gen
