@@ -16,6 +16,7 @@ $B sweep configs/sweeps/fig3-gen.yaml --pack 1 --threads 1 --jobs 2
 S=results/sweeps/fig3-gen
 $B table $S --out results/fig3-gen/table.md
 $B table $S --format csv --out results/fig3-gen/table.csv
+$B table $S --compare darl --out results/fig3-gen/compare.md   # darl vs each: beats / ties / loses (larger-std rule)
 $B plot $S --out results/fig3-gen
 $B plot $S --drops --out results/fig3-gen
 $B plot $S --ablation n-darl --out results/fig3-gen

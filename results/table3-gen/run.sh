@@ -35,4 +35,5 @@ $B sweep $SWEEP --pack 1 --threads 1 --jobs 2
 $B sweep status $SWEEP
 $B table results/sweeps/table3-gen --out results/table3-gen/table.md
 $B table results/sweeps/table3-gen --format csv --out results/table3-gen/table.csv
+$B table results/sweeps/table3-gen --compare darl --out results/table3-gen/compare.md
 $B plot results/sweeps/table3-gen --out results/table3-gen

@@ -516,3 +516,35 @@ fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
     println!("{}\n{}", json_path.display(), md_path.display());
     Ok(())
 }
+
+/// `darl table DIR [--compare ALGO]`: the score table, or ALGO's verdicts against the others.
+pub fn table_cmd(
+    runs_dir: &Path,
+    format: crate::report::TableFormat,
+    paper: bool,
+    out: Option<&Path>,
+    mixed: bool,
+    compare: Option<&str>,
+) -> Result<()> {
+    let runs = crate::report::find_runs(runs_dir)?;
+    if runs.is_empty() {
+        bail!("no eval.json under {}", runs_dir.display());
+    }
+    refuse_mixed(&runs, mixed)?;
+    let table = crate::report::build_table(&runs);
+    let text = match compare {
+        Some(base) if !table.algos.iter().any(|a| a == base) => {
+            bail!("--compare {base}: no such column under {} (columns: {})", runs_dir.display(), table.algos.join(", "))
+        }
+        Some(_) if paper || format == crate::report::TableFormat::Latex => {
+            bail!("--compare writes md or csv, without --paper")
+        }
+        Some(base) => crate::report::compare::render(&table, base, format),
+        None => crate::report::render(&table, format, paper),
+    };
+    match out {
+        Some(p) => std::fs::write(p, text).with_context(|| format!("cannot write {}", p.display()))?,
+        None => print!("{text}"),
+    }
+    Ok(())
+}

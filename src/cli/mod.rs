@@ -17,7 +17,7 @@ mod experiments;
 mod sweep;
 pub use crate::train::checkpoint_dir;
 pub use bench::BenchArgs;
-use commands::{collect_cmd, eval_checkpoint, rollout_cmd, train_cmd};
+use commands::{collect_cmd, eval_checkpoint, rollout_cmd, table_cmd, train_cmd};
 pub use sweep::{Launcher, SweepAction, SweepArgs, SweepCommon};
 
 pub const LONG_VERSION: &str = concat!(
@@ -95,6 +95,11 @@ pub enum Command {
         /// datasets differ (refused otherwise).
         #[arg(long)]
         mixed: bool,
+        /// Instead of the scores: ALGO's last-10 mean against each other column, per task —
+        /// beats / loses when the difference exceeds the larger std over seeds, else ties;
+        /// no verdict below 3 seeds (md or csv).
+        #[arg(long, value_name = "ALGO")]
+        compare: Option<String>,
     },
     /// Rewrite the generated result tables of README.md and results/README.md (the blocks
     /// between `<!-- results: PATH -->` and `<!-- /results -->`) from the committed files they
@@ -419,18 +424,8 @@ pub fn run(cli: Cli) -> Result<()> {
             rollout_cmd(&checkpoint, episodes, seed, video.as_deref(), fps)
         }
         Command::Collect(a) => collect_cmd(a),
-        Command::Table { runs_dir, format, paper, out, mixed } => {
-            let runs = crate::report::find_runs(&runs_dir)?;
-            if runs.is_empty() {
-                bail!("no eval.json under {}", runs_dir.display());
-            }
-            refuse_mixed(&runs, mixed)?;
-            let text = crate::report::render(&crate::report::build_table(&runs), format, paper);
-            match out {
-                Some(p) => std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?,
-                None => print!("{text}"),
-            }
-            Ok(())
+        Command::Table { runs_dir, format, paper, out, mixed, compare } => {
+            table_cmd(&runs_dir, format, paper, out.as_deref(), mixed, compare.as_deref())
         }
         Command::Readme { check } => {
             let root = std::path::Path::new(env!("DARL_BUILD_ROOT"));

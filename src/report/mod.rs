@@ -1,5 +1,6 @@
 //! Results of many runs: score tables (Table 3/4 style, markdown/LaTeX/CSV, with the paper's
 //! published numbers), learning-curve PNGs, and Fig. 3's ablation bars (plotters).
+pub mod compare;
 pub mod drops;
 pub mod readme;
 

@@ -72,6 +72,18 @@ fn local_sweep_survives_a_kill_and_aggregates() {
         assert!(header.contains(a), "{header}");
     }
     assert!(t.stdout.contains("darl/PointMass-v0"), "{}", t.stdout);
+    // One seed per cell: `--compare` ranks nothing.
+    let c = darl(&["table", &outs, "--compare", "darl"]);
+    assert_eq!(c.code, 0, "{}", c.stderr);
+    assert!(c.stdout.starts_with("| task | darl vs bc | darl vs td3bc |"), "{}", c.stdout);
+    assert_eq!(c.stdout.matches("n < 3 (Δ").count(), 2, "{}", c.stdout);
+    let bad = darl(&["table", &outs, "--compare", "sac"]);
+    assert_eq!(bad.code, 1, "{}", bad.stderr);
+    assert!(
+        bad.stderr.contains("--compare sac: no such column") && bad.stderr.contains("bc, td3bc, darl"),
+        "{}",
+        bad.stderr
+    );
 }
 
 /// `darl sweep --pack 2` trains each algorithm's two seeds in one process, and the packed
