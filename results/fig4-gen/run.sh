@@ -14,5 +14,6 @@ $B sweep configs/sweeps/fig4-gen.yaml --pack 1 --threads 1 --jobs 2
 S=results/sweeps/fig4-gen
 $B table $S --out results/fig4-gen/table.md
 $B table $S --format csv --out results/fig4-gen/table.csv
+$B table $S --compare darl-eta100 --out results/fig4-gen/compare.md   # each eta against the default (eta = 100)
 $B plot $S --out results/fig4-gen
 $B plot $S --drops --out results/fig4-gen   # also writes results/fig4-gen/drops.csv
