@@ -536,6 +536,9 @@ pub fn table_cmd(
         Some(base) if !table.algos.iter().any(|a| a == base) => {
             bail!("--compare {base}: no such column under {} (columns: {})", runs_dir.display(), table.algos.join(", "))
         }
+        Some(base) if table.algos.len() < 2 => {
+            bail!("--compare {base}: {} has no other column to compare with", runs_dir.display())
+        }
         Some(_) if paper || format == crate::report::TableFormat::Latex => {
             bail!("--compare writes md or csv, without --paper")
         }

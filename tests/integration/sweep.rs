@@ -84,6 +84,10 @@ fn local_sweep_survives_a_kill_and_aggregates() {
         "{}",
         bad.stderr
     );
+    let one = out.join("runs/darl-darl_PointMass-v0-s0").display().to_string();
+    let alone = darl(&["table", &one, "--compare", "darl"]);
+    assert_eq!(alone.code, 1, "{}", alone.stdout);
+    assert!(alone.stderr.contains("no other column to compare with"), "{}", alone.stderr);
 }
 
 /// `darl sweep --pack 2` trains each algorithm's two seeds in one process, and the packed
