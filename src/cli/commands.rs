@@ -542,7 +542,7 @@ pub fn table_cmd(
         Some(_) if paper || format == crate::report::TableFormat::Latex => {
             bail!("--compare writes md or csv, without --paper")
         }
-        Some(base) => crate::report::compare::render(&table, base, format),
+        Some(base) => crate::report::compare::render(&table, base, format == crate::report::TableFormat::Csv),
         None => crate::report::render(&table, format, paper),
     };
     match out {

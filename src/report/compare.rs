@@ -4,7 +4,7 @@
 //! when below by more than that, and **ties** otherwise. A pair with fewer than
 //! [`MIN_SEEDS`] seeds on either side gets no verdict ("n < 3"), so a README that quotes this
 //! table cannot rank one-seed cells.
-use super::{Cell, Table, TableFormat};
+use super::{Cell, Table};
 
 /// Seeds each cell needs before a verdict is given.
 pub const MIN_SEEDS: usize = 3;
@@ -81,50 +81,48 @@ pub fn compare(t: &Table, base: &str) -> Vec<Pair> {
     out
 }
 
-/// Markdown: one row per task, one column per other algorithm ("beats (Δ +6.5, bar 2.4)");
-/// CSV: one line per pair. (LaTeX is not offered for this view.)
-pub fn render(t: &Table, base: &str, format: TableFormat) -> String {
+/// Markdown (`csv = false`): one row per task, one column per other algorithm
+/// ("beats (Δ +6.5, bar 2.4)"); CSV: one line per pair. (LaTeX is not offered for this view.)
+pub fn render(t: &Table, base: &str, csv: bool) -> String {
     let pairs = compare(t, base);
     let others: Vec<&String> = t.algos.iter().filter(|a| a.as_str() != base).collect();
-    match format {
-        TableFormat::Csv => {
-            let mut out = "task,base,other,verdict,delta,larger_std,n_base,n_other\n".to_string();
-            for p in &pairs {
-                out += &format!(
-                    "{},{base},{},{},{},{},{},{}\n",
-                    p.task,
-                    p.other,
-                    p.verdict.word(),
-                    p.delta,
-                    p.bar,
-                    p.n_base,
-                    p.n_other
-                );
-            }
-            out
-        }
-        TableFormat::Md | TableFormat::Latex => {
-            let mut out = format!(
-                "| task | {} |\n|{}\n",
-                others.iter().map(|o| format!("{base} vs {o}")).collect::<Vec<_>>().join(" | "),
-                " --- |".repeat(others.len() + 1)
-            );
-            for task in t.rows.keys().filter(|k| t.rows[*k].contains_key(base)) {
-                let cells: Vec<String> = others
-                    .iter()
-                    .map(|o| match pairs.iter().find(|p| &p.task == task && &p.other == *o) {
-                        None => "-".into(),
-                        Some(p) => format!("{} (Δ {:+.1}, bar {:.1})", p.verdict.word(), p.delta, p.bar),
-                    })
-                    .collect();
-                out += &format!("| {task} | {} |\n", cells.join(" | "));
-            }
+    if csv {
+        let mut out = "task,base,other,verdict,delta,larger_std,n_base,n_other\n".to_string();
+        for p in &pairs {
             out += &format!(
-                "\nΔ: {base}'s last-10 mean minus the other's; the bar is the larger of the two stds over seeds. \
-                 beats / loses: |Δ| above the bar; ties: within it; n < 3: fewer than {MIN_SEEDS} seeds in a cell, no verdict.\n"
+                "{},{base},{},{},{},{},{},{}\n",
+                p.task,
+                p.other,
+                p.verdict.word(),
+                p.delta,
+                p.bar,
+                p.n_base,
+                p.n_other
             );
-            out
         }
+        out
+    } else {
+        let mut out = format!(
+            "| task | {} |\n|{}\n",
+            others.iter().map(|o| format!("{base} vs {o}")).collect::<Vec<_>>().join(" | "),
+            " --- |".repeat(others.len() + 1)
+        );
+        for task in t.rows.keys().filter(|k| t.rows[*k].contains_key(base)) {
+            let cells: Vec<String> = others
+                .iter()
+                .map(|o| match pairs.iter().find(|p| &p.task == task && &p.other == *o) {
+                    None => "-".into(),
+                    Some(p) => format!("{} (Δ {:+.1}, bar {:.1})", p.verdict.word(), p.delta, p.bar),
+                })
+                .collect();
+            out += &format!("| {task} | {} |\n", cells.join(" | "));
+        }
+        out += &format!(
+                "\nΔ: {base}'s last-10 mean minus the other's; the bar is the larger of the two stds over seeds. \
+                 beats / loses: |Δ| above the bar; ties: within it; {}: fewer than {MIN_SEEDS} seeds in a cell, no verdict.\n",
+                Verdict::TooFewSeeds.word()
+            );
+        out
     }
 }
 
@@ -162,6 +160,8 @@ mod tests {
         assert_eq!(verdict(&cell(13.9, 2.4, 3), &cell(7.4, 0.2, 3)).2, Verdict::Beats);
         assert_eq!(verdict(&cell(15.3, 1.3, 3), &cell(16.9, 1.1, 3)).2, Verdict::Loses);
         assert_eq!(verdict(&cell(15.3, 1.3, 3), &cell(15.6, 0.7, 3)).2, Verdict::Ties);
+        // The no-verdict word names the threshold the rule uses.
+        assert_eq!(Verdict::TooFewSeeds.word(), format!("n < {MIN_SEEDS}"));
     }
 
     #[test]
@@ -192,12 +192,12 @@ mod tests {
                 ("b-task", "td3bc", Verdict::TooFewSeeds)
             ]
         );
-        let md = render(&t, "darl", TableFormat::Md);
+        let md = render(&t, "darl", false);
         assert!(md.starts_with("| task | darl vs td3bc | darl vs tqc |\n"), "{md}");
         assert!(md.contains("| a-task | beats (Δ +6.5, bar 2.4) | ties (Δ +0.9, bar 2.4) |"), "{md}");
         assert!(md.contains("| b-task | n < 3 (Δ -1.6, bar 1.3) | - |"), "{md}");
         assert!(!md.contains("c-task"), "{md}");
-        let csv = render(&t, "darl", TableFormat::Csv);
+        let csv = render(&t, "darl", true);
         assert_eq!(csv.lines().count(), 4, "{csv}");
         assert!(csv.contains("\na-task,darl,td3bc,beats,"), "{csv}");
     }

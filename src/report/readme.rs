@@ -1,7 +1,9 @@
 //! Generated README tables: blocks between `<!-- results: PATH -->` and `<!-- /results -->` in
 //! README.md and results/README.md are rewritten from the committed result file PATH
 //! (relative to the project root): a `table.csv` (`darl table --format csv`) is rendered as a
-//! markdown table, a `.md` file's first table is copied without its "(paper)" columns. `darl readme` writes
+//! markdown table, a `.md` file's first table is copied without its "(paper)" columns, and the
+//! JSON of `darl toy --json`, `darl noise --json` and `darl ood --json` becomes a small table of
+//! its measured numbers (so the README types none of them). `darl readme` writes
 //! them; `darl readme --check` (the test `readme_tables_match_results`) fails when a block
 //! differs from what would be written.
 use std::path::Path;
@@ -19,9 +21,68 @@ pub fn render_source(root: &Path, rel: &str) -> Result<String> {
         from_csv(&text).with_context(|| format!("{}: not a `darl table --format csv` file", path.display()))
     } else if rel.ends_with(".md") {
         Ok(from_md(&text))
+    } else if rel.ends_with(".json") {
+        from_json(&text).with_context(|| format!("{}: not a `darl toy/noise/ood --json` file", path.display()))
     } else {
-        bail!("{rel}: a results block reads a table.csv or a table.md")
+        bail!("{rel}: a results block reads a table.csv, a table.md or an experiment's .json")
     }
+}
+
+/// The experiment JSONs, told apart by their keys: `auroc` (toy: AUROC per estimator), `rows` of
+/// {estimator, b, rescaled} (noise: the rescaled median U per noise scale b), `f1_mean` (ood).
+fn from_json(text: &str) -> Result<String> {
+    let v: serde_json::Value = serde_json::from_str(text)?;
+    let num =
+        |x: &serde_json::Value, k: &str| x.get(k).and_then(|n| n.as_f64()).with_context(|| format!("no number `{k}`"));
+    if let Some(auroc) = v.get("auroc").and_then(|a| a.as_object()) {
+        let mut rows: Vec<(&String, f64)> = auroc.iter().filter_map(|(k, x)| Some((k, x.as_f64()?))).collect();
+        rows.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let mut out = "| estimator | AUROC (far vs near cells) |\n| --- | ---: |\n".to_string();
+        for (name, a) in rows {
+            out += &format!("| {name} | {a:.3} |\n");
+        }
+        return Ok(out);
+    }
+    if let Some(f1) = v.get("f1_mean").and_then(|x| x.as_f64()) {
+        return Ok(format!(
+            "| rows × features | splits | precision | recall | F1 | wall (s) |\n| --- | ---: | ---: | ---: | ---: | ---: |\n\
+             | {} × {} | {} | {:.4} ± {:.4} | {:.4} ± {:.4} | **{f1:.4} ± {:.4}** | {:.1} |\n",
+            num(&v, "rows")?,
+            num(&v, "features")?,
+            num(&v, "splits")?,
+            num(&v, "precision_mean")?,
+            num(&v, "precision_std")?,
+            num(&v, "recall_mean")?,
+            num(&v, "recall_std")?,
+            num(&v, "f1_std")?,
+            num(&v, "wall_s")?,
+        ));
+    }
+    let rows = v.get("rows").and_then(|r| r.as_array()).context("none of `auroc`, `f1_mean`, `rows`")?;
+    // estimator → [(b, rescaled)], in file order.
+    let mut table: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    for r in rows {
+        let name = r.get("estimator").and_then(|e| e.as_str()).context("a row without `estimator`")?;
+        let cell = (num(r, "b")?, num(r, "rescaled")?);
+        match table.iter_mut().find(|(n, _)| n == name) {
+            Some((_, cells)) => cells.push(cell),
+            None => table.push((name.to_string(), vec![cell])),
+        }
+    }
+    let bs: Vec<f64> = table.first().map(|(_, c)| c.iter().map(|x| x.0).collect()).unwrap_or_default();
+    if table.iter().any(|(_, c)| c.iter().map(|x| x.0).ne(bs.iter().copied())) {
+        bail!("the estimators have different noise scales b");
+    }
+    let mut out = format!(
+        "| estimator | {} |\n|{}\n",
+        bs.iter().map(|b| format!("b = {b}")).collect::<Vec<_>>().join(" | "),
+        " --- |".to_string() + &" ---: |".repeat(bs.len())
+    );
+    for (name, cells) in &table {
+        out +=
+            &format!("| {name} | {} |\n", cells.iter().map(|c| format!("{:.2}×", c.1)).collect::<Vec<_>>().join(" | "));
+    }
+    Ok(out)
 }
 
 /// `task, <algo>_last_mean, _last_std, _best_mean, _best_std, _seeds, …, paper_*` → one row per
@@ -153,5 +214,31 @@ mod tests {
         // Idempotent.
         assert_eq!(rewrite(&new, dir.path()).unwrap(), new);
         assert!(rewrite("<!-- results: t.csv -->\n", dir.path()).is_err());
+    }
+
+    #[test]
+    fn experiment_jsons_become_tables() {
+        let toy = r#"{"auroc": {"darl": 1.0, "vae": 0.9646, "mc_dropout": 0.2682}, "seed": 0}"#;
+        assert_eq!(
+            from_json(toy).unwrap(),
+            "| estimator | AUROC (far vs near cells) |\n| --- | ---: |\n| darl | 1.000 |\n| vae | 0.965 |\n| mc_dropout | 0.268 |\n"
+        );
+        let noise = r#"{"rows": [{"estimator": "darl", "b": 0.01, "median": -10.0, "rescaled": 1.0},
+            {"estimator": "darl", "b": 1.0, "median": -2.7, "rescaled": 2.4825},
+            {"estimator": "vae", "b": 0.01, "median": 3.0, "rescaled": 1.0},
+            {"estimator": "vae", "b": 1.0, "median": 70.0, "rescaled": 24.61}]}"#;
+        assert_eq!(
+            from_json(noise).unwrap(),
+            "| estimator | b = 0.01 | b = 1 |\n| --- | ---: | ---: |\n| darl | 1.00× | 2.48× |\n| vae | 1.00× | 24.61× |\n"
+        );
+        let ood = r#"{"rows": 3772, "features": 6, "splits": 10, "precision_mean": 0.7, "precision_std": 0.04,
+            "recall_mean": 0.71, "recall_std": 0.05, "f1_mean": 0.70351, "f1_std": 0.04249, "wall_s": 1.4}"#;
+        assert!(from_json(ood)
+            .unwrap()
+            .contains("| 3772 × 6 | 10 | 0.7000 ± 0.0400 | 0.7100 ± 0.0500 | **0.7035 ± 0.0425** | 1.4 |"));
+        // A noise file whose estimators disagree on b, and a file of another kind, are refused.
+        let bad = noise.replace(r#""b": 1.0, "median": 70.0"#, r#""b": 0.3, "median": 70.0"#);
+        assert!(from_json(&bad).is_err());
+        assert!(from_json(r#"{"x": 1}"#).is_err());
     }
 }
