@@ -118,10 +118,10 @@ pub fn render(t: &Table, base: &str, csv: bool) -> String {
             out += &format!("| {task} | {} |\n", cells.join(" | "));
         }
         out += &format!(
-                "\nΔ: {base}'s last-10 mean minus the other's; the bar is the larger of the two stds over seeds. \
-                 beats / loses: |Δ| above the bar; ties: within it; {}: fewer than {MIN_SEEDS} seeds in a cell, no verdict.\n",
-                Verdict::TooFewSeeds.word()
-            );
+            "\nΔ: {base}'s last-10 mean minus the other's; the bar is the larger of the two stds over seeds. \
+             beats / loses: |Δ| above the bar; ties: within it; {}: fewer than {MIN_SEEDS} seeds in a cell, no verdict.\n",
+            Verdict::TooFewSeeds.word()
+        );
         out
     }
 }

@@ -2,8 +2,8 @@
 //! README.md and results/README.md are rewritten from the committed result file PATH
 //! (relative to the project root): a `table.csv` (`darl table --format csv`) is rendered as a
 //! markdown table, a `.md` file's first table is copied without its "(paper)" columns, and the
-//! JSON of `darl toy --json`, `darl noise --json` and `darl ood --json` becomes a small table of
-//! its measured numbers (so the README types none of them). `darl readme` writes
+//! JSON of `darl toy --json` and `darl noise --json` becomes a small table of its measured
+//! numbers (so the README types none of them; `darl ood` writes its own .md table). `darl readme` writes
 //! them; `darl readme --check` (the test `readme_tables_match_results`) fails when a block
 //! differs from what would be written.
 use std::path::Path;
@@ -22,14 +22,15 @@ pub fn render_source(root: &Path, rel: &str) -> Result<String> {
     } else if rel.ends_with(".md") {
         Ok(from_md(&text))
     } else if rel.ends_with(".json") {
-        from_json(&text).with_context(|| format!("{}: not a `darl toy/noise/ood --json` file", path.display()))
+        from_json(&text).with_context(|| format!("{}: not a `darl toy/noise --json` file", path.display()))
     } else {
         bail!("{rel}: a results block reads a table.csv, a table.md or an experiment's .json")
     }
 }
 
 /// The experiment JSONs, told apart by their keys: `auroc` (toy: AUROC per estimator), `rows` of
-/// {estimator, b, rescaled} (noise: the rescaled median U per noise scale b), `f1_mean` (ood).
+/// {estimator, b, rescaled} (noise: the rescaled median U per noise scale b). Read as untyped
+/// JSON: the experiments' result structs live above `report` (they call into it).
 fn from_json(text: &str) -> Result<String> {
     let v: serde_json::Value = serde_json::from_str(text)?;
     let num =
@@ -43,22 +44,7 @@ fn from_json(text: &str) -> Result<String> {
         }
         return Ok(out);
     }
-    if let Some(f1) = v.get("f1_mean").and_then(|x| x.as_f64()) {
-        return Ok(format!(
-            "| rows × features | splits | precision | recall | F1 | wall (s) |\n| --- | ---: | ---: | ---: | ---: | ---: |\n\
-             | {} × {} | {} | {:.4} ± {:.4} | {:.4} ± {:.4} | **{f1:.4} ± {:.4}** | {:.1} |\n",
-            num(&v, "rows")?,
-            num(&v, "features")?,
-            num(&v, "splits")?,
-            num(&v, "precision_mean")?,
-            num(&v, "precision_std")?,
-            num(&v, "recall_mean")?,
-            num(&v, "recall_std")?,
-            num(&v, "f1_std")?,
-            num(&v, "wall_s")?,
-        ));
-    }
-    let rows = v.get("rows").and_then(|r| r.as_array()).context("none of `auroc`, `f1_mean`, `rows`")?;
+    let rows = v.get("rows").and_then(|r| r.as_array()).context("neither `auroc` (toy) nor `rows` (noise)")?;
     // estimator → [(b, rescaled)], in file order.
     let mut table: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     for r in rows {
@@ -231,14 +217,11 @@ mod tests {
             from_json(noise).unwrap(),
             "| estimator | b = 0.01 | b = 1 |\n| --- | ---: | ---: |\n| darl | 1.00× | 2.48× |\n| vae | 1.00× | 24.61× |\n"
         );
-        let ood = r#"{"rows": 3772, "features": 6, "splits": 10, "precision_mean": 0.7, "precision_std": 0.04,
-            "recall_mean": 0.71, "recall_std": 0.05, "f1_mean": 0.70351, "f1_std": 0.04249, "wall_s": 1.4}"#;
-        assert!(from_json(ood)
-            .unwrap()
-            .contains("| 3772 × 6 | 10 | 0.7000 ± 0.0400 | 0.7100 ± 0.0500 | **0.7035 ± 0.0425** | 1.4 |"));
-        // A noise file whose estimators disagree on b, and a file of another kind, are refused.
+        // A noise file whose estimators disagree on b, and a file of another kind (an ood summary:
+        // its table comes from `darl ood --out X.md`), are refused.
         let bad = noise.replace(r#""b": 1.0, "median": 70.0"#, r#""b": 0.3, "median": 70.0"#);
         assert!(from_json(&bad).is_err());
         assert!(from_json(r#"{"x": 1}"#).is_err());
+        assert!(from_json(r#"{"rows": 3772, "features": 6, "f1_mean": 0.7035}"#).is_err());
     }
 }
