@@ -86,11 +86,30 @@ pub fn resolve_path(spec: &str) -> Result<PathBuf, DataError> {
     // A generated set that has not been made yet: say how to make it.
     let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let hint = if stem.ends_with("-gen-v2") {
-        format!("; make it with: darl collect --recipe configs/datasets.yaml --only {stem}")
+        missing_set_hint(&PathBuf::from(env!("DARL_BUILD_ROOT")).join("configs/datasets.yaml"), &stem)
     } else {
         String::new()
     };
     Err(DataError::NotFound { spec: spec.to_string(), tried: tried.join(", "), hint })
+}
+
+/// How to make a generated set that is missing: the recipe's command when `recipe` lists it,
+/// else where to add it (a `--only` for an unlisted name would make nothing).
+fn missing_set_hint(recipe: &Path, stem: &str) -> String {
+    let listed = std::fs::read_to_string(recipe)
+        .ok()
+        .and_then(|text| serde_yaml::from_str::<serde_yaml::Value>(&text).ok())
+        .and_then(|v| v.get("sets").and_then(|s| s.as_sequence()).cloned())
+        .is_some_and(|sets| sets.iter().any(|s| s.get("name").and_then(|n| n.as_str()) == Some(stem)));
+    let file = recipe.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+    if listed {
+        format!("; make it with: darl collect --recipe configs/{file} --only {stem}")
+    } else {
+        format!(
+            "; configs/{file} does not list `{stem}`: add an entry (name, task, level, as its others) \
+             and run darl collect --recipe configs/{file} --only {stem}"
+        )
+    }
 }
 
 /// Maps a Python exception from py/darl_io.py to an error naming the file and the key.
@@ -369,6 +388,23 @@ mod tests {
     }
 
     #[test]
+    fn missing_set_hint_names_the_recipe_only_for_sets_it_lists() {
+        let dir = std::env::temp_dir().join(format!("darl-hint-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let recipe = dir.join("datasets.yaml");
+        std::fs::write(&recipe, "sets:\n  - {name: hopper-random-gen-v2, task: hopper, level: random}\n").unwrap();
+        let listed = missing_set_hint(&recipe, "hopper-random-gen-v2");
+        assert_eq!(listed, "; make it with: darl collect --recipe configs/datasets.yaml --only hopper-random-gen-v2");
+        let other = missing_set_hint(&recipe, "hopper-expert-gen-v2");
+        assert!(other.contains("does not list `hopper-expert-gen-v2`"), "{other}");
+        assert!(!other.starts_with("; make it with"), "{other}");
+        // The shipped recipe lists the nine sets of the campaign.
+        let shipped = PathBuf::from(env!("DARL_BUILD_ROOT")).join("configs/datasets.yaml");
+        assert!(missing_set_hint(&shipped, "walker2d-medium-replay-gen-v2").starts_with("; make it with"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
     fn generated_set_names_resolve_under_the_project_data_dir() {
         // `darl collect` writes <root>/data/<name>.hdf5; the bare name finds it from any cwd.
         let name = format!("zz-resolve-test-{}-gen-v2", std::process::id());
@@ -377,7 +413,7 @@ mod tests {
         let file = data.join(format!("{name}.hdf5"));
         let e = resolve_path(&name).unwrap_err().to_string();
         assert!(e.contains(&file.display().to_string()), "{e}");
-        assert!(e.contains(&format!("darl collect --recipe configs/datasets.yaml --only {name}")), "{e}");
+        assert!(e.contains(&format!("configs/datasets.yaml does not list `{name}`")), "{e}");
         std::fs::write(&file, b"x").unwrap();
         let got = resolve_path(&name);
         std::fs::remove_file(&file).ok();
