@@ -96,11 +96,11 @@ pub fn resolve_path(spec: &str) -> Result<PathBuf, DataError> {
 /// How to make a generated set that is missing: the recipe's command when `recipe` lists it,
 /// else where to add it (a `--only` for an unlisted name would make nothing).
 fn missing_set_hint(recipe: &Path, stem: &str) -> String {
-    let listed = std::fs::read_to_string(recipe)
-        .ok()
-        .and_then(|text| serde_yaml::from_str::<serde_yaml::Value>(&text).ok())
-        .and_then(|v| v.get("sets").and_then(|s| s.as_sequence()).cloned())
-        .is_some_and(|sets| sets.iter().any(|s| s.get("name").and_then(|n| n.as_str()) == Some(stem)));
+    // Untyped: the typed recipe (`collect::recipe`) sits above `data`.
+    let text = std::fs::read_to_string(recipe).unwrap_or_default();
+    let listed = serde_yaml::from_str::<serde_yaml::Value>(&text).is_ok_and(|v| {
+        v["sets"].as_sequence().is_some_and(|sets| sets.iter().any(|s| s["name"].as_str() == Some(stem)))
+    });
     let file = recipe.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
     if listed {
         format!("; make it with: darl collect --recipe configs/{file} --only {stem}")
