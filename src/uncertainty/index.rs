@@ -86,40 +86,50 @@ impl KnnIndex {
 
     /// clamp(R_k, floor, ceiling) per query, exactly, where `floor_sq` / `ceil_sq` are the
     /// squared bounds (0 / ∞ = none). A query with ≥ k points within the floor gets the floor
-    /// (a radius search that stops at the k-th point); one with fewer than k points within the
-    /// ceiling gets the ceiling (a radius search over the few points near a far query); only
-    /// the rest get the full k-NN search.
+    /// (a radius search that stops at the k-th point); every other query gets one k-NN search
+    /// pruned at the ceiling, and the ceiling when fewer than k points lie within it. On real
+    /// data (hopper / halfcheetah random-gen sets, a trained actor's targets, one thread) this
+    /// measured 15–25 % faster than a separate ceiling radius test followed by an unbounded
+    /// k-NN search for the queries between the bounds, with the same results. The queries run
+    /// on rayon's pool when it has more than one thread.
     pub fn kth_distance_clamped(&self, queries: &[Point], floor_sq: f32, ceil_sq: f32) -> Vec<f32> {
         let use_floor = floor_sq > 0.0;
         let use_ceil = ceil_sq.is_finite() && ceil_sq > floor_sq.max(0.0);
         if !use_floor && !use_ceil {
             return self.kth_distance(queries);
         }
-        let (floor, ceil) = (floor_sq.max(0.0).sqrt(), ceil_sq.sqrt());
+        let floor = floor_sq.max(0.0).sqrt();
         if floor.is_infinite() {
             return vec![floor; queries.len()];
         }
-        // Per query: Some(bound) when a radius test settles it, None when it needs the search.
-        let settle = |q: &Point| -> Option<f32> {
+        let (ceil, radius_sq) = if use_ceil { (ceil_sq.sqrt(), ceil_sq) } else { (f32::INFINITY, f32::INFINITY) };
+        let one = |q: &Point| -> f32 {
             if use_floor && self.count_within(q, floor_sq) >= self.k {
-                Some(floor)
-            } else if use_ceil && self.count_within(q, ceil_sq) < self.k {
-                Some(ceil)
-            } else {
-                None
+                return floor;
             }
+            self.kth_within(q, radius_sq).map_or(ceil, |r| r.clamp(floor, ceil))
         };
-        // Serial: running the radius tests on both cores measured no faster here (43–45 vs
-        // 43–47 DARL steps/s, back to back on 2 cores).
-        let settled: Vec<Option<f32>> = queries.iter().map(settle).collect();
-        let rest_at: Vec<usize> = (0..queries.len()).filter(|&i| settled[i].is_none()).collect();
-        let rest: Vec<Point> = rest_at.iter().map(|&i| queries[i]).collect();
-        let mut out: Vec<f32> = settled.into_iter().map(|s| s.unwrap_or(f32::NAN)).collect();
-        let ex = if rest.len() < 64 { Executor::serial() } else { Executor::parallel().with_default_static_chunking() };
-        for (i, r) in rest_at.into_iter().zip(self.nth_distance_with(&rest, self.k, &ex)) {
-            out[i] = r;
+        if queries.len() >= 64 && rayon::current_num_threads() > 1 {
+            use rayon::prelude::*;
+            queries.par_iter().with_min_len(16).map(one).collect()
+        } else {
+            queries.iter().map(one).collect()
         }
-        out
+    }
+
+    /// R_k (counting multiplicities) if it is at most √`r_sq`, else None: a k-NN search pruned
+    /// at the radius. The k-th point with multiplicity is among the k nearest distinct ones.
+    fn kth_within(&self, q: &Point, r_sq: f32) -> Option<f32> {
+        let k = NonZeroUsize::new(self.k)?;
+        let res = self.tree.query(q).nearest_n::<SquaredEuclidean<f32>>(k).within(r_sq).execute();
+        let mut seen = 0usize;
+        for nb in res.iter() {
+            seen += self.counts[nb.item as usize] as usize;
+            if seen >= self.k {
+                return Some(nb.distance.max(0.0).sqrt());
+            }
+        }
+        None
     }
 
     /// The number of indexed points (with multiplicity) within `r_sq` of `q`, counted up to k.
@@ -242,9 +252,12 @@ mod tests {
     #[test]
     fn clamped_query_is_brute_force_clamped_to_floor_and_ceiling() {
         let (pts, qs) = near_and_far(12);
-        for k in [1usize, 5] {
-            let idx = KnnIndex::build(&pts, k).unwrap();
-            let exact: Vec<f32> = qs.iter().map(|q| brute_kth(&pts, q, k)).collect();
+        // The same points with every third one stored three times (multiplicities count).
+        let mut dup = pts.clone();
+        dup.extend(pts.iter().step_by(3).flat_map(|p| [*p, *p]));
+        for (pts, k) in [(&pts, 1usize), (&pts, 5), (&dup, 5)] {
+            let idx = KnnIndex::build(pts, k).unwrap();
+            let exact: Vec<f32> = qs.iter().map(|q| brute_kth(pts, q, k)).collect();
             let mut sorted = exact.clone();
             sorted.sort_by(|a, b| a.total_cmp(b));
             let quantile = |f: f64| sorted[((sorted.len() - 1) as f64 * f) as usize];
