@@ -7,14 +7,36 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::env::{EnvSpec, Task, VecEnv};
+use crate::env::{EnvError, EnvSpec, Task, VecEnv};
 use crate::scores::summarize;
+
+/// Why an evaluation cannot run or stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error("{policies} policies but {seeds} seeds")]
+    Seeds { policies: usize, seeds: usize },
+    #[error("{envs} envs cannot be split evenly over {policies} policies (need a multiple of {policies})")]
+    Split { envs: usize, policies: usize },
+    #[error("policy {policy} returned {got} values, expected {expected}")]
+    ActionCount { policy: String, got: usize, expected: usize },
+    #[error("policy {policy}: {message}")]
+    Policy { policy: String, message: String },
+}
+
+impl EvalError {
+    /// A policy's own failure (a tensor that cannot be read back, …).
+    pub fn policy(policy: impl Into<String>, e: impl std::fmt::Display) -> Self {
+        EvalError::Policy { policy: policy.into(), message: e.to_string() }
+    }
+}
 
 /// A batched policy: `obs` is `[episodes.len(), obs_dim]` (the active envs), `episodes` their
 /// episode indices; returns `[episodes.len(), act_dim]` actions.
 pub trait Policy {
     fn name(&self) -> String;
-    fn act(&mut self, obs: &[f32], episodes: &[usize]) -> anyhow::Result<Vec<f32>>;
+    fn act(&mut self, obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>, EvalError>;
 }
 
 /// Uniform actions in the action box; one RNG per episode, so results do not depend on how
@@ -36,7 +58,7 @@ impl Policy for RandomPolicy {
     fn name(&self) -> String {
         "random".into()
     }
-    fn act(&mut self, _obs: &[f32], episodes: &[usize]) -> anyhow::Result<Vec<f32>> {
+    fn act(&mut self, _obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>, EvalError> {
         let mut out = Vec::with_capacity(episodes.len() * self.low.len());
         for &ep in episodes {
             let seed = self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(ep as u64);
@@ -57,7 +79,7 @@ impl Policy for ZeroPolicy {
     fn name(&self) -> String {
         "zero".into()
     }
-    fn act(&mut self, _obs: &[f32], episodes: &[usize]) -> anyhow::Result<Vec<f32>> {
+    fn act(&mut self, _obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>, EvalError> {
         Ok(vec![0.0; episodes.len() * self.act_dim])
     }
 }
@@ -80,7 +102,7 @@ pub fn evaluate(
     policy: &mut dyn Policy,
     episodes: usize,
     seed: u64,
-) -> anyhow::Result<EvalResult> {
+) -> Result<EvalResult, EvalError> {
     let mut r = evaluate_blocks(env, &mut [policy], episodes, &[seed])?;
     Ok(r.remove(0))
 }
@@ -95,16 +117,17 @@ pub fn evaluate_blocks(
     policies: &mut [&mut dyn Policy],
     episodes: usize,
     seeds: &[u64],
-) -> anyhow::Result<Vec<EvalResult>> {
+) -> Result<Vec<EvalResult>, EvalError> {
     let t0 = Instant::now();
     let spec = env.spec().clone();
     let (nb, od, ad) = (policies.len(), spec.obs_dim, spec.act_dim);
-    anyhow::ensure!(nb >= 1 && seeds.len() == nb, "{nb} policies but {} seeds", seeds.len());
+    if nb == 0 || seeds.len() != nb {
+        return Err(EvalError::Seeds { policies: nb, seeds: seeds.len() });
+    }
     let total = env.num_envs();
-    anyhow::ensure!(
-        total % nb == 0 && total >= nb,
-        "{total} envs cannot be split evenly over {nb} policies (need a multiple of {nb})"
-    );
+    if total % nb != 0 || total < nb {
+        return Err(EvalError::Split { envs: total, policies: nb });
+    }
     let n = total / nb;
     let mut res: Vec<EvalResult> = (0..nb)
         .map(|_| EvalResult { returns: vec![0.0; episodes], lengths: vec![0; episodes], ..Default::default() })
@@ -140,12 +163,13 @@ pub fn evaluate_blocks(
             let tp = Instant::now();
             let a = policy.act(&batch_obs, &eps)?;
             policy_s += tp.elapsed().as_secs_f64();
-            anyhow::ensure!(
-                a.len() == active.len() * ad,
-                "policy returned {} values, expected {}",
-                a.len(),
-                active.len() * ad
-            );
+            if a.len() != active.len() * ad {
+                return Err(EvalError::ActionCount {
+                    policy: policy.name(),
+                    got: a.len(),
+                    expected: active.len() * ad,
+                });
+            }
             for (k, &i) in active.iter().enumerate() {
                 actions[i * ad..(i + 1) * ad].copy_from_slice(&a[k * ad..(k + 1) * ad]);
             }
@@ -201,7 +225,7 @@ pub fn rollout(
     episodes: usize,
     seed: u64,
     record: bool,
-) -> anyhow::Result<Rollout> {
+) -> Result<Rollout, EvalError> {
     let od = env.spec().obs_dim;
     let mut out = Rollout { returns: Vec::new(), lengths: Vec::new(), frames: Vec::new(), frame_shape: (0, 0, 0) };
     for ep in 0..episodes {
@@ -345,12 +369,12 @@ impl Policy for ActorPolicy<'_> {
     fn name(&self) -> String {
         self.label.clone()
     }
-    fn act(&mut self, obs: &[f32], episodes: &[usize]) -> anyhow::Result<Vec<f32>> {
+    fn act(&mut self, obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>, EvalError> {
         let device = self.mean.device();
         let x = crate::nets::tensor2(obs, episodes.len(), self.obs_dim, device);
         let a = tch::no_grad(|| self.actor.forward(&((x - &self.mean) / &self.std)));
         let a = a.to_device(tch::Device::Cpu).contiguous().flatten(0, -1);
-        Ok(Vec::<f32>::try_from(&a)?)
+        Vec::<f32>::try_from(&a).map_err(|e| EvalError::policy(&self.label, e))
     }
 }
 

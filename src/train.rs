@@ -8,7 +8,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -73,11 +72,9 @@ pub fn pick_device(choice: DeviceChoice) -> Result<Device> {
     match choice {
         DeviceChoice::Cpu => Ok(Device::Cpu),
         DeviceChoice::Cuda if tch::Cuda::is_available() => Ok(Device::Cuda(0)),
-        DeviceChoice::Cuda => bail!(
-            "--device cuda: CUDA is not usable here (libtorch {} sees {} CUDA devices); use --device cpu or auto",
-            env!("DARL_BUILD_TORCH_VERSION"),
-            tch::Cuda::device_count()
-        ),
+        DeviceChoice::Cuda => {
+            Err(TrainError::NoCuda { torch: env!("DARL_BUILD_TORCH_VERSION"), devices: tch::Cuda::device_count() })
+        }
         DeviceChoice::Auto => Ok(Device::cuda_if_available()),
     }
 }
@@ -118,6 +115,39 @@ pub enum TrainError {
     Locked { run_dir: PathBuf },
     #[error("{}: cannot write to the run directory: {message}", run_dir.display())]
     NotWritable { run_dir: PathBuf, message: String },
+    #[error("--device cuda: CUDA is not usable here (libtorch {torch} sees {devices} CUDA devices); use --device cpu or auto")]
+    NoCuda { torch: &'static str, devices: i64 },
+    #[error("no run to train")]
+    NoRuns,
+    #[error("{}: no transitions left after the time-limit rule", path.display())]
+    NoTransitions { path: PathBuf },
+    #[error("packed runs must continue from one step, but {at}; continue them one at a time")]
+    PackedStart { at: String },
+    #[error("{}: the dataset's state statistics differ from the checkpoint's: not the same dataset", dir.display())]
+    OtherDataset { dir: PathBuf },
+    #[error("{}: the checkpoint is at step {start}, past train.steps = {steps}", run_dir.display())]
+    PastBudget { run_dir: PathBuf, start: u64, steps: u64 },
+    /// A checkpoint file that cannot be read or does not fit the model.
+    #[error("{}: {message}", path.display())]
+    Checkpoint { path: PathBuf, message: String },
+    #[error(transparent)]
+    Files(#[from] checkpoint::CheckpointError),
+    #[error(transparent)]
+    Data(#[from] crate::data::DataError),
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    #[error(transparent)]
+    Agent(#[from] agents::AgentError),
+    #[error(transparent)]
+    Eval(#[from] crate::eval::EvalError),
+}
+
+type Result<T, E = TrainError> = std::result::Result<T, E>;
+
+fn checkpoint_err(path: &Path, message: impl std::fmt::Display) -> TrainError {
+    TrainError::Checkpoint { path: path.to_path_buf(), message: message.to_string() }
 }
 
 /// How a run starts, decided by [`prepare`] before anything is loaded or written.
@@ -194,15 +224,15 @@ pub fn load_checkpoint_tensors(dir: &Path) -> Result<BTreeMap<String, Tensor>> {
     let v = Tensor::load_multi(&p).map_err(|e| {
         let msg = e.to_string();
         let first = msg.lines().next().unwrap_or("").trim().to_string();
-        anyhow::anyhow!("{}: not a readable checkpoint (damaged or not a darl model.pt: {first})", p.display())
+        checkpoint_err(&p, format!("not a readable checkpoint (damaged or not a darl model.pt: {first})"))
     })?;
     Ok(v.into_iter().collect())
 }
 
 pub fn load_checkpoint_state(dir: &Path) -> Result<CheckpointState> {
     let p = dir.join("state.json");
-    let text = std::fs::read_to_string(&p).with_context(|| format!("{}: cannot read", p.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not a darl checkpoint state", p.display()))
+    let text = std::fs::read_to_string(&p).map_err(|e| checkpoint_err(&p, format!("cannot read: {e}")))?;
+    serde_json::from_str(&text).map_err(|e| checkpoint_err(&p, format!("not a darl checkpoint state: {e}")))
 }
 
 /// Decides how a run starts, before any data is loaded: refuses to overwrite an existing run
@@ -325,12 +355,12 @@ struct Shared {
 /// minibatch, one update of the packed agent, then log, evaluate and checkpoint when due.
 pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     let t0 = Instant::now();
-    let first = &inp.members.first().context("no run to train")?.cfg;
+    let first = &inp.members.first().ok_or(TrainError::NoRuns)?.cfg;
     let spec = inp.env.spec().clone();
     inp.dataset.check_dims(spec.obs_dim, spec.act_dim)?;
     let tr = inp.dataset.transitions(first.train.time_limits, spec.max_episode_steps)?;
     if tr.is_empty() {
-        bail!("{}: no transitions left after the time-limit rule", inp.dataset.path.display());
+        return Err(TrainError::NoTransitions { path: inp.dataset.path.clone() });
     }
     set_threads(first.train.threads);
     let device = inp.device;
@@ -385,7 +415,7 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
         pb.inc(1);
         if stop && step < steps {
             pb.finish_and_clear();
-            return Err(TrainError::Interrupted { step, run_dir: members[0].run_dir.to_path_buf() }.into());
+            return Err(TrainError::Interrupted { step, run_dir: members[0].run_dir.to_path_buf() });
         }
     }
     pb.finish_and_clear();
@@ -400,7 +430,7 @@ fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -
     if starts.iter().any(|s| *s != start) {
         let at: Vec<String> =
             runs.iter().zip(&starts).map(|(m, s)| format!("{} at step {s}", m.run_dir.display())).collect();
-        bail!("packed runs must continue from one step, but {}; continue them one at a time", at.join(", "));
+        return Err(TrainError::PackedStart { at: at.join(", ") });
     }
     let mut members = Vec::new();
     for (i, m) in runs.iter().enumerate() {
@@ -416,21 +446,21 @@ fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -
                 return Err(TrainError::ConfigChanged {
                     run_dir: run_dir.to_path_buf(),
                     keys: crate::config::differing_keys(&st.config_yaml, &cfg_yaml).join(", "),
-                }
-                .into());
+                });
             }
             if st.norm != sh.norm {
-                bail!(
-                    "{}: the dataset's state statistics differ from the checkpoint's: not the same dataset",
-                    dir.display()
-                );
+                return Err(TrainError::OtherDataset { dir: dir.clone() });
             }
             agent
                 .load_state(i, &load_checkpoint_tensors(dir)?)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", dir.join("model.pt").display()))?;
+                .map_err(|e| checkpoint_err(&dir.join("model.pt"), e))?;
             rng = ChaCha8Rng::from_seed(st.rng_seed);
             rng.set_stream(st.rng_stream);
-            rng.set_word_pos(st.rng_word_pos.parse().context("checkpoint rng_word_pos")?);
+            let pos = st
+                .rng_word_pos
+                .parse()
+                .map_err(|e| checkpoint_err(&dir.join("state.json"), format!("rng_word_pos: {e}")))?;
+            rng.set_word_pos(pos);
             evals = st.evals;
         }
         if m.plan.wipe {
@@ -442,15 +472,14 @@ fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -
         checkpoint::write_atomic(&run_dir.join("config.yaml"), cfg_yaml.as_bytes())?;
         let metrics_path = run_dir.join("metrics.csv");
         checkpoint::truncate_metrics(&metrics_path, METRICS_HEADER, start)?;
-        let metrics = std::fs::OpenOptions::new()
-            .append(true)
-            .open(&metrics_path)
-            .with_context(|| format!("cannot open {}", metrics_path.display()))?;
+        let metrics = std::fs::OpenOptions::new().append(true).open(&metrics_path).map_err(|e| {
+            TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: format!("metrics.csv: {e}") }
+        })?;
         members.push(Member { cfg, run_dir, rng, evals, metrics, cfg_yaml, cfg_sha });
     }
     let steps = runs[0].cfg.train.steps;
     if start > steps {
-        bail!("{}: the checkpoint is at step {start}, past train.steps = {steps}", runs[0].run_dir.display());
+        return Err(TrainError::PastBudget { run_dir: runs[0].run_dir.clone(), start, steps });
     }
     Ok((members, start))
 }
@@ -527,10 +556,9 @@ fn eval_message(evals: &[Option<EvalRecord>]) -> String {
 /// torn last line, cut on resume.
 fn write_metrics(members: &mut [Member], step: u64, stats: &[UpdateStats], evals: &[Option<EvalRecord>]) -> Result<()> {
     for ((m, s), e) in members.iter_mut().zip(stats).zip(evals) {
-        m.metrics
-            .write_all(metrics_line(step, s, e.as_ref()).as_bytes())
-            .and_then(|()| m.metrics.flush())
-            .with_context(|| format!("cannot write {}", m.run_dir.join("metrics.csv").display()))?;
+        m.metrics.write_all(metrics_line(step, s, e.as_ref()).as_bytes()).and_then(|()| m.metrics.flush()).map_err(
+            |e| TrainError::NotWritable { run_dir: m.run_dir.to_path_buf(), message: format!("metrics.csv: {e}") },
+        )?;
     }
     Ok(())
 }
@@ -546,8 +574,7 @@ fn checkpoint_member(step: u64, i: usize, m: &Member, agent: &dyn Agent, sh: &Sh
             value: "NaN/Inf".into(),
             run_dir: m.run_dir.to_path_buf(),
             last_good: checkpoint::list(m.run_dir).first().map(|c| c.0),
-        }
-        .into());
+        });
     }
     let st = CheckpointState {
         step,
@@ -562,7 +589,8 @@ fn checkpoint_member(step: u64, i: usize, m: &Member, agent: &dyn Agent, sh: &Sh
         obs_dim: sh.spec.obs_dim,
         act_dim: sh.spec.act_dim,
     };
-    checkpoint::save(m.run_dir, step, &tensors, serde_json::to_string_pretty(&st)?.as_bytes())?;
+    let json = serde_json::to_string_pretty(&st).map_err(|e| checkpoint_err(m.run_dir, e))?;
+    checkpoint::save(m.run_dir, step, &tensors, json.as_bytes())?;
     Ok(())
 }
 
@@ -595,7 +623,9 @@ fn finish(
         let mut prov = crate::provenance::Provenance::here(device, m.cfg.train.precision).with_config(&m.cfg_yaml);
         prov.dataset_sha256 = dataset_sha.clone();
         summary.provenance = Some(prov);
-        checkpoint::write_atomic(&m.run_dir.join("eval.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+        let json =
+            serde_json::to_string_pretty(&summary).map_err(|e| checkpoint_err(&m.run_dir.join("eval.json"), e))?;
+        checkpoint::write_atomic(&m.run_dir.join("eval.json"), json.as_bytes())?;
         out.push(summary);
     }
     Ok(out)
@@ -605,7 +635,7 @@ fn finish(
 /// env (one block of `min(eval_envs, eval_episodes)` envs per member, stepped together) and
 /// trains them; `stop` is the signal flag of [`TrainInputs::stop`].
 pub fn load_and_train(members: Vec<MemberRun>, stop: Option<Arc<AtomicBool>>) -> Result<Vec<EvalSummary>> {
-    let first = &members.first().context("no run to train")?.cfg;
+    let first = &members.first().ok_or(TrainError::NoRuns)?.cfg;
     let device = pick_device(first.device)?;
     let task = crate::env::gym::resolve_task(&first.task)?;
     let path = crate::data::resolve_path(first.dataset.as_deref().unwrap_or(&first.task))?;
@@ -644,7 +674,7 @@ pub fn load_actor(ck: &Path) -> Result<(Config, CheckpointState, agents::Actor, 
     let tensors = load_checkpoint_tensors(&dir)?;
     let device = pick_device(cfg.device).unwrap_or(Device::Cpu);
     let actor = agents::Actor::new(st.obs_dim as i64, st.act_dim as i64, &cfg.actor.hidden, st.max_action, device);
-    crate::nets::load_named(&actor.vs, "actor", &tensors)?;
+    crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(|e| checkpoint_err(&dir.join("model.pt"), e))?;
     Ok((cfg, st, actor, device))
 }
 
@@ -661,8 +691,7 @@ fn check_finite(m: &Member, s: &UpdateStats, step: u64) -> Result<()> {
                 value: v.to_string(),
                 run_dir: m.run_dir.to_path_buf(),
                 last_good: checkpoint::list(m.run_dir).first().map(|c| c.0),
-            }
-            .into());
+            });
         }
     }
     Ok(())

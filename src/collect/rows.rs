@@ -246,10 +246,11 @@ pub fn deterministic_eval(
         fn name(&self) -> String {
             "sac-mean".into()
         }
-        fn act(&mut self, obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>> {
+        fn act(&mut self, obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>, crate::eval::EvalError> {
             let x = crate::nets::tensor2(obs, episodes.len(), self.2, self.3);
             let a = tch::no_grad(|| self.0.mean_action(&x)) * self.1 as f64;
-            Ok(Vec::<f32>::try_from(a.to_device(Device::Cpu).flatten(0, 1))?)
+            Vec::<f32>::try_from(a.to_device(Device::Cpu).flatten(0, 1))
+                .map_err(|e| crate::eval::EvalError::policy("sac-mean", e))
         }
     }
     let od = env.spec().obs_dim;
@@ -263,7 +264,7 @@ pub fn sampled_eval(env: &mut dyn VecEnv, beh: &mut dyn Behaviour, episodes: usi
         fn name(&self) -> String {
             "sac-sampled".into()
         }
-        fn act(&mut self, obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>> {
+        fn act(&mut self, obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>, crate::eval::EvalError> {
             Ok(self.0.act(obs, episodes.len()).0)
         }
     }
