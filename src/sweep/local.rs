@@ -7,9 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use anyhow::{Context, Result};
-
-use super::{pack_args, packs, status, Layout, RunSpec, RunStatus};
+use super::{cmd_err, current_exe, io_err, pack_args, packs, status, Layout, RunSpec, RunStatus, SweepError};
 
 pub struct LocalOptions {
     pub jobs: usize,
@@ -20,12 +18,12 @@ pub struct LocalOptions {
 }
 
 /// Runs every unfinished run; returns each run's final status.
-pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<(String, RunStatus)>> {
+pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<(String, RunStatus)>, SweepError> {
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, stop.clone())?;
+        signal_hook::flag::register(sig, stop.clone()).map_err(cmd_err("cannot install the signal handlers"))?;
     }
-    let exe = std::env::current_exe()?;
+    let exe = current_exe()?;
     let mut todo: Vec<&RunSpec> = Vec::new();
     for r in runs {
         match status(layout, r) {
@@ -42,11 +40,8 @@ pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<
             let Some(pack) = queue.pop_front() else { break };
             // A pack logs into its first run's log; the others' logs say where to look.
             let log_path = layout.log(&pack[0].name);
-            let log = std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(&log_path)
-                .with_context(|| format!("cannot open {}", log_path.display()))?;
+            let log =
+                std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(io_err(&log_path))?;
             for r in &pack {
                 let _ = std::fs::remove_file(layout.exit_file(&r.name));
                 if r.name != pack[0].name {
@@ -59,11 +54,14 @@ pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<
                 }
             }
             let mut c = Command::new(&exe);
-            c.args(pack_args(layout, &pack)).stdin(Stdio::null()).stdout(log.try_clone()?).stderr(log);
+            c.args(pack_args(layout, &pack))
+                .stdin(Stdio::null())
+                .stdout(log.try_clone().map_err(io_err(&log_path))?)
+                .stderr(log);
             if pack[0].config.train.threads == 0 {
                 c.env("OMP_NUM_THREADS", opt.threads_per_job.max(1).to_string());
             }
-            let child = c.spawn().with_context(|| format!("cannot start darl train for {}", pack[0].name))?;
+            let child = c.spawn().map_err(cmd_err(format!("cannot start darl train for {}", pack[0].name)))?;
             let names: Vec<&str> = pack.iter().map(|r| r.name.as_str()).collect();
             if pack.len() == 1 {
                 println!("{:<48} started (log {})", pack[0].name, log_path.display());
@@ -85,7 +83,8 @@ pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<
         }
         let mut i = 0;
         while i < active.len() {
-            if let Some(st) = active[i].1.try_wait()? {
+            let waited = active[i].1.try_wait().map_err(cmd_err(format!("darl train for {}", active[i].0[0].name)))?;
+            if let Some(st) = waited {
                 let (pack, _) = active.remove(i);
                 let code = st.code().unwrap_or(128 + 9);
                 for r in pack {
@@ -105,7 +104,7 @@ pub fn run(layout: &Layout, runs: &[RunSpec], opt: &LocalOptions) -> Result<Vec<
         std::thread::sleep(Duration::from_millis(100));
     }
     if stop.load(Ordering::SeqCst) {
-        anyhow::bail!("sweep stopped by a signal; the runs checkpointed — rerun the same command to continue");
+        return Err(SweepError::Stopped);
     }
     Ok(runs.iter().map(|r| (r.name.clone(), status(layout, r))).collect())
 }

@@ -17,6 +17,24 @@ pub enum SweepError {
     Spec { path: PathBuf, message: String },
     #[error("{path}: {message}")]
     Io { path: PathBuf, message: String },
+    /// A process the sweep starts (`darl train`, a prepare step, squeue, sbatch) that cannot
+    /// start or failed.
+    #[error("{what}: {message}")]
+    Command { what: String, message: String },
+    #[error("sweep stopped by a signal; the runs checkpointed — rerun the same command to continue")]
+    Stopped,
+    #[error(transparent)]
+    File(#[from] crate::fsx::PathError),
+}
+
+fn cmd_err(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> SweepError {
+    let what = what.into();
+    move |e| SweepError::Command { what, message: e.to_string() }
+}
+
+/// This process's binary, which the sweep starts for its runs and prepare steps.
+fn current_exe() -> Result<PathBuf, SweepError> {
+    std::env::current_exe().map_err(cmd_err("cannot locate the darl binary"))
 }
 
 fn spec_err(path: &Path, message: impl Into<String>) -> SweepError {
@@ -462,14 +480,15 @@ pub fn reusable<'a>(
 }
 
 /// Runs the sweep's `prepare` commands (in this process's binary), in order.
-pub fn prepare(spec: &SweepSpec, out: &Path) -> anyhow::Result<()> {
-    let exe = std::env::current_exe()?;
+pub fn prepare(spec: &SweepSpec, out: &Path) -> Result<(), SweepError> {
+    let exe = current_exe()?;
     for cmd in &spec.prepare {
         let args: Vec<String> = cmd.iter().map(|a| a.replace("{out}", &out.display().to_string())).collect();
         eprintln!("darl sweep: prepare: darl {}", args.join(" "));
-        let st = std::process::Command::new(&exe).args(&args).status()?;
+        let what = format!("prepare step `darl {}`", args.join(" "));
+        let st = std::process::Command::new(&exe).args(&args).status().map_err(cmd_err(what.clone()))?;
         if !st.success() {
-            anyhow::bail!("prepare step `darl {}` failed ({st})", args.join(" "));
+            return Err(SweepError::Command { what, message: format!("failed ({st})") });
         }
     }
     Ok(())

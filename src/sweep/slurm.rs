@@ -5,10 +5,9 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::Command;
 
-use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
-use super::{status, Layout, RunSpec, RunStatus};
+use super::{status, Layout, RunSpec, RunStatus, SweepError};
 
 #[derive(Debug, Clone, Default)]
 pub struct SlurmOptions {
@@ -41,8 +40,8 @@ fn sh_quote(s: &str) -> String {
 }
 
 /// The array script for `names` (index i runs `names[i]`).
-pub fn script(layout: &Layout, sweep: &str, names: &[String], opt: &SlurmOptions) -> Result<String> {
-    let exe = std::env::current_exe()?;
+pub fn script(layout: &Layout, sweep: &str, names: &[String], opt: &SlurmOptions) -> Result<String, SweepError> {
+    let exe = super::current_exe()?;
     let out = layout.out.display().to_string();
     let mut s = String::from("#!/bin/bash\n");
     s += &format!("#SBATCH --job-name=darl-{sweep}\n");
@@ -79,7 +78,7 @@ pub fn script(layout: &Layout, sweep: &str, names: &[String], opt: &SlurmOptions
 }
 
 /// Run names of a sweep that Slurm still has queued or running (from `squeue`).
-pub fn queued(layout: &Layout) -> Result<BTreeMap<String, String>> {
+pub fn queued(layout: &Layout) -> Result<BTreeMap<String, String>, SweepError> {
     let subs = submissions(layout);
     let mut out = BTreeMap::new();
     if subs.is_empty() {
@@ -89,7 +88,7 @@ pub fn queued(layout: &Layout) -> Result<BTreeMap<String, String>> {
     let o = Command::new("squeue")
         .args(["-h", "-r", "-o", "%i %T", "-j", &ids.join(",")])
         .output()
-        .context("cannot run squeue (is Slurm installed and on PATH?)")?;
+        .map_err(super::cmd_err("cannot run squeue (is Slurm installed and on PATH?)"))?;
     // An unknown (finished, purged) job id makes squeue fail: that just means nothing is queued.
     for line in String::from_utf8_lossy(&o.stdout).lines() {
         let mut it = line.split_whitespace();
@@ -107,7 +106,12 @@ pub fn queued(layout: &Layout) -> Result<BTreeMap<String, String>> {
 
 /// Submits the runs that are neither done nor queued; returns the new job id, if any.
 /// With `opt.pack` > 1, compatible runs share an array index (see [`super::packs`]).
-pub fn submit(layout: &Layout, sweep: &str, runs: &[RunSpec], opt: &SlurmOptions) -> Result<Option<String>> {
+pub fn submit(
+    layout: &Layout,
+    sweep: &str,
+    runs: &[RunSpec],
+    opt: &SlurmOptions,
+) -> Result<Option<String>, SweepError> {
     let q = queued(layout)?;
     let todo_runs: Vec<&RunSpec> = runs
         .iter()
@@ -137,14 +141,19 @@ pub fn submit(layout: &Layout, sweep: &str, runs: &[RunSpec], opt: &SlurmOptions
         .arg("--parsable")
         .arg(&path)
         .output()
-        .context("cannot run sbatch (is Slurm installed and on PATH?)")?;
+        .map_err(super::cmd_err("cannot run sbatch (is Slurm installed and on PATH?)"))?;
     if !o.status.success() {
-        bail!("sbatch {} failed: {}", path.display(), String::from_utf8_lossy(&o.stderr).trim());
+        return Err(SweepError::Command {
+            what: format!("sbatch {}", path.display()),
+            message: format!("failed: {}", String::from_utf8_lossy(&o.stderr).trim()),
+        });
     }
     let job_id = String::from_utf8_lossy(&o.stdout).trim().split(';').next().unwrap_or("").to_string();
     let mut subs = submissions(layout);
     subs.push(Submission { job_id: job_id.clone(), runs: todo.clone(), script: path.clone() });
-    crate::fsx::write(&jobs_path(layout), serde_json::to_string_pretty(&subs)?)?;
+    let json = serde_json::to_string_pretty(&subs)
+        .map_err(|e| SweepError::Io { path: jobs_path(layout), message: e.to_string() })?;
+    crate::fsx::write(&jobs_path(layout), json)?;
     for (i, r) in todo.iter().enumerate() {
         println!("{r:<48} submitted as {job_id}_{i}");
     }
