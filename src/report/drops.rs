@@ -4,8 +4,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
 use plotters::prelude::*;
+
+use super::{input_err, plot_err, ReportError};
 
 use crate::eval::EvalSummary;
 use crate::scores::mean_std;
@@ -14,19 +15,17 @@ use crate::scores::mean_std;
 const COLUMNS: [&str; 6] = ["drop_p05", "drop_p50", "drop_p95", "drop_at_min", "drop_at_max", "drop_mean"];
 
 /// One run's logged drop columns: (step, [drop_p05, drop_p50, drop_p95, drop_at_min, drop_at_max, drop_mean]).
-pub fn read_drops(metrics: &Path) -> Result<Vec<(u64, [f64; 6])>> {
-    let text = std::fs::read_to_string(metrics).with_context(|| format!("cannot read {}", metrics.display()))?;
+pub fn read_drops(metrics: &Path) -> Result<Vec<(u64, [f64; 6])>, ReportError> {
+    let text = std::fs::read_to_string(metrics).map_err(|e| input_err(metrics, format!("cannot read: {e}")))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name);
     let idx: Vec<usize> = COLUMNS
         .iter()
         .map(|c| {
-            col(c).with_context(|| {
-                format!("{}: no column {c} (a run from before the drop diagnostics)", metrics.display())
-            })
+            col(c).ok_or_else(|| input_err(metrics, format!("no column {c} (a run from before the drop diagnostics)")))
         })
-        .collect::<Result<_>>()?;
+        .collect::<Result<_, _>>()?;
     let mut out = Vec::new();
     for line in lines {
         let f: Vec<&str> = line.split(',').collect();
@@ -99,8 +98,8 @@ pub fn summary_csv(rows: &[DropSummary]) -> String {
 /// One PNG per task (`drops-<task>.png`): top, the drop count's 5th/50th/95th percentile over
 /// training (mean over seeds) per label; bottom, the shares of targets at C_min (solid) and
 /// at C_max (dashed). Also writes `drops.csv` (the second-half summary). Returns the files.
-pub fn plot_drops(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
+pub fn plot_drops(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    crate::fsx::create_dir_all(out_dir)?;
     let text = super::font_available();
     // task → label → step → values over seeds
     let mut by_task: BTreeMap<String, BTreeMap<String, BTreeMap<u64, Vec<[f64; 6]>>>> = BTreeMap::new();
@@ -115,7 +114,7 @@ pub fn plot_drops(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec
         }
     }
     if by_task.is_empty() {
-        anyhow::bail!("no run below has drop columns in its metrics.csv (darl runs log them)");
+        return Err(ReportError::Empty("no run below has drop columns in its metrics.csv (darl runs log them)".into()));
     }
     let palette = super::PALETTE;
     let mut files = Vec::new();
@@ -128,7 +127,7 @@ pub fn plot_drops(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec
         let file = out_dir.join(format!("drops-{}.png", task.replace('/', "_")));
         {
             let root = BitMapBackend::new(&file, (900, 700)).into_drawing_area();
-            root.fill(&WHITE)?;
+            root.fill(&WHITE).map_err(plot_err(&file))?;
             let (top, bottom) = root.split_vertically(400);
             let mut b = ChartBuilder::on(&top);
             b.margin(12);
@@ -137,53 +136,58 @@ pub fn plot_drops(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec
                     .x_label_area_size(30)
                     .y_label_area_size(50);
             }
-            let mut c = b.build_cartesian_2d(0.0..x1, 0.0..y1)?;
+            let mut c = b.build_cartesian_2d(0.0..x1, 0.0..y1).map_err(plot_err(&file))?;
             let mut mesh = c.configure_mesh();
             if text {
                 mesh.y_desc("f(U): p05 / p50 / p95");
             } else {
                 mesh.disable_x_axis().disable_y_axis();
             }
-            mesh.draw()?;
+            mesh.draw().map_err(plot_err(&file))?;
             for (k, (label, per)) in labels.iter().enumerate() {
                 let col = palette[k % palette.len()];
                 let (p05, p50, p95) = (mean_at(per, 0), mean_at(per, 1), mean_at(per, 2));
                 let mut band: Vec<(f64, f64)> = p95.clone();
                 band.extend(p05.iter().rev().cloned());
-                c.draw_series(std::iter::once(Polygon::new(band, col.mix(0.15))))?;
-                let l = c.draw_series(LineSeries::new(p50, col.stroke_width(2)))?;
+                c.draw_series(std::iter::once(Polygon::new(band, col.mix(0.15)))).map_err(plot_err(&file))?;
+                let l = c.draw_series(LineSeries::new(p50, col.stroke_width(2))).map_err(plot_err(&file))?;
                 if text {
                     l.label(label.clone())
                         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
                 }
             }
             if text {
-                c.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+                c.configure_series_labels()
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(plot_err(&file))?;
             }
             let mut b = ChartBuilder::on(&bottom);
             b.margin(12);
             if text {
                 b.x_label_area_size(35).y_label_area_size(50);
             }
-            let mut c = b.build_cartesian_2d(0.0..x1, 0.0..1.02)?;
+            let mut c = b.build_cartesian_2d(0.0..x1, 0.0..1.02).map_err(plot_err(&file))?;
             let mut mesh = c.configure_mesh();
             if text {
                 mesh.x_desc("gradient steps").y_desc("share at C_min (solid) / C_max (dashed)");
             } else {
                 mesh.disable_x_axis().disable_y_axis();
             }
-            mesh.draw()?;
+            mesh.draw().map_err(plot_err(&file))?;
             for (k, (_, per)) in labels.iter().enumerate() {
                 let col = palette[k % palette.len()];
-                c.draw_series(LineSeries::new(mean_at(per, 3), col.stroke_width(2)))?;
-                c.draw_series(DashedLineSeries::new(mean_at(per, 4), 6, 4, col.stroke_width(2)))?;
+                c.draw_series(LineSeries::new(mean_at(per, 3), col.stroke_width(2))).map_err(plot_err(&file))?;
+                c.draw_series(DashedLineSeries::new(mean_at(per, 4), 6, 4, col.stroke_width(2)))
+                    .map_err(plot_err(&file))?;
             }
-            root.present()?;
+            root.present().map_err(plot_err(&file))?;
         }
         files.push(file);
     }
     let csv = out_dir.join("drops.csv");
-    std::fs::write(&csv, summary_csv(&summarise(runs))).with_context(|| format!("cannot write {}", csv.display()))?;
+    crate::fsx::write(&csv, summary_csv(&summarise(runs)))?;
     files.push(csv);
     Ok(files)
 }

@@ -7,18 +7,43 @@ pub mod readme;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
 use plotters::prelude::*;
 
 use crate::eval::EvalSummary;
 use crate::scores::mean_std;
+
+/// Why a table, plot or README block cannot be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error(transparent)]
+    File(#[from] crate::fsx::PathError),
+    /// An input file that is not what it should be (an eval.json, a metrics.csv, a table).
+    #[error("{}: {message}", path.display())]
+    Input { path: PathBuf, message: String },
+    #[error("{}: cannot draw: {message}", path.display())]
+    Plot { path: PathBuf, message: String },
+    /// Nothing to report from the runs given.
+    #[error("{0}")]
+    Empty(String),
+}
+
+type Result<T, E = ReportError> = std::result::Result<T, E>;
+
+fn input_err(path: &Path, message: impl std::fmt::Display) -> ReportError {
+    ReportError::Input { path: path.to_path_buf(), message: message.to_string() }
+}
+
+/// A plotters failure while drawing `path`.
+fn plot_err<E: std::fmt::Display>(path: &Path) -> impl FnOnce(E) -> ReportError + '_ {
+    move |e| ReportError::Plot { path: path.to_path_buf(), message: e.to_string() }
+}
 
 /// All `eval.json` files below `dir` (any depth).
 pub fn find_runs(dir: &Path) -> Result<Vec<(PathBuf, EvalSummary)>> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
-        let rd = std::fs::read_dir(&d).with_context(|| format!("cannot read {}", d.display()))?;
+        let rd = std::fs::read_dir(&d).map_err(|e| input_err(&d, format!("cannot read: {e}")))?;
         for e in rd.flatten() {
             let p = e.path();
             if p.is_dir() {
@@ -26,7 +51,7 @@ pub fn find_runs(dir: &Path) -> Result<Vec<(PathBuf, EvalSummary)>> {
             } else if p.file_name().is_some_and(|n| n == "eval.json") {
                 let text = crate::fsx::read_to_string(&p)?;
                 let s: EvalSummary =
-                    serde_json::from_str(&text).with_context(|| format!("{}: not a darl eval.json", p.display()))?;
+                    serde_json::from_str(&text).map_err(|e| input_err(&p, format!("not a darl eval.json: {e}")))?;
                 out.push((p, s));
             }
         }
@@ -394,27 +419,28 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
         let file = out_dir.join(format!("{}.png", task.replace('/', "_")));
         {
             let root = BitMapBackend::new(&file, (800, 500)).into_drawing_area();
-            root.fill(&WHITE)?;
+            root.fill(&WHITE).map_err(plot_err(&file))?;
             let mut b = ChartBuilder::on(&root);
             b.margin(15);
             if text {
                 b.caption(task, ("sans-serif", 24)).x_label_area_size(40).y_label_area_size(55);
             }
-            let mut chart = b.build_cartesian_2d(0.0..x1, (y0 - pad)..(y1 + pad))?;
+            let mut chart = b.build_cartesian_2d(0.0..x1, (y0 - pad)..(y1 + pad)).map_err(plot_err(&file))?;
             let mut mesh = chart.configure_mesh();
             if text {
                 mesh.x_desc("gradient steps").y_desc(if normalized { "normalised score" } else { "return" });
             } else {
                 mesh.disable_x_axis().disable_y_axis();
             }
-            mesh.draw()?;
+            mesh.draw().map_err(plot_err(&file))?;
             for (i, (algo, pts)) in series.iter().enumerate() {
                 let c = palette[i % palette.len()];
                 let mut band: Vec<(f64, f64)> = pts.iter().map(|(x, m, s)| (*x, m + s)).collect();
                 band.extend(pts.iter().rev().map(|(x, m, s)| (*x, m - s)));
-                chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18))))?;
-                let line =
-                    chart.draw_series(LineSeries::new(pts.iter().map(|(x, m, _)| (*x, *m)), c.stroke_width(2)))?;
+                chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18)))).map_err(plot_err(&file))?;
+                let line = chart
+                    .draw_series(LineSeries::new(pts.iter().map(|(x, m, _)| (*x, *m)), c.stroke_width(2)))
+                    .map_err(plot_err(&file))?;
                 if text {
                     let n = algos.get(algo).map_or(0, |v| v.len());
                     line.label(format!("{algo} (n={n})"))
@@ -427,9 +453,10 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
                     .background_style(WHITE.mix(0.8))
                     .border_style(BLACK)
                     .position(SeriesLabelPosition::UpperLeft)
-                    .draw()?;
+                    .draw()
+                    .map_err(plot_err(&file))?;
             }
-            root.present()?;
+            root.present().map_err(plot_err(&file))?;
         }
         files.push(file);
     }
@@ -453,13 +480,15 @@ pub fn plot_ablation(table: &Table, base: &str, file: &Path) -> Result<Vec<(Stri
             }
         }
     }
-    anyhow::ensure!(!rows.is_empty(), "no task has both {base} and another variant");
+    if rows.is_empty() {
+        return Err(ReportError::Empty(format!("no task has both {base} and another variant")));
+    }
     let tasks: Vec<String> = table.rows.keys().filter(|t| rows.iter().any(|r| &r.0 == *t)).cloned().collect();
     let (lo, hi) = rows.iter().fold((0.0f64, 0.0f64), |(l, h), r| (l.min(r.2), h.max(r.2)));
     let pad = ((hi - lo) * 0.1).max(1.0);
     let text = font_available();
     let root = BitMapBackend::new(file, ((200 + 90 * tasks.len() as u32).max(640), 500)).into_drawing_area();
-    root.fill(&WHITE)?;
+    root.fill(&WHITE).map_err(plot_err(file))?;
     let mut b = ChartBuilder::on(&root);
     b.margin(15);
     if text {
@@ -468,7 +497,7 @@ pub fn plot_ablation(table: &Table, base: &str, file: &Path) -> Result<Vec<(Stri
             .y_label_area_size(55);
     }
     let n = tasks.len() as f64;
-    let mut chart = b.build_cartesian_2d(0.0..n, (lo - pad)..(hi + pad))?;
+    let mut chart = b.build_cartesian_2d(0.0..n, (lo - pad)..(hi + pad)).map_err(plot_err(file))?;
     let labels = tasks.clone();
     let fmt = |x: &f64| labels.get(x.floor() as usize).cloned().unwrap_or_default();
     let mut mesh = chart.configure_mesh();
@@ -476,7 +505,7 @@ pub fn plot_ablation(table: &Table, base: &str, file: &Path) -> Result<Vec<(Stri
     if !text {
         mesh.disable_x_axis().disable_y_axis();
     }
-    mesh.draw()?;
+    mesh.draw().map_err(plot_err(file))?;
     let palette = [RGBColor(255, 127, 14), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
     let w = 0.8 / others.len().max(1) as f64;
     for (k, a) in others.iter().enumerate() {
@@ -486,15 +515,20 @@ pub fn plot_ablation(table: &Table, base: &str, file: &Path) -> Result<Vec<(Stri
             let x0 = i + 0.1 + k as f64 * w;
             Some(Rectangle::new([(x0, 0.0), (x0 + w * 0.9, *v)], c.filled()))
         });
-        let s = chart.draw_series(bars)?;
+        let s = chart.draw_series(bars).map_err(plot_err(file))?;
         if text {
             s.label(a.as_str()).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
         }
     }
     if text {
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot_err(file))?;
     }
-    root.present()?;
+    root.present().map_err(plot_err(file))?;
     Ok(rows)
 }
 

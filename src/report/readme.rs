@@ -8,7 +8,17 @@
 //! differs from what would be written.
 use std::path::Path;
 
-use anyhow::{bail, Context, Result};
+use super::{input_err, ReportError};
+
+type Result<T, E = ReportError> = std::result::Result<T, E>;
+
+/// Why a block's source cannot be rendered (said with the file it is in).
+#[derive(Debug)]
+struct Bad(String);
+
+fn bad<T>(m: impl Into<String>) -> std::result::Result<T, Bad> {
+    Err(Bad(m.into()))
+}
 
 const OPEN: &str = "<!-- results: ";
 const CLOSE: &str = "<!-- /results -->";
@@ -16,25 +26,26 @@ const CLOSE: &str = "<!-- /results -->";
 /// The markdown of one block's source file.
 pub fn render_source(root: &Path, rel: &str) -> Result<String> {
     let path = root.join(rel);
-    let text = std::fs::read_to_string(&path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let text = std::fs::read_to_string(&path).map_err(|e| input_err(&path, format!("cannot read: {e}")))?;
     if rel.ends_with(".csv") {
-        from_csv(&text).with_context(|| format!("{}: not a `darl table --format csv` file", path.display()))
+        from_csv(&text).map_err(|Bad(m)| input_err(&path, format!("not a `darl table --format csv` file: {m}")))
     } else if rel.ends_with(".md") {
         Ok(from_md(&text))
     } else if rel.ends_with(".json") {
-        from_json(&text).with_context(|| format!("{}: not a `darl toy/noise --json` file", path.display()))
+        from_json(&text).map_err(|Bad(m)| input_err(&path, format!("not a `darl toy/noise --json` file: {m}")))
     } else {
-        bail!("{rel}: a results block reads a table.csv, a table.md or an experiment's .json")
+        Err(input_err(Path::new(rel), "a results block reads a table.csv, a table.md or an experiment's .json"))
     }
 }
 
 /// The experiment JSONs, told apart by their keys: `auroc` (toy: AUROC per estimator), `rows` of
 /// {estimator, b, rescaled} (noise: the rescaled median U per noise scale b). Read as untyped
 /// JSON: the experiments' result structs live above `report` (they call into it).
-fn from_json(text: &str) -> Result<String> {
-    let v: serde_json::Value = serde_json::from_str(text)?;
-    let num =
-        |x: &serde_json::Value, k: &str| x.get(k).and_then(|n| n.as_f64()).with_context(|| format!("no number `{k}`"));
+fn from_json(text: &str) -> std::result::Result<String, Bad> {
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| Bad(e.to_string()))?;
+    let num = |x: &serde_json::Value, k: &str| {
+        x.get(k).and_then(|n| n.as_f64()).ok_or_else(|| Bad(format!("no number `{k}`")))
+    };
     if let Some(auroc) = v.get("auroc").and_then(|a| a.as_object()) {
         let mut rows: Vec<(&String, f64)> = auroc.iter().filter_map(|(k, x)| Some((k, x.as_f64()?))).collect();
         rows.sort_by(|a, b| b.1.total_cmp(&a.1));
@@ -44,11 +55,12 @@ fn from_json(text: &str) -> Result<String> {
         }
         return Ok(out);
     }
-    let rows = v.get("rows").and_then(|r| r.as_array()).context("neither `auroc` (toy) nor `rows` (noise)")?;
+    let rows =
+        v.get("rows").and_then(|r| r.as_array()).ok_or(Bad("neither `auroc` (toy) nor `rows` (noise)".into()))?;
     // estimator → [(b, rescaled)], in file order.
     let mut table: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     for r in rows {
-        let name = r.get("estimator").and_then(|e| e.as_str()).context("a row without `estimator`")?;
+        let name = r.get("estimator").and_then(|e| e.as_str()).ok_or(Bad("a row without `estimator`".into()))?;
         let cell = (num(r, "b")?, num(r, "rescaled")?);
         match table.iter_mut().find(|(n, _)| n == name) {
             Some((_, cells)) => cells.push(cell),
@@ -57,7 +69,7 @@ fn from_json(text: &str) -> Result<String> {
     }
     let bs: Vec<f64> = table.first().map(|(_, c)| c.iter().map(|x| x.0).collect()).unwrap_or_default();
     if table.iter().any(|(_, c)| c.iter().map(|x| x.0).ne(bs.iter().copied())) {
-        bail!("the estimators have different noise scales b");
+        return bad("the estimators have different noise scales b");
     }
     let mut out = format!(
         "| estimator | {} |\n|{}\n",
@@ -73,12 +85,12 @@ fn from_json(text: &str) -> Result<String> {
 
 /// `task, <algo>_last_mean, _last_std, _best_mean, _best_std, _seeds, …, paper_*` → one row per
 /// task, one column per algorithm ("last ± std / best ± std (n)", the row's best last-10 bold).
-fn from_csv(text: &str) -> Result<String> {
+fn from_csv(text: &str) -> std::result::Result<String, Bad> {
     let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().context("empty")?.split(',').collect();
+    let header: Vec<&str> = lines.next().ok_or(Bad("empty".into()))?.split(',').collect();
     let algos: Vec<&str> = header.iter().filter_map(|h| h.strip_suffix("_last_mean")).collect();
     if header.first() != Some(&"task") || algos.is_empty() {
-        bail!("no task / <algo>_last_mean columns");
+        return bad("no task / <algo>_last_mean columns");
     }
     let col = |name: String| header.iter().position(|h| *h == name);
     let mut out = format!("| task | {} |\n|{}\n", algos.join(" | "), " --- |".repeat(algos.len() + 1));
@@ -136,15 +148,17 @@ fn from_md(text: &str) -> String {
 }
 
 /// `text` with every results block rewritten from its source.
-pub fn rewrite(text: &str, root: &Path) -> Result<String> {
+/// `file` names the text in errors (a marker without its end).
+pub fn rewrite(text: &str, root: &Path, file: &Path) -> Result<String> {
     let mut out = String::new();
     let mut rest = text;
     while let Some(i) = rest.find(OPEN) {
         let after = &rest[i + OPEN.len()..];
-        let end_tag = after.find("-->").context("an unclosed `<!-- results:` marker")?;
+        let end_tag = after.find("-->").ok_or_else(|| input_err(file, "an unclosed `<!-- results:` marker"))?;
         let rel = after[..end_tag].trim().to_string();
         let body_start = i + OPEN.len() + end_tag + 3;
-        let close = rest[body_start..].find(CLOSE).with_context(|| format!("block {rel}: no `{CLOSE}`"))?;
+        let close =
+            rest[body_start..].find(CLOSE).ok_or_else(|| input_err(file, format!("block {rel}: no `{CLOSE}`")))?;
         out += &rest[..body_start];
         out += "\n";
         out += &render_source(root, &rel)?;
@@ -163,12 +177,12 @@ pub fn update(root: &Path, check: bool) -> Result<Vec<String>> {
     let mut changed = Vec::new();
     for f in FILES {
         let p = root.join(f);
-        let text = std::fs::read_to_string(&p).with_context(|| format!("{}: cannot read", p.display()))?;
-        let new = rewrite(&text, root).with_context(|| format!("{}", p.display()))?;
+        let text = crate::fsx::read_to_string(&p)?;
+        let new = rewrite(&text, root, &p)?;
         if new != text {
             changed.push(f.to_string());
             if !check {
-                std::fs::write(&p, new).with_context(|| format!("cannot write {}", p.display()))?;
+                crate::fsx::write(&p, new)?;
             }
         }
     }
@@ -192,14 +206,14 @@ mod tests {
         .unwrap();
         let text =
             "a\n<!-- results: t.csv -->\nstale\n<!-- /results -->\nb\n<!-- results: t.md -->\n<!-- /results -->\n";
-        let new = rewrite(text, dir.path()).unwrap();
+        let new = rewrite(text, dir.path(), Path::new("README.md")).unwrap();
         assert!(new.contains("| hopper-x | 4.0 ± 0.4 / 6.7 ± 0.6 (n=3) | **6.0 ± 0.1 / 7.5 ± 0.1 (n=3)** |"), "{new}");
         assert!(!new.contains("stale") && new.starts_with("a\n") && new.contains("<!-- /results -->\nb\n"), "{new}");
         assert!(new.contains("| task | bc |\n") && !new.contains("32.3"), "{new}");
         assert!(!new.contains("| 9 | 8 |"), "only the first table of a .md: {new}");
         // Idempotent.
-        assert_eq!(rewrite(&new, dir.path()).unwrap(), new);
-        assert!(rewrite("<!-- results: t.csv -->\n", dir.path()).is_err());
+        assert_eq!(rewrite(&new, dir.path(), Path::new("README.md")).unwrap(), new);
+        assert!(rewrite("<!-- results: t.csv -->\n", dir.path(), Path::new("README.md")).is_err());
     }
 
     #[test]
