@@ -7,7 +7,6 @@ pub use packing::{cpu_has_amx_bf16, packing_table};
 
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -16,6 +15,40 @@ use tch::Device;
 use crate::config::{Algo, Config};
 use crate::data::{DeviceData, StateNorm};
 use crate::data::{Matrix, Transitions};
+
+/// Why a benchmark case cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    #[error(transparent)]
+    File(#[from] crate::fsx::PathError),
+    #[error(transparent)]
+    Data(#[from] crate::data::DataError),
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    #[error(transparent)]
+    Agent(#[from] crate::agents::AgentError),
+    #[error(transparent)]
+    Uncertainty(#[from] crate::uncertainty::UncertaintyError),
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    #[error(transparent)]
+    Eval(#[from] crate::eval::EvalError),
+    #[error("tensor: {0}")]
+    Tensor(#[from] tch::TchError),
+    /// A results file that cannot be read, or the PyTorch peer's failure.
+    #[error("{}: {message}", path.display())]
+    Io { path: std::path::PathBuf, message: String },
+    #[error(
+        "unknown bench case '{0}': darl, n-darl, tqc, td3bc, bc, uncertainty, gemm, kd-build, env, eval, train-memory"
+    )]
+    UnknownCase(String),
+}
+
+type Result<T, E = BenchError> = std::result::Result<T, E>;
+
+fn io_err(path: &std::path::Path, message: impl std::fmt::Display) -> BenchError {
+    BenchError::Io { path: path.to_path_buf(), message: message.to_string() }
+}
 
 /// Network and problem sizes of one update benchmark (defaults: the shipped configs').
 #[derive(Debug, Clone)]
@@ -464,12 +497,13 @@ pub fn loss_check_case() -> Result<BenchResult> {
         .arg("--check-loss")
         .arg(&npz)
         .output()
-        .context("cannot run bench/peer_pytorch.py")?;
+        .map_err(|e| io_err(&script, format!("cannot run: {e}")))?;
     let _ = std::fs::remove_dir_all(&dir);
     if !o.status.success() {
-        bail!("peer --check-loss failed: {}", String::from_utf8_lossy(&o.stderr));
+        return Err(io_err(&script, format!("--check-loss failed: {}", String::from_utf8_lossy(&o.stderr))));
     }
-    let peer: serde_json::Value = serde_json::from_slice(&o.stdout)?;
+    let peer: serde_json::Value =
+        serde_json::from_slice(&o.stdout).map_err(|e| io_err(&script, format!("--check-loss printed no JSON: {e}")))?;
     let ours = [
         ("quantile_huber", qh),
         ("truncated_target_sum", (&target * &mask).sum(Kind::Double).double_value(&[])),
@@ -504,7 +538,7 @@ pub fn algo_of(case: &str) -> Result<Algo> {
         "tqc" => Algo::Tqc,
         "td3bc" => Algo::Td3bc,
         "bc" => Algo::Bc,
-        other => bail!("unknown bench case '{other}': darl, n-darl, tqc, td3bc, bc, uncertainty, gemm, kd-build, env, eval, train-memory"),
+        other => return Err(BenchError::UnknownCase(other.into())),
     })
 }
 
@@ -639,8 +673,8 @@ pub fn bound_markdown(ours: &[BenchResult], peer: &[BenchResult], compiled: &[Be
 }
 
 pub fn read_results(path: &std::path::Path) -> Result<Vec<BenchResult>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not a JSON list of bench results", path.display()))
+    let text = crate::fsx::read_to_string(path)?;
+    serde_json::from_str(&text).map_err(|e| io_err(path, format!("not a JSON list of bench results: {e}")))
 }
 
 #[cfg(test)]

@@ -1,8 +1,7 @@
 //! Packed training in `darl bench`: DARL updates at S members × fp32/bf16, per packed step and
 //! per member, against the GEMM bound; whether this CPU has AMX-BF16.
-use anyhow::Result;
 
-use super::{gemm_case, update_case, BenchResult, Sizes};
+use super::{gemm_case, update_case, BenchResult, Result, Sizes};
 use crate::config::Algo;
 
 /// Whether this CPU advertises AMX-BF16 (`amx_bf16` in /proc/cpuinfo): oneDNN then runs bf16

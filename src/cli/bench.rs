@@ -100,13 +100,13 @@ fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
     }
     let s = sizes(a, a.obs_dim, a.act_dim);
     match case {
-        "uncertainty" => bench::uncertainty_case("uncertainty", &s, a.dataset_size, a.repeats * 4),
-        "kd-build" => bench::kd_build_case(a.dataset_size),
-        "env" => bench::env_case(&a.task, 10, 20_000),
-        "eval" => bench::eval_case(&a.task, 10, a.members),
-        "train-memory" => bench::memory_case(a.dataset_size, 300, a.members),
-        "loss-check" => bench::loss_check_case(),
-        "gemm" => bench::gemm_case(),
+        "uncertainty" => Ok(bench::uncertainty_case("uncertainty", &s, a.dataset_size, a.repeats * 4)?),
+        "kd-build" => Ok(bench::kd_build_case(a.dataset_size)?),
+        "env" => Ok(bench::env_case(&a.task, 10, 20_000)?),
+        "eval" => Ok(bench::eval_case(&a.task, 10, a.members)?),
+        "train-memory" => Ok(bench::memory_case(a.dataset_size, 300, a.members)?),
+        "loss-check" => Ok(bench::loss_check_case()?),
+        "gemm" => Ok(bench::gemm_case()?),
         "packing" => {
             let (rows, table) = bench::packing_table(&s, a.seconds, a.repeats, &[1, 2, 4, 8])?;
             let md = format!(
@@ -128,7 +128,7 @@ fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
             }
             Ok(rows.into_iter().next_back().unwrap_or_default())
         }
-        algo => bench::update_case(algo, bench::algo_of(algo)?, &s, a.seconds, a.repeats, a.members),
+        algo => Ok(bench::update_case(algo, bench::algo_of(algo)?, &s, a.seconds, a.repeats, a.members)?),
     }
 }
 

@@ -5,7 +5,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use super::{io_err, CollectError};
+
+type Result<T, E = CollectError> = std::result::Result<T, E>;
 use serde::{Deserialize, Serialize};
 
 use super::Level;
@@ -67,16 +69,18 @@ pub struct Recipe {
 
 impl Recipe {
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-        let r: Recipe =
-            serde_yaml::from_str(&text).with_context(|| format!("{}: not a dataset recipe", path.display()))?;
+        let text = crate::fsx::read_to_string(path)?;
+        let r: Recipe = serde_yaml::from_str(&text).map_err(|e| io_err(path, format!("not a dataset recipe: {e}")))?;
         let mut seen = std::collections::BTreeSet::new();
         for s in &r.sets {
             if !seen.insert(&s.name) {
-                bail!("{}: set {} is listed twice", path.display(), s.name);
+                return Err(io_err(path, format!("set {} is listed twice", s.name)));
             }
             if s.size == 0 || s.steps == 0 || s.eval_every == 0 || s.eval_episodes == 0 {
-                bail!("{}: set {}: size, steps, eval_every and eval_episodes must be ≥ 1", path.display(), s.name);
+                return Err(io_err(
+                    path,
+                    format!("set {}: size, steps, eval_every and eval_episodes must be ≥ 1", s.name),
+                ));
             }
         }
         Ok(r)
@@ -87,7 +91,10 @@ impl Recipe {
         for o in only {
             if !self.sets.iter().any(|s| &s.name == o) {
                 let names: Vec<&str> = self.sets.iter().map(|s| s.name.as_str()).collect();
-                bail!("--only {o}: no such set in the recipe (sets: {})", names.join(", "));
+                return Err(CollectError::Refused(format!(
+                    "--only {o}: no such set in the recipe (sets: {})",
+                    names.join(", ")
+                )));
             }
         }
         Ok(self.sets.iter().filter(|s| only.is_empty() || only.contains(&s.name)).collect())
@@ -123,11 +130,11 @@ pub fn read_records(path: &Path) -> Result<BTreeMap<String, DatasetRecord>> {
     match std::fs::read_to_string(path) {
         Ok(t) => {
             let v: Vec<DatasetRecord> =
-                serde_json::from_str(&t).with_context(|| format!("{}: not a datasets record list", path.display()))?;
+                serde_json::from_str(&t).map_err(|e| io_err(path, format!("not a datasets record list: {e}")))?;
             Ok(v.into_iter().map(|r| (r.name.clone(), r)).collect())
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(BTreeMap::new()),
-        Err(e) => Err(e).with_context(|| format!("cannot read {}", path.display())),
+        Err(e) => Err(io_err(path, format!("cannot read: {e}"))),
     }
 }
 
@@ -141,9 +148,9 @@ pub fn write_records(
     let mut ordered: Vec<&DatasetRecord> = recipe.sets.iter().filter_map(|s| recs.get(&s.name)).collect();
     ordered.extend(recs.values().filter(|r| !recipe.sets.iter().any(|s| s.name == r.name)));
     let tmp = json_path.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(&ordered)?)
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, json_path).with_context(|| format!("cannot write {}", json_path.display()))?;
+    let json = serde_json::to_string_pretty(&ordered).map_err(|e| io_err(json_path, e))?;
+    crate::fsx::write(&tmp, json)?;
+    std::fs::rename(&tmp, json_path).map_err(|e| io_err(json_path, format!("cannot write: {e}")))?;
     let mut md = String::from(
         "# Generated datasets\n\nMade by `darl collect --recipe configs/datasets.yaml` (D4RL's recipe; settings per set in \
          that file). Scores are D4RL-normalised means over the set's episodes. Wall time is on the machine that made \
@@ -163,7 +170,7 @@ pub fn write_records(
             r.wall_s.map_or("—".into(), |w| format!("{:.0} min", w / 60.0))
         );
     }
-    std::fs::write(md_path, md).with_context(|| format!("cannot write {}", md_path.display()))?;
+    crate::fsx::write(md_path, md)?;
     Ok(())
 }
 

@@ -2,7 +2,9 @@
 //! record D4RL's columns (state before each step, log-probabilities, time-outs).
 use std::path::Path;
 
-use anyhow::Result;
+use super::CollectError;
+
+type Result<T, E = CollectError> = std::result::Result<T, E>;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;

@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use super::{io_err, CollectError};
+
+type Result<T, E = CollectError> = std::result::Result<T, E>;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -76,10 +78,13 @@ fn rows_tensors(r: &Rows) -> Vec<(String, Tensor)> {
 }
 
 fn rows_from(t: &std::collections::BTreeMap<String, Tensor>) -> Result<Rows> {
-    let g = |k: &str| t.get(k).with_context(|| format!("SAC checkpoint lacks {k}"));
-    let f = |k: &str| -> Result<Vec<f32>> { Ok(Vec::<f32>::try_from(g(k)?)?) };
-    let b = |k: &str| -> Result<Vec<bool>> { Ok(Vec::<u8>::try_from(g(k)?)?.into_iter().map(|x| x != 0).collect()) };
-    let dims = Vec::<i64>::try_from(g("buf.dims")?)?;
+    let bad = |k: &str, e: String| CollectError::Refused(format!("SAC checkpoint: {k}: {e}"));
+    let g = |k: &str| t.get(k).ok_or_else(|| bad(k, "missing".into()));
+    let f = |k: &str| -> Result<Vec<f32>> { Vec::<f32>::try_from(g(k)?).map_err(|e| bad(k, e.to_string())) };
+    let b = |k: &str| -> Result<Vec<bool>> {
+        Ok(Vec::<u8>::try_from(g(k)?).map_err(|e| bad(k, e.to_string()))?.into_iter().map(|x| x != 0).collect())
+    };
+    let dims = Vec::<i64>::try_from(g("buf.dims")?).map_err(|e| bad("buf.dims", e.to_string()))?;
     Ok(Rows {
         obs_dim: dims[0] as usize,
         act_dim: dims[1] as usize,
@@ -111,11 +116,13 @@ impl SacRun {
         let mut sac = Sac::new(obs_dim as i64, act_dim as i64, cfg, device);
         let ck = dir.join("checkpoint");
         if ck.join("state.json").exists() {
-            let st: SacRunState = serde_json::from_str(&std::fs::read_to_string(ck.join("state.json"))?)
-                .with_context(|| format!("{}: not a SAC run state", ck.display()))?;
+            let state = ck.join("state.json");
+            let st: SacRunState = serde_json::from_str(&crate::fsx::read_to_string(&state)?)
+                .map_err(|e| io_err(&state, format!("not a SAC run state: {e}")))?;
             // A run continues only under the settings it was started with (it would otherwise
             // mix two configurations and record only the second).
-            let (was, now) = (serde_json::to_value(&st.sac)?, serde_json::to_value(cfg)?);
+            let to_value = |v: &SacConfig| serde_json::to_value(v).map_err(|e| io_err(&state, e));
+            let (was, now) = (to_value(&st.sac)?, to_value(cfg)?);
             let diff: Vec<String> = match (&was, &now) {
                 (serde_json::Value::Object(a), serde_json::Value::Object(b)) => {
                     // The buffer grows with the env-step budget (--steps), which may be raised.
@@ -127,15 +134,17 @@ impl SacRun {
                 _ => vec![],
             };
             if !diff.is_empty() {
-                anyhow::bail!(
+                return Err(CollectError::Refused(format!(
                     "{}: this SAC run was started with other settings: {}; continue it with those, or remove the directory to start it over (or use another --seed / --data-dir)",
                     dir.display(),
                     diff.join(", ")
-                );
+                )));
             }
-            let t: std::collections::BTreeMap<String, Tensor> =
-                Tensor::load_multi(ck.join("model.pt"))?.into_iter().collect();
-            sac.load_state(&t)?;
+            let t: std::collections::BTreeMap<String, Tensor> = Tensor::load_multi(ck.join("model.pt"))
+                .map_err(|e| io_err(&ck.join("model.pt"), e))?
+                .into_iter()
+                .collect();
+            sac.load_state(&t).map_err(|e| io_err(&ck.join("model.pt"), e))?;
             let mut buffer = rows_from(&t)?;
             // The episode in flight when the run stopped is cut: mark the boundary explicitly.
             if let (Some(te), Some(to)) = (buffer.terminals.last().copied(), buffer.timeouts.last_mut()) {
@@ -185,9 +194,9 @@ impl SacRun {
         let tmp = self.dir.join("checkpoint.tmp");
         let fin = self.dir.join("checkpoint");
         if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).with_context(|| format!("cannot remove {}", tmp.display()))?;
+            std::fs::remove_dir_all(&tmp).map_err(|e| io_err(&tmp, format!("cannot remove: {e}")))?;
         }
-        std::fs::create_dir_all(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        crate::fsx::create_dir_all(&tmp)?;
         let mut tensors = self.sac.state();
         tensors.extend(rows_tensors(&self.buffer));
         let model = tmp.join("model.pt");
@@ -201,11 +210,12 @@ impl SacRun {
             evals: self.evals.clone(),
             sac: self.sac.cfg.clone(),
         };
-        checkpoint::write_synced(&tmp.join("state.json"), serde_json::to_string_pretty(&st)?.as_bytes())?;
+        let json = serde_json::to_string_pretty(&st).map_err(|e| io_err(&tmp.join("state.json"), e))?;
+        checkpoint::write_synced(&tmp.join("state.json"), json.as_bytes())?;
         if fin.exists() {
-            std::fs::remove_dir_all(&fin).with_context(|| format!("cannot remove {}", fin.display()))?;
+            std::fs::remove_dir_all(&fin).map_err(|e| io_err(&fin, format!("cannot remove: {e}")))?;
         }
-        std::fs::rename(&tmp, &fin).with_context(|| format!("cannot rename {} to {}", tmp.display(), fin.display()))?;
+        std::fs::rename(&tmp, &fin).map_err(|e| io_err(&tmp, format!("cannot rename to {}: {e}", fin.display())))?;
         Ok(())
     }
 
@@ -216,9 +226,11 @@ impl SacRun {
     /// Loads an evaluated snapshot's actor.
     pub fn snapshot_actor(&self, step: u64, cfg: &SacConfig) -> Result<crate::agents::sac::GaussianActor> {
         let a = crate::agents::sac::GaussianActor::new(self.obs_dim as i64, self.act_dim as i64, cfg, self.device);
-        let t: std::collections::BTreeMap<String, Tensor> =
-            Tensor::load_multi(self.snapshot_path(step))?.into_iter().collect();
-        crate::nets::load_named(&a.vs, "actor", &t)?;
+        let t: std::collections::BTreeMap<String, Tensor> = Tensor::load_multi(self.snapshot_path(step))
+            .map_err(|e| io_err(&self.snapshot_path(step), e))?
+            .into_iter()
+            .collect();
+        crate::nets::load_named(&a.vs, "actor", &t).map_err(|e| io_err(&self.snapshot_path(step), e))?;
         Ok(a)
     }
 

@@ -86,7 +86,7 @@ pub fn run(
     etas: &[f64],
     samples: usize,
     seed: u64,
-) -> anyhow::Result<CalibrationReport> {
+) -> super::Result<CalibrationReport> {
     let m = data.obs.size()[0] as usize;
     let n = samples.min(m);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xca1b);

@@ -6,6 +6,8 @@ pub mod noise;
 pub mod ood;
 pub mod toy;
 
+use std::path::{Path, PathBuf};
+
 use tch::Tensor;
 
 use crate::config::UncertaintyConfig;
@@ -14,13 +16,39 @@ use crate::uncertainty::baselines::{
 };
 use crate::uncertainty::DistanceUncertainty;
 
+/// Why an experiment cannot run or write its results.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    #[error(transparent)]
+    File(#[from] crate::fsx::PathError),
+    #[error(transparent)]
+    Data(#[from] crate::data::DataError),
+    #[error(transparent)]
+    Uncertainty(#[from] crate::uncertainty::UncertaintyError),
+    #[error("tensor: {0}")]
+    Tensor(#[from] tch::TchError),
+    /// A result file that cannot be written or drawn.
+    #[error("{}: {message}", path.display())]
+    Output { path: PathBuf, message: String },
+    /// Input the experiment cannot use (said with the fix).
+    #[error("{0}")]
+    Input(String),
+}
+
+pub(crate) type Result<T, E = ExperimentError> = std::result::Result<T, E>;
+
+/// A write or plotters failure on `path`.
+pub(crate) fn out_err<E: std::fmt::Display>(path: &Path) -> impl FnOnce(E) -> ExperimentError + '_ {
+    move |e| ExperimentError::Output { path: path.to_path_buf(), message: e.to_string() }
+}
+
 /// DARL's estimator and the three baselines, fitted on the same data (in that order).
 pub fn fit_all(
     d: &FitData,
     unc: &UncertaintyConfig,
     base: &BaselinesConfig,
     seed: u64,
-) -> anyhow::Result<Vec<Box<dyn Estimator>>> {
+) -> Result<Vec<Box<dyn Estimator>>> {
     tch::manual_seed(seed as i64);
     let device = d.states.device();
     let darl = DistanceUncertainty::fit(&d.states, &d.actions, unc, seed)?;

@@ -5,7 +5,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Result};
+use super::{out_err, ExperimentError, Result};
 use plotters::prelude::*;
 use serde::Serialize;
 use tch::{Device, Kind, Tensor};
@@ -58,7 +58,7 @@ pub fn fit_data(ds: &Dataset) -> Result<FitData> {
     let n = ds.observations.rows;
     let rows: Vec<usize> = (0..n.saturating_sub(1)).filter(|&i| !ds.timeouts[i]).collect();
     if rows.len() < 10 {
-        bail!("{}: only {} usable transitions", ds.path.display(), rows.len());
+        return Err(ExperimentError::Input(format!("{}: only {} usable transitions", ds.path.display(), rows.len())));
     }
     let next: Vec<usize> = rows.iter().map(|i| i + 1).collect();
     let s = rows_tensor(&ds.observations, &rows);
@@ -114,11 +114,11 @@ pub fn run(ds: &Dataset, opt: &NoiseOptions, out: &Path) -> Result<NoiseReport> 
     let stem = ds.path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "dataset".into());
     let csv = out.join(format!("noise_{stem}.csv"));
     let mut f = std::io::BufWriter::new(crate::fsx::create(&csv)?);
-    writeln!(f, "estimator,b,median_uncertainty,rescaled")?;
+    writeln!(f, "estimator,b,median_uncertainty,rescaled").map_err(out_err(&csv))?;
     for r in &rows {
-        writeln!(f, "{},{},{},{}", r.estimator, r.b, r.median, r.rescaled)?;
+        writeln!(f, "{},{},{},{}", r.estimator, r.b, r.median, r.rescaled).map_err(out_err(&csv))?;
     }
-    f.flush()?;
+    f.flush().map_err(out_err(&csv))?;
     let png = out.join(format!("noise_{stem}.png"));
     plot(&png, &stem, &rows)?;
     Ok(NoiseReport {
@@ -136,7 +136,7 @@ fn plot(file: &Path, title: &str, rows: &[NoiseRow]) -> Result<()> {
     let text = crate::report::font_available();
     let (lo, hi) = rows.iter().fold((1.0f64, 1.0f64), |(l, h), r| (l.min(r.rescaled), h.max(r.rescaled)));
     let root = BitMapBackend::new(file, (800, 500)).into_drawing_area();
-    root.fill(&WHITE)?;
+    root.fill(&WHITE).map_err(out_err(file))?;
     let mut b = ChartBuilder::on(&root);
     b.margin(15);
     if text {
@@ -144,14 +144,16 @@ fn plot(file: &Path, title: &str, rows: &[NoiseRow]) -> Result<()> {
             .x_label_area_size(40)
             .y_label_area_size(60);
     }
-    let mut chart = b.build_cartesian_2d((0.007f64..1.4).log_scale(), ((lo * 0.8).max(1e-3)..hi * 1.25).log_scale())?;
+    let mut chart = b
+        .build_cartesian_2d((0.007f64..1.4).log_scale(), ((lo * 0.8).max(1e-3)..hi * 1.25).log_scale())
+        .map_err(out_err(file))?;
     let mut mesh = chart.configure_mesh();
     if text {
         mesh.x_desc("noise scale b").y_desc("median uncertainty (b = 0.01 → 1)");
     } else {
         mesh.disable_x_axis().disable_y_axis();
     }
-    mesh.draw()?;
+    mesh.draw().map_err(out_err(file))?;
     let palette = [RGBColor(214, 39, 40), RGBColor(31, 119, 180), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
     let names: Vec<String> = rows.iter().map(|r| r.estimator.clone()).fold(Vec::new(), |mut v, n| {
         if !v.contains(&n) {
@@ -163,15 +165,20 @@ fn plot(file: &Path, title: &str, rows: &[NoiseRow]) -> Result<()> {
         let c = palette[i % palette.len()];
         let pts: Vec<(f64, f64)> =
             rows.iter().filter(|r| &r.estimator == name).map(|r| (r.b, r.rescaled.max(1e-3))).collect();
-        chart.draw_series(pts.iter().map(|p| Circle::new(*p, 4, c.filled())))?;
-        let s = chart.draw_series(LineSeries::new(pts, c.stroke_width(2)))?;
+        chart.draw_series(pts.iter().map(|p| Circle::new(*p, 4, c.filled()))).map_err(out_err(file))?;
+        let s = chart.draw_series(LineSeries::new(pts, c.stroke_width(2))).map_err(out_err(file))?;
         if text {
             s.label(name.as_str()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
         }
     }
     if text {
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(out_err(file))?;
     }
-    root.present()?;
+    root.present().map_err(out_err(file))?;
     Ok(())
 }

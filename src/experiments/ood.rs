@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use super::{ExperimentError, Result};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -144,7 +144,11 @@ fn one_split(t: &Table, opt: &OodOptions, split: usize, share: f64) -> Result<Sp
     let (train, test) = idx.split_at(t.n / 2);
     let normal: Vec<usize> = train.iter().copied().filter(|&r| !t.y[r]).collect();
     if normal.len() <= opt.uncertainty.k {
-        bail!("split {split}: only {} normal training rows for k = {}", normal.len(), opt.uncertainty.k);
+        return Err(ExperimentError::Input(format!(
+            "split {split}: only {} normal training rows for k = {}",
+            normal.len(),
+            opt.uncertainty.k
+        )));
     }
     let (center, scale) = column_stats(&t.x, t.d, &normal, opt.scale);
     let xs = gather(t, &normal, &center, &scale);
@@ -161,14 +165,21 @@ fn one_split(t: &Table, opt: &OodOptions, split: usize, share: f64) -> Result<Sp
 
 pub fn run(path: &Path, opt: &OodOptions) -> Result<OodReport> {
     let t0 = Instant::now();
-    let t = load(path).with_context(|| format!("loading {}", path.display()))?;
+    let t = load(path)?;
     if t.n < 4 || t.d == 0 {
-        bail!("{}: needs at least 4 rows and 1 feature, got {} × {}", path.display(), t.n, t.d);
+        return Err(ExperimentError::Input(format!(
+            "{}: needs at least 4 rows and 1 feature, got {} × {}",
+            path.display(),
+            t.n,
+            t.d
+        )));
     }
     let anomaly_share = t.y.iter().filter(|v| **v).count() as f64 / t.n as f64;
     let share = opt.anomaly_share.unwrap_or(anomaly_share);
     if !(share > 0.0 && share < 1.0) {
-        bail!("the flagged share must be in (0, 1), got {share} (set --anomaly-share)");
+        return Err(ExperimentError::Input(format!(
+            "the flagged share must be in (0, 1), got {share} (set --anomaly-share)"
+        )));
     }
     let mut per = Vec::new();
     for s in 0..opt.splits {

@@ -6,14 +6,13 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Result;
 use plotters::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tch::Tensor;
 
-use super::{auroc, colour, fit_all, to_vec};
+use super::{auroc, colour, fit_all, out_err, to_vec, Result};
 use crate::config::UncertaintyConfig;
 use crate::uncertainty::baselines::{BaselinesConfig, FitData};
 
@@ -164,7 +163,8 @@ pub fn run(opt: &ToyOptions, out: &Path) -> Result<ToyReport> {
     // CSV of the grid.
     let csv = out.join("toy_grid.csv");
     let mut f = std::io::BufWriter::new(crate::fsx::create(&csv)?);
-    writeln!(f, "state,action,region,{}", scores.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(","))?;
+    writeln!(f, "state,action,region,{}", scores.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(","))
+        .map_err(out_err(&csv))?;
     for i in 0..cs.len() {
         let r = match region[i] {
             Some(true) => "far",
@@ -172,9 +172,9 @@ pub fn run(opt: &ToyOptions, out: &Path) -> Result<ToyReport> {
             None => "between",
         };
         let vals: Vec<String> = scores.iter().map(|(_, s)| format!("{}", s[i])).collect();
-        writeln!(f, "{},{},{r},{}", cs[i], ca[i], vals.join(","))?;
+        writeln!(f, "{},{},{r},{}", cs[i], ca[i], vals.join(",")).map_err(out_err(&csv))?;
     }
-    f.flush()?;
+    f.flush().map_err(out_err(&csv))?;
     let png = out.join("toy_uncertainty.png");
     heatmap(&png, &scores, &aurocs, (&cs, &ca), (gs, ga), &d)?;
     Ok(ToyReport {
@@ -204,7 +204,7 @@ fn heatmap(
 ) -> Result<()> {
     let text = crate::report::font_available();
     let root = BitMapBackend::new(file, (1200, 900)).into_drawing_area();
-    root.fill(&WHITE)?;
+    root.fill(&WHITE).map_err(out_err(file))?;
     let panels = root.split_evenly((2, 2));
     let (ds, da) = (2.0 * STATE_MAX as f64 / (gs - 1) as f64, 2.0 * ACTION_MAX as f64 / (ga - 1) as f64);
     for ((name, s), area) in scores.iter().zip(panels.iter()) {
@@ -220,10 +220,12 @@ fn heatmap(
             let title = format!("{name}  (AUROC far vs near {:.3})", aurocs.get(name).copied().unwrap_or(f64::NAN));
             b.caption(title, ("sans-serif", 20)).x_label_area_size(35).y_label_area_size(45);
         }
-        let mut chart = b.build_cartesian_2d(
-            -(STATE_MAX as f64) - ds / 2.0..STATE_MAX as f64 + ds / 2.0,
-            -(ACTION_MAX as f64) - da / 2.0..ACTION_MAX as f64 + da / 2.0,
-        )?;
+        let mut chart = b
+            .build_cartesian_2d(
+                -(STATE_MAX as f64) - ds / 2.0..STATE_MAX as f64 + ds / 2.0,
+                -(ACTION_MAX as f64) - da / 2.0..ACTION_MAX as f64 + da / 2.0,
+            )
+            .map_err(out_err(file))?;
         let mut mesh = chart.configure_mesh();
         mesh.disable_mesh();
         if text {
@@ -231,19 +233,23 @@ fn heatmap(
         } else {
             mesh.disable_x_axis().disable_y_axis();
         }
-        mesh.draw()?;
-        chart.draw_series((0..s.len()).map(|i| {
-            let (x, y) = (cs[i] as f64, ca[i] as f64);
-            Rectangle::new([(x - ds / 2.0, y - da / 2.0), (x + ds / 2.0, y + da / 2.0)], colour(rank[i]).filled())
-        }))?;
+        mesh.draw().map_err(out_err(file))?;
+        chart
+            .draw_series((0..s.len()).map(|i| {
+                let (x, y) = (cs[i] as f64, ca[i] as f64);
+                Rectangle::new([(x - ds / 2.0, y - da / 2.0), (x + ds / 2.0, y + da / 2.0)], colour(rank[i]).filled())
+            }))
+            .map_err(out_err(file))?;
         let step = (d.states.len() / 1500).max(1);
-        chart.draw_series(
-            (0..d.states.len())
-                .step_by(step)
-                .map(|i| Circle::new((d.states[i] as f64, d.actions[i] as f64), 1, WHITE.mix(0.7).filled())),
-        )?;
+        chart
+            .draw_series(
+                (0..d.states.len())
+                    .step_by(step)
+                    .map(|i| Circle::new((d.states[i] as f64, d.actions[i] as f64), 1, WHITE.mix(0.7).filled())),
+            )
+            .map_err(out_err(file))?;
     }
-    root.present()?;
+    root.present().map_err(out_err(file))?;
     Ok(())
 }
 
