@@ -147,10 +147,8 @@ pub fn write_records(
 ) -> Result<()> {
     let mut ordered: Vec<&DatasetRecord> = recipe.sets.iter().filter_map(|s| recs.get(&s.name)).collect();
     ordered.extend(recs.values().filter(|r| !recipe.sets.iter().any(|s| s.name == r.name)));
-    let tmp = json_path.with_extension("json.tmp");
     let json = serde_json::to_string_pretty(&ordered).map_err(|e| io_err(json_path, e))?;
-    crate::fsx::write(&tmp, json)?;
-    std::fs::rename(&tmp, json_path).map_err(|e| io_err(json_path, format!("cannot write: {e}")))?;
+    crate::checkpoint::write_atomic(json_path, json.as_bytes())?;
     let mut md = String::from(
         "# Generated datasets\n\nMade by `darl collect --recipe configs/datasets.yaml` (D4RL's recipe; settings per set in \
          that file). Scores are D4RL-normalised means over the set's episodes. Wall time is on the machine that made \
