@@ -12,7 +12,7 @@ export PYO3_PYTHON := $(abspath $(PY))
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: setup build run test test-slurm bench results clean-venv
+.PHONY: setup build run test test-slurm bench results lint clean-venv
 
 setup: $(STAMP) build
 
@@ -72,6 +72,12 @@ results: build
 # with apt when missing; needs root). Called by .ci/run after `make test`.
 test-slurm: setup
 	bash tests/slurm.sh
+
+# Formatting and clippy with warnings as errors (not part of `make test`: a newer toolchain's
+# new lints must not fail CI). Clean at the commit that added it (rustc 1.95).
+lint: $(STAMP)
+	cargo fmt --all --check
+	cargo clippy --release --all-targets -- -D warnings
 
 clean-venv:
 	rm -rf $(VENV)

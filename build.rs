@@ -61,7 +61,7 @@ fn main() {
         o.status.success().then(|| String::from_utf8_lossy(&o.stdout).trim().to_string())
     };
     let commit = git(&["rev-parse", "HEAD"]).unwrap_or_default();
-    let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).map_or(true, |s| !s.is_empty());
+    let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_none_or(|s| !s.is_empty());
     println!("cargo:rustc-env=DARL_BUILD_GIT_COMMIT={commit}");
     println!("cargo:rustc-env=DARL_BUILD_GIT_DIRTY={dirty}");
     for p in [".git/HEAD", ".git/index", "src", "py", "Cargo.toml"] {

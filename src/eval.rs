@@ -125,7 +125,7 @@ pub fn evaluate_blocks(
         return Err(EvalError::Seeds { policies: nb, seeds: seeds.len() });
     }
     let total = env.num_envs();
-    if total % nb != 0 || total < nb {
+    if !total.is_multiple_of(nb) || total < nb {
         return Err(EvalError::Split { envs: total, policies: nb });
     }
     let n = total / nb;

@@ -4,6 +4,9 @@
 //! Modules in dependency order: `fsx` (path-naming file calls), `python` (embedded interpreter), `config`, `scores`, `data`,
 //! `env`, `nets`, `uncertainty`, `agents`, `eval`, `checkpoint`, `train`, `collect`, `report`,
 //! `sweep`, `cli`.
+// `!(x > 0.0)` is how the validators reject NaN along with the out-of-range values; rewriting it
+// as `x <= 0.0` would let NaN through.
+#![allow(clippy::neg_cmp_op_on_partial_ord, reason = "negated comparisons reject NaN on purpose")]
 pub mod agents;
 pub mod bench;
 pub mod checkpoint;

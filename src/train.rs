@@ -684,7 +684,7 @@ fn check_finite(m: &Member, s: &UpdateStats, step: u64) -> Result<()> {
     let bc = m.cfg.algo == crate::config::Algo::Bc;
     let watched = if bc { ("actor loss", s.actor_loss) } else { ("critic loss", s.critic_loss) };
     for (what, v) in [watched, ("mean Q", s.q_mean)] {
-        if !v.is_finite() && !(what == "mean Q" && v.is_nan() && bc) {
+        if !v.is_finite() && (what != "mean Q" || !v.is_nan() || !bc) {
             return Err(TrainError::Diverged {
                 step,
                 what: what.into(),

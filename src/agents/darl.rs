@@ -157,7 +157,7 @@ impl Agent for Darl {
         n.critic_opt.backward_step(&surrogate);
 
         // --- Actor loss (Eq. 1), delayed (line 9); then the target update ---
-        if step % a.policy_delay == 0 {
+        if step.is_multiple_of(a.policy_delay) {
             n.critic_vs.freeze();
             let pi = n.actor.forward(&batch.obs);
             let atoms = n.critic.forward_members(&Tensor::cat(&[&batch.obs, &pi], 1), s); // [S·B, N_C, N_A]

@@ -40,7 +40,7 @@ impl Agent for Td3Bc {
         n.critic_opt.backward_step(&critic_loss.sum(Kind::Float));
 
         // --- Actor loss (Eq. 1) on Q1, delayed; then the target update ---
-        if step % a.policy_delay == 0 {
+        if step.is_multiple_of(a.policy_delay) {
             n.critic_vs.freeze();
             let pi = n.actor.forward(&batch.obs);
             let q1 = n.critic.forward_members(&Tensor::cat(&[&batch.obs, &pi], 1), s).select(1, 0).squeeze_dim(-1); // [S·B]

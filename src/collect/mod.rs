@@ -305,7 +305,7 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
                     .map(|(k, t)| (k, Vec::<f32>::try_from(t.flatten(0, -1)).unwrap_or_default()))
                     .collect();
                 let names: Vec<String> = weights.iter().map(|(k, _)| k.replace("policy.", "policy/")).collect();
-                let mut meta: Vec<(&str, Meta)> = meta.drain(..).collect();
+                let mut meta: Vec<(&str, Meta)> = std::mem::take(&mut meta);
                 for ((_, w), name) in weights.into_iter().zip(&names) {
                     meta.push((name.as_str(), Meta::F32(w)));
                 }

@@ -305,14 +305,14 @@ impl SacRun {
             if self.step as usize >= cfg.warmup_steps {
                 let b = self.sample_batch(cfg.batch_size);
                 // Loss/temperature statistics are read (a host sync) only on evaluation steps.
-                let is_eval = self.step % o.eval_every == 0 || self.step == budget;
+                let is_eval = self.step.is_multiple_of(o.eval_every) || self.step == budget;
                 if let Some(st) = self.sac.update(&b, is_eval) {
                     last_stats =
                         format!(" | α {:.3} entropy {:.2} critic loss {:.3}", st.alpha, st.entropy, st.critic_loss);
                 }
                 self.grad_steps += 1;
             }
-            if self.step % o.eval_every == 0 || self.step == budget {
+            if self.step.is_multiple_of(o.eval_every) || self.step == budget {
                 let mut beh = SacBehaviour {
                     actor: &self.sac.actor,
                     rng: ChaCha8Rng::seed_from_u64(o.seed + self.step),
@@ -359,7 +359,7 @@ impl SacRun {
                     break;
                 }
             }
-            if self.step % o.checkpoint_every == 0 {
+            if self.step.is_multiple_of(o.checkpoint_every) {
                 self.save()?;
             }
             pb.set_position(self.step);

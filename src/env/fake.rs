@@ -106,7 +106,7 @@ mod tests {
             }
             assert!(steps < 100);
         }
-        assert!(steps >= 19 && steps <= 22, "{steps}");
+        assert!((19..=22).contains(&steps), "{steps}");
     }
 
     #[test]

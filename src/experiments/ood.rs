@@ -209,8 +209,11 @@ pub fn run(path: &Path, opt: &OodOptions) -> Result<OodReport> {
     })
 }
 
+/// Published rows of one table: (method, precision, recall, F1), as printed.
+type PublishedRows = Vec<(&'static str, &'static str, &'static str, &'static str)>;
+
 /// The paper's published rows (Tables 1 and 2) for a data file, by its name.
-fn published(data: &str) -> Option<(&'static str, Vec<(&'static str, &'static str, &'static str, &'static str)>)> {
+fn published(data: &str) -> Option<(&'static str, PublishedRows)> {
     let name = Path::new(data).file_name()?.to_string_lossy().to_lowercase();
     if name.contains("kdd") {
         Some((

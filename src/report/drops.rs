@@ -102,7 +102,8 @@ pub fn plot_drops(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec
     crate::fsx::create_dir_all(out_dir)?;
     let text = super::font_available();
     // task → label → step → values over seeds
-    let mut by_task: BTreeMap<String, BTreeMap<String, BTreeMap<u64, Vec<[f64; 6]>>>> = BTreeMap::new();
+    type ByStep = BTreeMap<u64, Vec<[f64; 6]>>;
+    let mut by_task: BTreeMap<String, BTreeMap<String, ByStep>> = BTreeMap::new();
     for (p, s) in runs {
         let Ok(rows) = read_drops(&metrics_of(p)) else { continue };
         if rows.is_empty() {

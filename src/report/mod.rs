@@ -387,7 +387,8 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
     let mut files = Vec::new();
     for (task, algos) in &by_task {
         // (algo, [(step, mean, std)])
-        let mut series: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+        type Curve = Vec<(f64, f64, f64)>;
+        let mut series: Vec<(String, Curve)> = Vec::new();
         let mut normalized = true;
         for (algo, v) in algos {
             let mut steps: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
@@ -628,7 +629,7 @@ mod tests {
         assert_eq!(tex.matches("\\end{tabular}").count(), 1);
         let body: Vec<&str> = tex.lines().filter(|l| l.ends_with("\\\\") && !l.starts_with("task")).collect();
         assert_eq!(body.len(), 2, "{tex}");
-        let cols = tex.lines().nth(0).unwrap().matches('c').count() + 1; // l + c…
+        let cols = tex.lines().next().unwrap().matches('c').count() + 1; // l + c…
         for l in &body {
             assert_eq!(l.matches(" & ").count() + 1, cols, "{l}");
         }

@@ -619,7 +619,7 @@ mod tests {
             assert_eq!(status(&here, r), RunStatus::Pending, "{}", r.name);
         }
         // Rerunning takes nothing more.
-        assert!(reuse_finished(&here, &runs, &[src.out.clone()]).unwrap().is_empty());
-        assert!(reusable(&here, &runs, &[src.out.clone()]).unwrap().is_empty());
+        assert!(reuse_finished(&here, &runs, std::slice::from_ref(&src.out)).unwrap().is_empty());
+        assert!(reusable(&here, &runs, std::slice::from_ref(&src.out)).unwrap().is_empty());
     }
 }

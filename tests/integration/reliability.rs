@@ -121,7 +121,7 @@ fn sigkill_at_a_random_step_then_resume_is_byte_identical() {
         .and_then(|t| t.split(|c: char| !c.is_ascii_digit()).next())
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("no 'resuming from step': {}", r.stderr));
-    assert!(from >= 100 && from % 100 == 0, "resumed from step {from}: {}", r.stderr);
+    assert!(from >= 100 && from.is_multiple_of(100), "resumed from step {from}: {}", r.stderr);
 }
 
 #[test]

@@ -25,7 +25,7 @@ fn local_sweep_survives_a_kill_and_aggregates() {
     let mut c = Command::new(bin());
     c.args(["sweep", &smoke(), "--out", &outs, "--jobs", "1"]).stdout(Stdio::null()).stderr(Stdio::null());
     c.env("PATH", "/usr/bin:/bin").process_group(0);
-    let child = c.spawn().unwrap();
+    let mut child = c.spawn().unwrap();
     let metrics = out.join("runs/darl-darl_PointMass-v0-s0/metrics.csv");
     let t0 = Instant::now();
     while std::fs::read_to_string(&metrics).map_or(0, |s| s.lines().count()) < 8 {
@@ -37,6 +37,7 @@ fn local_sweep_survives_a_kill_and_aggregates() {
     // SAFETY: kill(2) of the sweep's own process group (the sweep and the runs it started).
     // (Not `/bin/kill -KILL -PGID`: Debian 12's procps kill can take that for "all processes".)
     assert_eq!(unsafe { libc::kill(-pgid, libc::SIGKILL) }, 0);
+    child.wait().unwrap();
     std::thread::sleep(Duration::from_millis(300));
     let st = darl(&["sweep", "status", &smoke(), "--out", &outs]);
     assert_eq!(st.code, 0, "{}", st.stderr);
