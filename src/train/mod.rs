@@ -1,17 +1,21 @@
 //! Offline training runs: dataset → normalised tensors → agent updates (Algorithm 1's loop),
 //! periodic evaluation, the run directory (`config.yaml`, `metrics.csv`, `eval.json`,
 //! `checkpoints/`), exact resume from the newest valid checkpoint, stop on a signal.
-use std::collections::BTreeMap;
+//!
+//! This file is the loop (open the members, update, log, evaluate, checkpoint, finish);
+//! `run_dir` decides how a run starts and reads checkpoints back, `progress` formats what a
+//! run prints and logs.
+mod progress;
+mod run_dir;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 use tch::{Device, Tensor};
 
 use crate::agents::{self, Agent, Batch, UpdateStats};
@@ -23,49 +27,12 @@ use crate::env::VecEnv;
 use crate::eval::{evaluate_blocks, ActorPolicy};
 pub use crate::eval::{EvalRecord, EvalSummary};
 use crate::scores::{self, Family};
-
-pub const METRICS_HEADER: &str =
-    "step,critic_loss,actor_loss,q_mean,lambda,u_mean,u_p50,u_p95,u_p99,u_raw_mean,drop_mean,drop_p05,drop_p50,\
-drop_p95,drop_max,drop_at_min,drop_at_max,eval_return,eval_score";
-
-/// Progress as plain lines (one every 30 s and at each evaluation) for logs that are not a
-/// terminal: step, steps/s since the start of this process, ETA and the latest score.
-pub struct PlainProgress {
-    prefix: String,
-    enabled: bool,
-    t0: Instant,
-    last: Instant,
-    start_step: u64,
-}
-
-impl PlainProgress {
-    pub fn new(prefix: String, start_step: u64, enabled: bool) -> Self {
-        let now = Instant::now();
-        PlainProgress { prefix, enabled, t0: now, last: now, start_step }
-    }
-
-    /// Whether a line is due now (and if so, restarts the 30 s clock).
-    pub fn due(&mut self, evaluated: bool) -> bool {
-        if !self.enabled || !(evaluated || self.last.elapsed().as_secs_f64() >= 30.0) {
-            return false;
-        }
-        self.last = Instant::now();
-        true
-    }
-
-    pub fn line(&self, step: u64, total: u64, eval: Option<&EvalRecord>) -> String {
-        let rate = (step - self.start_step) as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
-        let eta = (total - step) as f64 / rate.max(1e-9);
-        let score = match eval {
-            Some(e) => match e.score_mean {
-                Some(s) => format!(", score {s:.1} at step {}", e.step),
-                None => format!(", return {:.1} at step {}", e.return_mean, e.step),
-            },
-            None => String::new(),
-        };
-        format!("{}: step {step}/{total}, {rate:.1} steps/s, ETA {:.0} min{score}", self.prefix, eta / 60.0)
-    }
-}
+use progress::{eval_message, metrics_line, progress_bar, run_name};
+pub use progress::{PlainProgress, METRICS_HEADER};
+pub use run_dir::{
+    checkpoint_dir, default_run_dir, load_actor, load_checkpoint_state, load_checkpoint_tensors, lock_held, lock_run,
+    prepare, CheckpointState, RunLock, RunPlan,
+};
 
 /// Resolves `cpu|cuda|auto` against what this libtorch can use.
 pub fn pick_device(choice: DeviceChoice) -> Result<Device> {
@@ -148,178 +115,6 @@ type Result<T, E = TrainError> = std::result::Result<T, E>;
 
 fn checkpoint_err(path: &Path, message: impl std::fmt::Display) -> TrainError {
     TrainError::Checkpoint { path: path.to_path_buf(), message: message.to_string() }
-}
-
-/// How a run starts, decided by [`prepare`] before anything is loaded or written.
-#[derive(Debug, Clone, Default)]
-pub struct RunPlan {
-    /// The newest valid checkpoint to continue from, if any.
-    pub checkpoint: Option<(u64, PathBuf)>,
-    /// Remove the old run's files first (`--force` on a fresh start).
-    pub wipe: bool,
-    /// `--force` accepted a changed config on resume.
-    pub config_changed: bool,
-    /// Lines to show the user (skipped damaged checkpoints, …).
-    pub warnings: Vec<String>,
-}
-
-/// `state.json` of a checkpoint: everything that is not a tensor.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct CheckpointState {
-    pub step: u64,
-    pub rng_seed: [u8; 32],
-    pub rng_stream: u64,
-    pub rng_word_pos: String,
-    pub norm: StateNorm,
-    pub config_yaml: String,
-    /// SHA-256 of `config_yaml`: a resume under another config is refused.
-    pub config_sha256: String,
-    pub evals: Vec<EvalRecord>,
-    pub max_action: f64,
-    pub obs_dim: usize,
-    pub act_dim: usize,
-}
-
-fn fmt(x: f64) -> String {
-    if x.is_finite() {
-        format!("{x}")
-    } else {
-        String::new()
-    }
-}
-
-fn metrics_line(step: u64, s: &UpdateStats, eval: Option<&EvalRecord>) -> String {
-    let (er, es) = match eval {
-        Some(e) => (fmt(e.return_mean), e.score_mean.map(fmt).unwrap_or_default()),
-        None => (String::new(), String::new()),
-    };
-    format!(
-        "{step},{},{er},{es}\n",
-        [
-            s.critic_loss,
-            s.actor_loss,
-            s.q_mean,
-            s.lambda,
-            s.u_mean,
-            s.u_p50,
-            s.u_p95,
-            s.u_p99,
-            s.u_raw_mean,
-            s.drop_mean,
-            s.drop_p05,
-            s.drop_p50,
-            s.drop_p95,
-            s.drop_max,
-            s.drop_at_min,
-            s.drop_at_max
-        ]
-        .map(fmt)
-        .join(",")
-    )
-}
-
-pub fn load_checkpoint_tensors(dir: &Path) -> Result<BTreeMap<String, Tensor>> {
-    let p = dir.join("model.pt");
-    // libtorch's message carries its C++ backtrace: keep its first line only.
-    let v = Tensor::load_multi(&p).map_err(|e| {
-        let msg = e.to_string();
-        let first = msg.lines().next().unwrap_or("").trim().to_string();
-        checkpoint_err(&p, format!("not a readable checkpoint (damaged or not a darl model.pt: {first})"))
-    })?;
-    Ok(v.into_iter().collect())
-}
-
-pub fn load_checkpoint_state(dir: &Path) -> Result<CheckpointState> {
-    let p = dir.join("state.json");
-    let text = std::fs::read_to_string(&p).map_err(|e| checkpoint_err(&p, format!("cannot read: {e}")))?;
-    serde_json::from_str(&text).map_err(|e| checkpoint_err(&p, format!("not a darl checkpoint state: {e}")))
-}
-
-/// Decides how a run starts, before any data is loaded: refuses to overwrite an existing run
-/// (unless `force`), refuses to resume under a changed config (unless `force`), finds the
-/// newest valid checkpoint, and checks that the run directory is writable.
-pub fn prepare(cfg: &Config, run_dir: &Path, resume: bool, force: bool) -> Result<RunPlan, TrainError> {
-    let not_writable =
-        |e: std::io::Error| TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: e.to_string() };
-    std::fs::create_dir_all(run_dir).map_err(not_writable)?;
-    let probe = run_dir.join(".darl-write-probe");
-    std::fs::write(&probe, b"").map_err(not_writable)?;
-    let _ = std::fs::remove_file(&probe);
-    let mut plan = RunPlan::default();
-    let has_ckpt = !checkpoint::list(run_dir).is_empty();
-    let has_metrics = run_dir.join("metrics.csv").exists();
-    if !resume {
-        if (has_ckpt || has_metrics) && !force {
-            let detail = match checkpoint::list(run_dir).first() {
-                Some((s, _)) => format!("checkpoints up to step {s}"),
-                None => "a metrics.csv".into(),
-            };
-            return Err(TrainError::Exists { run_dir: run_dir.to_path_buf(), detail });
-        }
-        plan.wipe = true;
-        return Ok(plan);
-    }
-    let saved = std::fs::read_to_string(run_dir.join("config.yaml")).ok();
-    if let Some(saved) = &saved {
-        let keys = crate::config::differing_keys(saved, &cfg.to_yaml());
-        if !keys.is_empty() {
-            if !force {
-                return Err(TrainError::ConfigChanged { run_dir: run_dir.to_path_buf(), keys: keys.join(", ") });
-            }
-            plan.warnings.push(format!("--force: resuming with a changed config ({})", keys.join(", ")));
-            plan.config_changed = true;
-        }
-    }
-    match checkpoint::newest_valid(run_dir) {
-        Ok((step, dir, warnings)) => {
-            plan.warnings.extend(warnings);
-            plan.checkpoint = Some((step, dir));
-        }
-        Err(e) => {
-            // A run that never started (a sweep's first call) has nothing to warn about.
-            if has_ckpt || has_metrics {
-                plan.warnings.push(format!("{e}; starting from step 0"));
-            }
-            plan.wipe = true;
-        }
-    }
-    Ok(plan)
-}
-
-/// An exclusive lock on a run directory (`.lock`, flock(2)), held for the life of the
-/// process: two processes never train the same run. The kernel drops it when the process dies.
-pub struct RunLock {
-    _file: std::fs::File,
-}
-
-pub fn lock_run(run_dir: &Path) -> Result<RunLock, TrainError> {
-    let p = run_dir.join(".lock");
-    let f = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&p)
-        .map_err(|e| TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: e.to_string() })?;
-    use std::os::unix::io::AsRawFd;
-    // SAFETY: flock on a descriptor we own.
-    if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-        return Err(TrainError::Locked { run_dir: run_dir.to_path_buf() });
-    }
-    Ok(RunLock { _file: f })
-}
-
-/// Whether another process holds `run_dir`'s lock.
-pub fn lock_held(run_dir: &Path) -> bool {
-    let Ok(f) = std::fs::File::open(run_dir.join(".lock")) else { return false };
-    use std::os::unix::io::AsRawFd;
-    // SAFETY: flock on a descriptor we own; released at once.
-    unsafe {
-        if libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) != 0 {
-            return true;
-        }
-        libc::flock(f.as_raw_fd(), libc::LOCK_UN);
-    }
-    false
 }
 
 /// The name of the first tensor holding NaN/Inf, if any.
@@ -484,25 +279,6 @@ fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -
     Ok((members, start))
 }
 
-/// `darl,tqc hopper-… s0,1`: the labels (consecutive repeats once), the task and the seeds.
-fn run_name(members: &[Member]) -> String {
-    let seeds: Vec<String> = members.iter().map(|m| m.cfg.seed.to_string()).collect();
-    let mut labels: Vec<&str> = members.iter().map(|m| m.cfg.label()).collect();
-    labels.dedup();
-    format!("{} {} s{}", labels.join(","), members[0].cfg.task, seeds.join(","))
-}
-
-fn progress_bar(show: bool, name: &str, start: u64, steps: u64) -> ProgressBar {
-    let pb = if show { ProgressBar::new(steps) } else { ProgressBar::hidden() };
-    pb.set_style(
-        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {per_sec} ETA {eta} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    pb.set_prefix(name.to_string());
-    pb.set_position(start);
-    pb
-}
-
 /// Evaluate: every member's actor in one vectorised env (member i owns the envs
 /// i·n .. (i+1)·n), episode e of member i seeded `seed_i + 100 + e` as in a single run. The
 /// records are appended to each member's evaluations and returned.
@@ -538,18 +314,6 @@ fn evaluate_members(
         out.push(Some(rec));
     }
     Ok(out)
-}
-
-fn eval_message(evals: &[Option<EvalRecord>]) -> String {
-    let parts: Vec<String> = evals
-        .iter()
-        .flatten()
-        .map(|rec| match rec.score_mean {
-            Some(sc) => format!("{sc:.1}"),
-            None => format!("return {:.1}", rec.return_mean),
-        })
-        .collect();
-    parts.join(" / ")
 }
 
 /// One `metrics.csv` line per member; one write per whole line, so a kill leaves at most a
@@ -653,31 +417,6 @@ pub fn load_and_train(members: Vec<MemberRun>, stop: Option<Arc<AtomicBool>>) ->
     })
 }
 
-/// The checkpoint a path names: a checkpoint directory, or a run directory's newest valid one
-/// (saying on stderr which newer ones were skipped and why).
-pub fn checkpoint_dir(p: &Path) -> Result<PathBuf> {
-    if !p.join("model.pt").exists() && p.join("checkpoints").is_dir() {
-        let (_, dir, warnings) = checkpoint::newest_valid(p)?;
-        for w in warnings {
-            eprintln!("darl: warning: {w}");
-        }
-        return Ok(dir);
-    }
-    Ok(checkpoint::resolve(p)?)
-}
-
-/// A checkpoint's actor: (config, state, actor, device).
-pub fn load_actor(ck: &Path) -> Result<(Config, CheckpointState, agents::Actor, Device)> {
-    let dir = checkpoint_dir(ck)?;
-    let st = load_checkpoint_state(&dir)?;
-    let cfg = Config::from_yaml(&st.config_yaml, &dir.join("state.json"))?;
-    let tensors = load_checkpoint_tensors(&dir)?;
-    let device = pick_device(cfg.device).unwrap_or(Device::Cpu);
-    let actor = agents::Actor::new(st.obs_dim as i64, st.act_dim as i64, &cfg.actor.hidden, st.max_action, device);
-    crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(|e| checkpoint_err(&dir.join("model.pt"), e))?;
-    Ok((cfg, st, actor, device))
-}
-
 /// A logged update whose watched loss or mean Q is not finite ends the run (nothing is saved
 /// for this step).
 fn check_finite(m: &Member, s: &UpdateStats, step: u64) -> Result<()> {
@@ -695,15 +434,4 @@ fn check_finite(m: &Member, s: &UpdateStats, step: u64) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// Default run directory: `results/runs/<algo>-<task>-s<seed>/` under the project root.
-pub fn default_run_dir(cfg: &Config) -> PathBuf {
-    let task = cfg.task.replace('/', "_");
-    PathBuf::from(env!("DARL_BUILD_ROOT")).join("results/runs").join(format!(
-        "{}-{}-s{}",
-        cfg.algo.name(),
-        task,
-        cfg.seed
-    ))
 }

@@ -1,0 +1,184 @@
+//! The run directory: how a run starts ([`prepare`]: fresh, resumed or refused), its lock,
+//! checkpoint state and tensors, and the actor of a saved checkpoint.
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use tch::{Device, Tensor};
+
+use super::{checkpoint_err, pick_device, Result, TrainError};
+use crate::agents;
+use crate::checkpoint;
+use crate::config::Config;
+use crate::data::StateNorm;
+use crate::eval::EvalRecord;
+
+/// How a run starts, decided by [`prepare`] before anything is loaded or written.
+#[derive(Debug, Clone, Default)]
+pub struct RunPlan {
+    /// The newest valid checkpoint to continue from, if any.
+    pub checkpoint: Option<(u64, PathBuf)>,
+    /// Remove the old run's files first (`--force` on a fresh start).
+    pub wipe: bool,
+    /// `--force` accepted a changed config on resume.
+    pub config_changed: bool,
+    /// Lines to show the user (skipped damaged checkpoints, …).
+    pub warnings: Vec<String>,
+}
+
+/// `state.json` of a checkpoint: everything that is not a tensor.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CheckpointState {
+    pub step: u64,
+    pub rng_seed: [u8; 32],
+    pub rng_stream: u64,
+    pub rng_word_pos: String,
+    pub norm: StateNorm,
+    pub config_yaml: String,
+    /// SHA-256 of `config_yaml`: a resume under another config is refused.
+    pub config_sha256: String,
+    pub evals: Vec<EvalRecord>,
+    pub max_action: f64,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+}
+
+pub fn load_checkpoint_tensors(dir: &Path) -> Result<BTreeMap<String, Tensor>> {
+    let p = dir.join("model.pt");
+    // libtorch's message carries its C++ backtrace: keep its first line only.
+    let v = Tensor::load_multi(&p).map_err(|e| {
+        let msg = e.to_string();
+        let first = msg.lines().next().unwrap_or("").trim().to_string();
+        checkpoint_err(&p, format!("not a readable checkpoint (damaged or not a darl model.pt: {first})"))
+    })?;
+    Ok(v.into_iter().collect())
+}
+
+pub fn load_checkpoint_state(dir: &Path) -> Result<CheckpointState> {
+    let p = dir.join("state.json");
+    let text = std::fs::read_to_string(&p).map_err(|e| checkpoint_err(&p, format!("cannot read: {e}")))?;
+    serde_json::from_str(&text).map_err(|e| checkpoint_err(&p, format!("not a darl checkpoint state: {e}")))
+}
+
+/// Decides how a run starts, before any data is loaded: refuses to overwrite an existing run
+/// (unless `force`), refuses to resume under a changed config (unless `force`), finds the
+/// newest valid checkpoint, and checks that the run directory is writable.
+pub fn prepare(cfg: &Config, run_dir: &Path, resume: bool, force: bool) -> Result<RunPlan, TrainError> {
+    let not_writable =
+        |e: std::io::Error| TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: e.to_string() };
+    std::fs::create_dir_all(run_dir).map_err(not_writable)?;
+    let probe = run_dir.join(".darl-write-probe");
+    std::fs::write(&probe, b"").map_err(not_writable)?;
+    let _ = std::fs::remove_file(&probe);
+    let mut plan = RunPlan::default();
+    let has_ckpt = !checkpoint::list(run_dir).is_empty();
+    let has_metrics = run_dir.join("metrics.csv").exists();
+    if !resume {
+        if (has_ckpt || has_metrics) && !force {
+            let detail = match checkpoint::list(run_dir).first() {
+                Some((s, _)) => format!("checkpoints up to step {s}"),
+                None => "a metrics.csv".into(),
+            };
+            return Err(TrainError::Exists { run_dir: run_dir.to_path_buf(), detail });
+        }
+        plan.wipe = true;
+        return Ok(plan);
+    }
+    let saved = std::fs::read_to_string(run_dir.join("config.yaml")).ok();
+    if let Some(saved) = &saved {
+        let keys = crate::config::differing_keys(saved, &cfg.to_yaml());
+        if !keys.is_empty() {
+            if !force {
+                return Err(TrainError::ConfigChanged { run_dir: run_dir.to_path_buf(), keys: keys.join(", ") });
+            }
+            plan.warnings.push(format!("--force: resuming with a changed config ({})", keys.join(", ")));
+            plan.config_changed = true;
+        }
+    }
+    match checkpoint::newest_valid(run_dir) {
+        Ok((step, dir, warnings)) => {
+            plan.warnings.extend(warnings);
+            plan.checkpoint = Some((step, dir));
+        }
+        Err(e) => {
+            // A run that never started (a sweep's first call) has nothing to warn about.
+            if has_ckpt || has_metrics {
+                plan.warnings.push(format!("{e}; starting from step 0"));
+            }
+            plan.wipe = true;
+        }
+    }
+    Ok(plan)
+}
+
+/// An exclusive lock on a run directory (`.lock`, flock(2)), held for the life of the
+/// process: two processes never train the same run. The kernel drops it when the process dies.
+pub struct RunLock {
+    _file: std::fs::File,
+}
+
+pub fn lock_run(run_dir: &Path) -> Result<RunLock, TrainError> {
+    let p = run_dir.join(".lock");
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&p)
+        .map_err(|e| TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: e.to_string() })?;
+    use std::os::unix::io::AsRawFd;
+    // SAFETY: flock on a descriptor we own.
+    if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        return Err(TrainError::Locked { run_dir: run_dir.to_path_buf() });
+    }
+    Ok(RunLock { _file: f })
+}
+
+/// Whether another process holds `run_dir`'s lock.
+pub fn lock_held(run_dir: &Path) -> bool {
+    let Ok(f) = std::fs::File::open(run_dir.join(".lock")) else { return false };
+    use std::os::unix::io::AsRawFd;
+    // SAFETY: flock on a descriptor we own; released at once.
+    unsafe {
+        if libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) != 0 {
+            return true;
+        }
+        libc::flock(f.as_raw_fd(), libc::LOCK_UN);
+    }
+    false
+}
+
+/// The checkpoint a path names: a checkpoint directory, or a run directory's newest valid one
+/// (saying on stderr which newer ones were skipped and why).
+pub fn checkpoint_dir(p: &Path) -> Result<PathBuf> {
+    if !p.join("model.pt").exists() && p.join("checkpoints").is_dir() {
+        let (_, dir, warnings) = checkpoint::newest_valid(p)?;
+        for w in warnings {
+            eprintln!("darl: warning: {w}");
+        }
+        return Ok(dir);
+    }
+    Ok(checkpoint::resolve(p)?)
+}
+
+/// A checkpoint's actor: (config, state, actor, device).
+pub fn load_actor(ck: &Path) -> Result<(Config, CheckpointState, agents::Actor, Device)> {
+    let dir = checkpoint_dir(ck)?;
+    let st = load_checkpoint_state(&dir)?;
+    let cfg = Config::from_yaml(&st.config_yaml, &dir.join("state.json"))?;
+    let tensors = load_checkpoint_tensors(&dir)?;
+    let device = pick_device(cfg.device).unwrap_or(Device::Cpu);
+    let actor = agents::Actor::new(st.obs_dim as i64, st.act_dim as i64, &cfg.actor.hidden, st.max_action, device);
+    crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(|e| checkpoint_err(&dir.join("model.pt"), e))?;
+    Ok((cfg, st, actor, device))
+}
+
+/// Default run directory: `results/runs/<algo>-<task>-s<seed>/` under the project root.
+pub fn default_run_dir(cfg: &Config) -> PathBuf {
+    let task = cfg.task.replace('/', "_");
+    PathBuf::from(env!("DARL_BUILD_ROOT")).join("results/runs").join(format!(
+        "{}-{}-s{}",
+        cfg.algo.name(),
+        task,
+        cfg.seed
+    ))
+}
