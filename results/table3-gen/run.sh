@@ -7,7 +7,7 @@
 # --members S --threads 1`, 2026-12-15) but takes S times longer to finish, and a run that has
 # not finished when a session's machine goes is lost.
 # While datasets are missing, one core makes them (SAC; walker2d medium-replay alone took
-# 76 min here) and the other trains the cells whose set exists, in the grid's order; once every
+# 45–76 min here) and the other trains the cells whose set exists, in the grid's order; once every
 # set exists both cores train. A set appears only when complete (collect writes it atomically).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
