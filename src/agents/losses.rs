@@ -86,16 +86,8 @@ pub fn quantile_huber_grad(
     let y = target.to_kind(Kind::Double);
     let theta = pred.to_kind(Kind::Double).reshape([b, nc * na]); // [batch, K]
     let n = mask.sum_dim_intlist([-1i64].as_slice(), false, Kind::Double).view([b, 1]); // N' per sample
-    let n_i = n.to_kind(Kind::Int64);
     let prefix = Tensor::cat(&[Tensor::zeros([b, 1], f64k), y.cumsum(1, Kind::Double)], 1); // [batch, m+1]
-    let count_below = |v: &Tensor| -> Tensor {
-        // Number of kept targets strictly below v: searchsorted into the sorted row, capped at N'.
-        let p = v.searchsorted(&y, false, false, "left", None::<Tensor>);
-        p.minimum(&n_i)
-    };
-    let p1 = count_below(&(&theta - kappa));
-    let p2 = count_below(&theta);
-    let p3 = count_below(&(&theta + kappa));
+    let [p1, p2, p3] = counts_below(&y, &theta, &n.to_kind(Kind::Int64), kappa);
     let s = |p: &Tensor| prefix.gather(1, p, false);
     let tau = taus.to_kind(Kind::Double).view([1, 1, na]).expand([b, nc, na], false).reshape([b, nc * na]);
     let (p1f, p2f, p3f) = (p1.to_kind(Kind::Double), p2.to_kind(Kind::Double), p3.to_kind(Kind::Double));
@@ -105,6 +97,35 @@ pub fn quantile_huber_grad(
     let high = &tau * (&n - &p3f); // u ≥ κ: τ each
     let dsum = -(low + mid_low + mid_high + high) / &n; // d/dθ of (1/N') Σ_i ρ(y_i − θ)
     (dsum / ((b / members) * nc * na) as f64).to_kind(pred.kind()).view([b, nc, na])
+}
+
+/// For each atom θ of each row, the number of kept targets strictly below θ − κ, θ and θ + κ,
+/// `[batch, K]` Int64 each: `searchsorted(y_row, v, side = "left")` capped at the row's N'.
+/// `y` `[batch, m]` sorted ascending per row (float64), `theta` `[batch, K]` (float64), `n_keep`
+/// `[batch, 1]` Int64. On the CPU the three binary searches per atom run in one host pass
+/// (libtorch's searchsorted was ~10 % of a DARL step); elsewhere, libtorch's searchsorted.
+/// Both give the same integers (`host_counts_below_equal_searchsorted`).
+fn counts_below(y: &Tensor, theta: &Tensor, n_keep: &Tensor, kappa: f64) -> [Tensor; 3] {
+    if y.device() != tch::Device::Cpu {
+        let count = |v: &Tensor| v.searchsorted(y, false, false, "left", None::<Tensor>).minimum(n_keep);
+        return [count(&(theta - kappa)), count(theta), count(&(theta + kappa))];
+    }
+    let (b, m) = y.size2().expect("y is [batch, m]");
+    let k = theta.size()[1];
+    let host = |t: &Tensor| Vec::<f64>::try_from(t.contiguous().view(-1)).expect("float64 tensor");
+    let (ys, th) = (host(y), host(theta));
+    let caps = Vec::<i64>::try_from(n_keep.contiguous().view(-1)).expect("int64 tensor");
+    let mut out = [vec![0i64; (b * k) as usize], vec![0i64; (b * k) as usize], vec![0i64; (b * k) as usize]];
+    for (r, (row, thetas)) in ys.chunks_exact(m as usize).zip(th.chunks_exact(k as usize)).enumerate() {
+        let cap = caps[r];
+        for (j, &t) in thetas.iter().enumerate() {
+            for (o, v) in out.iter_mut().zip([t - kappa, t, t + kappa]) {
+                // libtorch's lower bound moves right while !(y[mid] >= v).
+                o[r * k as usize + j] = (row.partition_point(|&x| !(x >= v)) as i64).min(cap);
+            }
+        }
+    }
+    out.map(|o| Tensor::from_slice(&o).view([b, k]))
 }
 
 /// The fast form of [`quantile_huber_loss`] for training: a surrogate whose gradient w.r.t.
@@ -174,6 +195,29 @@ mod tests {
         let taus = quantile_midpoints(3, Device::Cpu);
         let l = quantile_huber_loss(&pred, &target, &mask, &taus, 1.0).double_value(&[]);
         assert!((l - 0.301_406_264_305_114_75).abs() < 1e-6, "{l}");
+    }
+
+    /// The host pass gives libtorch's searchsorted counts exactly, ties and caps included.
+    #[test]
+    fn host_counts_below_equal_searchsorted() {
+        tch::manual_seed(4);
+        let (b, m, k, kappa) = (40i64, 30i64, 17i64, 0.5);
+        let f64k = (Kind::Double, Device::Cpu);
+        // Rounded values so that targets tie with each other and with θ ± κ.
+        let (y, _) = (Tensor::randint(12, [b, m], f64k) * 0.5).sort(-1, false);
+        let theta = Tensor::randint(14, [b, k], f64k) * 0.5 - 0.5;
+        let n_keep = Tensor::randint_low(1, m + 1, [b, 1], (Kind::Int64, Device::Cpu));
+        let got = counts_below(&y, &theta, &n_keep, kappa);
+        let want = [&theta - kappa, theta.shallow_clone(), &theta + kappa]
+            .map(|v| v.searchsorted(&y, false, false, "left", None::<Tensor>).minimum(&n_keep));
+        for (g, w) in got.iter().zip(&want) {
+            assert_eq!(g.size(), vec![b, k]);
+            assert!(g.equal(w), "host counts differ from searchsorted");
+        }
+        // Not vacuous: some counts are capped, some ties sit exactly on a target.
+        assert!(want[2].eq_tensor(&n_keep).any().int64_value(&[]) == 1);
+        let exact_tie = (y.unsqueeze(1) - theta.unsqueeze(2)).eq(0.0).any().int64_value(&[]);
+        assert_eq!(exact_tie, 1);
     }
 
     #[test]

@@ -358,15 +358,18 @@ fn checkpoint_member(step: u64, i: usize, m: &Member, agent: &dyn Agent, sh: &Sh
     Ok(())
 }
 
-/// `train.threads` (0 = the defaults: all cores) for libtorch's intra-op pool and for rayon's
-/// global pool, where the k-NN batch queries run. Without the second, a one-thread run of a
-/// two-job sweep still searched the KD-tree on every core. Rayon's pool is sized once per
-/// process; a later call leaves it as it is.
+/// `train.threads` for libtorch's intra-op pool and for rayon's global pool, where the k-NN
+/// batch queries run. 0 leaves libtorch at its default (`OMP_NUM_THREADS`, which a sweep sets
+/// per job, else all cores) and gives rayon the same count. Without the second, a one-thread
+/// run of a two-job sweep still searched the KD-tree on every core (rayon reads
+/// `RAYON_NUM_THREADS`, not `OMP_NUM_THREADS`), and its idle workers spun on the core the
+/// other job trained on. Rayon's pool is sized once per process; a later call leaves it as it is.
 pub fn set_threads(threads: usize) {
     if threads > 0 {
         tch::set_num_threads(threads as i32);
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
     }
+    let n = if threads > 0 { threads } else { tch::get_num_threads().max(1) as usize };
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
 }
 
 /// Each member's `eval.json`: its evaluations, budget, wall time and provenance.
