@@ -113,8 +113,14 @@ fn has_fma() -> bool {
     }
 }
 
-/// A chunk of elements: (written, read, read-or-written) pointers and a length.
-struct Job(*mut f32, *const f32, *mut f32, usize);
+/// A chunk of one parameter: its (param, grad, m, v) pointers and a length.
+struct Job {
+    p: *mut f32,
+    g: *const f32,
+    m: *mut f32,
+    v: *mut f32,
+    len: usize,
+}
 // SAFETY: the jobs of one pass cover disjoint ranges (of distinct tensors or of one tensor);
 // each job is run by exactly one thread.
 unsafe impl Send for Job {}
@@ -123,26 +129,29 @@ unsafe impl Sync for Job {}
 /// Elements from which a fused Adam pass is split over threads.
 const PARALLEL_FROM: usize = 1 << 20;
 
-/// Runs `f` over chunks of (a, b, c) tensor triples, split over libtorch's thread count when
-/// there are at least [`PARALLEL_FROM`] elements.
-fn for_chunks(triples: &[[&Tensor; 3]], f: &(dyn Fn(&Job) + Sync)) {
-    const CHUNK: usize = 1 << 15;
+/// Elements per job: the chunk's p, g, m, v and √v (640 KiB) stay in a core's L2 between the
+/// moments, the square root and the parameter update.
+const CHUNK: usize = 1 << 15;
+
+/// Runs `f` over chunks of the (param, grad, m, v) quadruples, split over libtorch's thread
+/// count when there are at least [`PARALLEL_FROM`] elements.
+fn for_chunks(work: &[[&Tensor; 4]], f: &(dyn Fn(&Job) + Sync)) {
     let mut jobs = Vec::new();
-    for [a, b, c] in triples {
-        let n = a.numel();
+    for [p, g, m, v] in work {
+        let n = p.numel();
         let ptr = |t: &Tensor| t.data_ptr() as *mut f32;
-        let (ap, bp, cp) = (ptr(a), ptr(b) as *const f32, ptr(c));
+        let (pp, gp, mp, vp) = (ptr(p), ptr(g) as *const f32, ptr(m), ptr(v));
         let mut at = 0;
         while at < n {
             let len = CHUNK.min(n - at);
             // SAFETY: at + len ≤ n, each tensor's element count (checked by `fusable`).
-            unsafe { jobs.push(Job(ap.add(at), bp.add(at), cp.add(at), len)) };
+            unsafe { jobs.push(Job { p: pp.add(at), g: gp.add(at), m: mp.add(at), v: vp.add(at), len }) };
             at += len;
         }
     }
     // Threads only where the work is large: spawning them for small networks costs more than
     // the update (measured 3× slower steps for 32-unit nets on a loaded 2-core machine).
-    let total: usize = jobs.iter().map(|j| j.3).sum();
+    let total: usize = jobs.iter().map(|j| j.len).sum();
     let threads = if total < PARALLEL_FROM { 1 } else { tch::get_num_threads().max(1) as usize };
     let threads = threads.min(jobs.len().max(1));
     if threads <= 1 {
@@ -161,33 +170,43 @@ fn for_chunks(triples: &[[&Tensor; 3]], f: &(dyn Fn(&Job) + Sync)) {
 }
 
 /// The update of [`adam_ops`] for every (param, grad, m, v) of `work` (each checked by
-/// [`fusable`]) in three passes instead of libtorch's nine kernels and five temporaries:
-/// the moments, libtorch's sqrt of v, the parameter.
+/// [`fusable`]), one cache-sized chunk at a time instead of libtorch's nine kernels and five
+/// temporaries over whole tensors: the moments, libtorch's own sqrt of the chunk of v, the
+/// parameter. Each element is read and written once from memory (the whole-tensor passes
+/// streamed p, m, v and √v through memory twice: Adam was ~15 % of a DARL step).
 fn adam_fused(work: &[[&Tensor; 4]], c: &AdamStep) {
     let fma = has_fma();
-    // SAFETY (both closures): a Job's pointers are valid for j.3 elements of contiguous
-    // float32 tensors that nothing else touches during the step, and jobs do not overlap.
-    let moments = |j: &Job| {
-        let (m, g, v) = unsafe {
-            (
-                std::slice::from_raw_parts_mut(j.0, j.3),
-                std::slice::from_raw_parts(j.1, j.3),
-                std::slice::from_raw_parts_mut(j.2, j.3),
-            )
-        };
-        #[cfg(target_arch = "x86_64")]
-        if fma {
-            // SAFETY: the CPU has the features the function is compiled for.
-            return unsafe { moments_slice_fma(g, m, v, c) };
+    // SAFETY: a Job's pointers are valid for j.len elements of contiguous float32 tensors that
+    // nothing else touches during the step, and jobs do not overlap.
+    let run = |j: &Job| {
+        {
+            let (g, m, v) = unsafe {
+                (
+                    std::slice::from_raw_parts(j.g, j.len),
+                    std::slice::from_raw_parts_mut(j.m, j.len),
+                    std::slice::from_raw_parts_mut(j.v, j.len),
+                )
+            };
+            #[cfg(target_arch = "x86_64")]
+            if fma {
+                // SAFETY: the CPU has the features the function is compiled for.
+                unsafe { moments_slice_fma(g, m, v, c) }
+            } else {
+                moments_slice(g, m, v, c)
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            moments_slice(g, m, v, c);
         }
-        moments_slice(g, m, v, c)
-    };
-    let apply = |j: &Job| {
+        // libtorch's sqrt of this chunk of v (the kernel `adam_ops` uses), while it is in cache.
+        // SAFETY: the blob is this job's chunk of v, which nothing writes while `root` is made.
+        let root =
+            unsafe { Tensor::from_blob(j.v as *const u8, &[j.len as i64], &[1], Kind::Float, tch::Device::Cpu) }.sqrt();
         let (p, m, d) = unsafe {
             (
-                std::slice::from_raw_parts_mut(j.0, j.3),
-                std::slice::from_raw_parts(j.1, j.3),
-                std::slice::from_raw_parts(j.2 as *const f32, j.3),
+                std::slice::from_raw_parts_mut(j.p, j.len),
+                std::slice::from_raw_parts(j.m as *const f32, j.len),
+                // `root` is a fresh contiguous float32 tensor of j.len elements.
+                std::slice::from_raw_parts(root.data_ptr() as *const f32, j.len),
             )
         };
         #[cfg(target_arch = "x86_64")]
@@ -197,11 +216,7 @@ fn adam_fused(work: &[[&Tensor; 4]], c: &AdamStep) {
         }
         apply_slice(p, m, d, c)
     };
-    let mv: Vec<[&Tensor; 3]> = work.iter().map(|[_, g, m, v]| [*m, *g, *v]).collect();
-    for_chunks(&mv, &moments);
-    let roots: Vec<Tensor> = work.iter().map(|[_, _, _, v]| v.sqrt()).collect();
-    let pmd: Vec<[&Tensor; 3]> = work.iter().zip(&roots).map(|([p, _, m, _], d)| [*p, *m, d]).collect();
-    for_chunks(&pmd, &apply);
+    for_chunks(work, &run);
 }
 
 impl Adam {
