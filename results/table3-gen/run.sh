@@ -37,3 +37,4 @@ $B table results/sweeps/table3-gen --out results/table3-gen/table.md
 $B table results/sweeps/table3-gen --format csv --out results/table3-gen/table.csv
 $B table results/sweeps/table3-gen --compare darl --out results/table3-gen/compare.md
 $B plot results/sweeps/table3-gen --out results/table3-gen
+$B plot results/sweeps/table3-gen --drops --out results/table3-gen   # darl drop plots and drops.csv (second-half means per seed)
