@@ -368,7 +368,7 @@ pub fn set_threads(threads: usize) {
     if threads > 0 {
         tch::set_num_threads(threads as i32);
     }
-    let n = if threads > 0 { threads } else { tch::get_num_threads().max(1) as usize };
+    let n = tch::get_num_threads().max(1) as usize;
     let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
 }
 
