@@ -33,8 +33,12 @@ if [ -n "$(missing)" ]; then
 fi
 $B sweep $SWEEP --pack 1 --threads 1 --jobs 2
 $B sweep status $SWEEP
-$B table results/sweeps/table3-gen --out results/table3-gen/table.md
-$B table results/sweeps/table3-gen --format csv --out results/table3-gen/table.csv
-$B table results/sweeps/table3-gen --compare darl --out results/table3-gen/compare.md
-$B plot results/sweeps/table3-gen --out results/table3-gen
-$B plot results/sweeps/table3-gen --drops --out results/table3-gen   # darl drop plots and drops.csv (second-half means per seed)
+# --mixed: walker2d random and halfcheetah medium-replay were regenerated on a new machine (18 Dec
+# 2026) by the same recipe and seed, with the recorded transitions, episodes and returns; the files
+# also store the generator's git commit, so their sha256 differs. darl walker2d random s0-s1 and
+# halfcheetah medium-replay s0 trained on the earlier files. --mixed prints each such cell.
+$B table results/sweeps/table3-gen --mixed --out results/table3-gen/table.md
+$B table results/sweeps/table3-gen --mixed --format csv --out results/table3-gen/table.csv
+$B table results/sweeps/table3-gen --mixed --compare darl --out results/table3-gen/compare.md
+$B plot results/sweeps/table3-gen --mixed --out results/table3-gen
+$B plot results/sweeps/table3-gen --mixed --drops --out results/table3-gen   # darl drop plots and drops.csv (second-half means per seed)
