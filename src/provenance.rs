@@ -25,6 +25,10 @@ pub struct Provenance {
     /// SHA-256 of the dataset file's bytes, when there is one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dataset_sha256: Option<String>,
+    /// SHA-256 of the dataset's arrays (`Dataset::content_sha256`): equal for the same data
+    /// in files whose metadata differ. Absent in runs made before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dataset_content_sha256: Option<String>,
 }
 
 impl Provenance {
@@ -43,6 +47,7 @@ impl Provenance {
             precision: format!("{precision:?}").to_lowercase(),
             config_sha256: None,
             dataset_sha256: None,
+            dataset_content_sha256: None,
         }
     }
 

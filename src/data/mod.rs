@@ -101,6 +101,44 @@ pub struct Episode {
 }
 
 impl Dataset {
+    /// SHA-256 of the data training reads: each array's name, shape and little-endian values
+    /// (observations, actions, rewards, terminals, timeouts, next_observations when present).
+    /// Not the file's bytes: two files holding the same arrays under different metadata (a
+    /// generated set stores the generator's git commit) hash the same. qpos / qvel, metadata
+    /// and the path are left out.
+    pub fn content_sha256(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let mut h = Sha256::new();
+        let head = |h: &mut Sha256, name: &str, rows: usize, dim: usize| {
+            h.update(name.as_bytes());
+            h.update((rows as u64).to_le_bytes());
+            h.update((dim as u64).to_le_bytes());
+        };
+        let mut buf = Vec::with_capacity(4 * 16384);
+        let mut floats = |h: &mut Sha256, xs: &[f32]| {
+            for c in xs.chunks(16384) {
+                buf.clear();
+                c.iter().for_each(|x| buf.extend_from_slice(&x.to_le_bytes()));
+                h.update(&buf);
+            }
+        };
+        let mut matrices = vec![("observations", &self.observations), ("actions", &self.actions)];
+        if let Some(m) = &self.next_observations {
+            matrices.push(("next_observations", m));
+        }
+        for (name, m) in matrices {
+            head(&mut h, name, m.rows, m.dim);
+            floats(&mut h, &m.data);
+        }
+        head(&mut h, "rewards", self.rewards.len(), 1);
+        floats(&mut h, &self.rewards);
+        for (name, flags) in [("terminals", &self.terminals), ("timeouts", &self.timeouts)] {
+            head(&mut h, name, flags.len(), 1);
+            h.update(flags.iter().map(|&b| b as u8).collect::<Vec<u8>>());
+        }
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+
     pub fn rows(&self) -> usize {
         self.rewards.len()
     }
@@ -289,6 +327,34 @@ mod tests {
         assert_eq!(lens, vec![3, 3, 1]);
         assert_eq!(eps[0].ret, 30.0);
         assert!(eps[0].terminal && !eps[1].terminal);
+    }
+
+    #[test]
+    fn content_hash_follows_the_arrays_not_the_metadata_or_path() {
+        let a = small();
+        let mut b = small();
+        b.path = PathBuf::from("elsewhere.hdf5");
+        b.metadata.insert("git_commit".into(), "0123abcd".into());
+        b.qpos = Some(Matrix { rows: 7, dim: 1, data: vec![0.5; 7] });
+        assert_eq!(a.content_sha256(), b.content_sha256());
+        assert_eq!(a.content_sha256().len(), 64);
+        let changed: [fn(&mut Dataset); 6] = [
+            |d| d.rewards[3] += 1e-6,
+            |d| d.observations.data[0] = -0.0, // same value, different bits
+            |d| d.actions.data[6] = 1.0,
+            |d| d.terminals[0] = true,
+            |d| d.timeouts[5] = false,
+            |d| d.next_observations = None,
+        ];
+        for (i, f) in changed.iter().enumerate() {
+            let mut c = small();
+            f(&mut c);
+            assert_ne!(a.content_sha256(), c.content_sha256(), "change {i} must change the hash");
+        }
+        // The same values split into a different shape are a different dataset.
+        let mut d = small();
+        d.observations = Matrix { rows: 1, dim: 7, data: d.observations.data.clone() };
+        assert_ne!(a.content_sha256(), d.content_sha256());
     }
 
     #[test]

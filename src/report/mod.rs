@@ -113,11 +113,18 @@ pub fn mixed_cells(runs: &[(PathBuf, EvalSummary)]) -> Vec<String> {
             if s.dataset != s0.dataset {
                 add("dataset");
             }
-            let sha = |s: &EvalSummary| s.provenance.as_ref().and_then(|p| p.dataset_sha256.clone());
-            if let (Some(a), Some(b)) = (sha(s0), sha(s)) {
-                if a != b {
-                    add("dataset content (sha256)");
+            // The arrays' hash where both runs recorded one; else the file's bytes (runs from
+            // before content hashes), which also differ when only the metadata does.
+            let content = |s: &EvalSummary| s.provenance.as_ref().and_then(|p| p.dataset_content_sha256.clone());
+            let file = |s: &EvalSummary| s.provenance.as_ref().and_then(|p| p.dataset_sha256.clone());
+            match (content(s0), content(s), file(s0), file(s)) {
+                (Some(a), Some(b), _, _) => {
+                    if a != b {
+                        add("dataset content (sha256 of the arrays)");
+                    }
                 }
+                (_, _, Some(a), Some(b)) if a != b => add("dataset file (sha256 of its bytes)"),
+                _ => {}
             }
             if !keys.is_empty() {
                 out.push(format!(
@@ -620,6 +627,38 @@ mod tests {
         assert_eq!(m.len(), 2, "{m:?}");
         assert!(m[0].contains("train.steps") && m[0].contains("s2"), "{m:?}");
         assert!(m[1].contains("actor.lr") && m[1].contains("s3"), "{m:?}");
+    }
+
+    #[test]
+    fn cells_compare_dataset_contents_and_fall_back_to_file_hashes() {
+        let prov = |content: Option<&str>, file: &str| {
+            let mut p = crate::provenance::Provenance::here(tch::Device::Cpu, crate::config::Precision::Fp32);
+            p.dataset_content_sha256 = content.map(String::from);
+            p.dataset_sha256 = Some(file.into());
+            Some(p)
+        };
+        let cell = |provs: Vec<Option<crate::provenance::Provenance>>| {
+            let rs: Vec<_> = provs
+                .into_iter()
+                .enumerate()
+                .map(|(seed, p)| {
+                    let (path, mut s) = run("hopper-random-gen-v2", "darl", seed as u64, 30.0, 31.0);
+                    s.provenance = p;
+                    (path, s)
+                })
+                .collect();
+            mixed_cells(&rs)
+        };
+        // Same arrays in two files whose bytes differ (metadata): one cell.
+        assert!(cell(vec![prov(Some("c1"), "f1"), prov(Some("c1"), "f2")]).is_empty());
+        // Different arrays: named, even when the files' hashes happen to agree.
+        let m = cell(vec![prov(Some("c1"), "f1"), prov(Some("c2"), "f1")]);
+        assert!(m.len() == 1 && m[0].contains("dataset content"), "{m:?}");
+        // A run without a content hash (older eval.json): the file hashes decide.
+        let m = cell(vec![prov(None, "f1"), prov(Some("c1"), "f2")]);
+        assert!(m.len() == 1 && m[0].contains("dataset file"), "{m:?}");
+        assert!(cell(vec![prov(None, "f1"), prov(Some("c1"), "f1")]).is_empty());
+        assert!(cell(vec![None, prov(Some("c1"), "f1")]).is_empty(), "no provenance: nothing to compare");
     }
 
     #[test]

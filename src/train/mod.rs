@@ -383,12 +383,14 @@ fn finish(
 ) -> Result<Vec<EvalSummary>> {
     let mut out = Vec::new();
     let dataset_sha = crate::provenance::file_sha256(&dataset.path).ok();
+    let content_sha = dataset.content_sha256();
     for m in members {
         let mut summary =
             EvalSummary::from_evals(m.cfg, &dataset.path.display().to_string(), &m.evals, wall, steps - start);
         summary.steps = steps;
         let mut prov = crate::provenance::Provenance::here(device, m.cfg.train.precision).with_config(&m.cfg_yaml);
         prov.dataset_sha256 = dataset_sha.clone();
+        prov.dataset_content_sha256 = Some(content_sha.clone());
         summary.provenance = Some(prov);
         let json =
             serde_json::to_string_pretty(&summary).map_err(|e| checkpoint_err(&m.run_dir.join("eval.json"), e))?;

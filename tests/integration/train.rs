@@ -108,6 +108,8 @@ fn every_algorithm_trains_and_writes_a_complete_run_dir() {
         assert_eq!(p["config_sha256"], sha256_hex(yaml.as_bytes()), "{algo}: {p}");
         let ds = std::fs::read(point_mass_dataset()).unwrap();
         assert_eq!(p["dataset_sha256"], sha256_hex(&ds), "{algo}: {p}");
+        let content = p["dataset_content_sha256"].as_str().unwrap_or_default();
+        assert!(content.len() == 64 && content != p["dataset_sha256"], "{algo}: the arrays' hash, not the file's: {p}");
         assert_eq!(p["device"], "cpu");
         assert_eq!(p["precision"], "fp32");
         assert!(p["threads"].as_i64().unwrap() >= 1 && p["libtorch"].as_str().unwrap().starts_with("2."), "{p}");
