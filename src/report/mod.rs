@@ -145,7 +145,9 @@ pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
         groups.entry((s.task.clone(), s.algo.clone())).or_default().push(s);
     }
     let mut algos: Vec<String> = groups.keys().map(|(_, a)| a.clone()).collect();
-    algos.sort_by_key(|a| algo_order(a));
+    // Known algorithms in the paper's order, other labels (darl-eta1000, …) after them by name;
+    // sorting by the full key puts equal labels side by side, so dedup leaves one column each.
+    algos.sort_by(|a, b| (algo_order(a), a).cmp(&(algo_order(b), b)));
     algos.dedup();
     let mut rows: BTreeMap<String, BTreeMap<String, Cell>> = BTreeMap::new();
     let mut d4rl_rows: std::collections::BTreeSet<String> =
@@ -627,6 +629,23 @@ mod tests {
         assert_eq!(m.len(), 2, "{m:?}");
         assert!(m[0].contains("train.steps") && m[0].contains("s2"), "{m:?}");
         assert!(m[1].contains("actor.lr") && m[1].contains("s3"), "{m:?}");
+    }
+
+    #[test]
+    fn each_label_is_one_column_even_when_tasks_have_different_labels() {
+        // fig4-gen's shape: darl-eta100 on three tasks, darl-eta1000 on one task in between.
+        let mut rs = Vec::new();
+        for task in ["a-random-gen-v2", "b-medium-replay-gen-v2", "c-random-gen-v2"] {
+            rs.push(run(task, "darl-eta100", 0, 10.0, 12.0));
+        }
+        rs.push(run("b-medium-replay-gen-v2", "darl-eta1000", 0, 20.0, 22.0));
+        rs.push(run("b-medium-replay-gen-v2", "darl", 0, 15.0, 16.0));
+        rs.push(run("a-random-gen-v2", "td3bc", 0, 5.0, 6.0));
+        let t = build_table(&rs);
+        assert_eq!(t.algos, ["td3bc", "darl", "darl-eta100", "darl-eta1000"]);
+        let md = render(&t, TableFormat::Md, false);
+        let header = md.lines().find(|l| l.starts_with("| task")).unwrap();
+        assert_eq!(header.matches("darl-eta100 |").count(), 1, "{header}");
     }
 
     #[test]
