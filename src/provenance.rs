@@ -75,7 +75,7 @@ pub fn file_sha256(path: &Path) -> std::io::Result<String> {
         }
         h.update(&buf[..n]);
     }
-    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+    Ok(crate::checkpoint::hex(&h.finalize()))
 }
 
 #[cfg(test)]

@@ -136,7 +136,7 @@ impl Dataset {
             head(&mut h, name, flags.len(), 1);
             h.update(flags.iter().map(|&b| b as u8).collect::<Vec<u8>>());
         }
-        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+        crate::checkpoint::hex(&h.finalize())
     }
 
     pub fn rows(&self) -> usize {
