@@ -121,11 +121,8 @@ pub fn mixed_cells(runs: &[(PathBuf, EvalSummary)]) -> Vec<String> {
             let content = |s: &EvalSummary| s.provenance.as_ref().and_then(|p| p.dataset_content_sha256.clone());
             let file = |s: &EvalSummary| s.provenance.as_ref().and_then(|p| p.dataset_sha256.clone());
             match (content(s0), content(s), file(s0), file(s)) {
-                (Some(a), Some(b), _, _) => {
-                    if a != b {
-                        add("dataset content (sha256 of the arrays)");
-                    }
-                }
+                (Some(a), Some(b), _, _) if a != b => add("dataset content (sha256 of the arrays)"),
+                (Some(_), Some(_), _, _) => {} // same arrays: a file hash that differs is metadata
                 (_, _, Some(a), Some(b)) if a != b => add("dataset file (sha256 of its bytes)"),
                 _ => {}
             }
