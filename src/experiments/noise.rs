@@ -172,12 +172,7 @@ fn plot(file: &Path, title: &str, rows: &[NoiseRow]) -> Result<()> {
         }
     }
     if text {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(out_err(file))?;
+        crate::report::draw_legend(&mut chart, SeriesLabelPosition::MiddleRight).map_err(out_err(file))?;
     }
     root.present().map_err(out_err(file))?;
     Ok(())

@@ -158,11 +158,7 @@ pub fn plot_drops(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec
                 }
             }
             if text {
-                c.configure_series_labels()
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(plot_err(&file))?;
+                super::draw_legend(&mut c, SeriesLabelPosition::MiddleRight).map_err(plot_err(&file))?;
             }
             let mut b = ChartBuilder::on(&bottom);
             b.margin(12);

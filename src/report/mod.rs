@@ -6,7 +6,7 @@ pub mod drops;
 mod plot;
 pub mod readme;
 
-pub(crate) use plot::{font_available, PALETTE};
+pub(crate) use plot::{draw_legend, font_available, PALETTE};
 pub use plot::{plot_ablation, plot_curves};
 
 use std::collections::BTreeMap;

@@ -45,6 +45,15 @@ pub(crate) fn font_available() -> bool {
     })
 }
 
+/// The legend box of every plot (white, black border) at `pos`; plotters' own default is
+/// `MiddleRight`.
+pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).position(pos).draw()
+}
+
 /// One PNG per task: the mean evaluation score over seeds against gradient steps, with a ±std
 /// band, one line per algorithm. Returns the files written.
 pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec<PathBuf>> {
@@ -120,13 +129,7 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
                 }
             }
             if text {
-                chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .position(SeriesLabelPosition::UpperLeft)
-                    .draw()
-                    .map_err(plot_err(&file))?;
+                draw_legend(&mut chart, SeriesLabelPosition::UpperLeft).map_err(plot_err(&file))?;
             }
             root.present().map_err(plot_err(&file))?;
         }
@@ -193,12 +196,7 @@ pub fn plot_ablation(table: &Table, base: &str, file: &Path) -> Result<Vec<(Stri
         }
     }
     if text {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_err(file))?;
+        draw_legend(&mut chart, SeriesLabelPosition::MiddleRight).map_err(plot_err(file))?;
     }
     root.present().map_err(plot_err(file))?;
     Ok(rows)
