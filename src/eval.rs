@@ -401,21 +401,33 @@ pub struct EvalSummary {
     pub last10_return: f64,
     pub best_return: f64,
     pub evals: Vec<EvalRecord>,
+    /// Training wall time (evaluations included), summed over every process that trained the
+    /// run; `steps_per_s` is the steps it covers over it.
     pub wall_s: f64,
     pub steps_per_s: f64,
+    /// The step `wall_s` counts from: absent (0) when it covers the whole run; set only when
+    /// the run was resumed from a checkpoint that had no wall time recorded. (`eval.json` files
+    /// written before wall times summed over resumes time only their last process.)
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub wall_from_step: u64,
     /// Code, libraries, device, threads, precision, config and dataset hashes (absent in runs
     /// written before provenance existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub provenance: Option<crate::provenance::Provenance>,
 }
 
+fn is_zero(v: &u64) -> bool {
+    *v == 0
+}
+
 impl EvalSummary {
+    /// `wall_s`: the seconds that timed `steps_timed` of the run's steps.
     pub fn from_evals(
         cfg: &crate::config::Config,
         dataset: &str,
         evals: &[EvalRecord],
         wall_s: f64,
-        steps_done: u64,
+        steps_timed: u64,
     ) -> Self {
         let rets: Vec<f64> = evals.iter().map(|e| e.return_mean).collect();
         let scores: Option<Vec<f64>> = evals.iter().map(|e| e.score_mean).collect();
@@ -425,7 +437,7 @@ impl EvalSummary {
             task: cfg.task.clone(),
             algo: cfg.label().to_string(),
             seed: cfg.seed,
-            steps: steps_done,
+            steps: steps_timed,
             dataset: dataset.to_string(),
             final_score: scores.as_ref().and_then(|s| s.last().copied()),
             last10_score: scores.as_ref().filter(|s| !s.is_empty()).map(|s| last10(s)),
@@ -435,7 +447,8 @@ impl EvalSummary {
             best_return: if rets.is_empty() { f64::NAN } else { best(&rets) },
             evals: evals.to_vec(),
             wall_s,
-            steps_per_s: steps_done as f64 / wall_s.max(1e-9),
+            steps_per_s: steps_timed as f64 / wall_s.max(1e-9),
+            wall_from_step: 0,
             provenance: None,
         }
     }

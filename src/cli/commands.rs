@@ -278,12 +278,16 @@ fn train_members(members: Vec<crate::train::MemberRun>, a: &TrainArgs) -> Result
         let sc = |v: Option<f64>| v.map(|x| format!("{x:.1}")).unwrap_or_else(|| "n/a".into());
         for (summary, run_dir) in summaries.iter().zip(&dirs) {
             println!(
-                "{} on {} (seed {}): {} steps in {:.0} s ({:.0} steps/s); score final {} last10 {} best {}; return final {:.1}; run dir {}",
+                "{} on {} (seed {}): {} steps in {:.0} s{} ({:.0} steps/s); score final {} last10 {} best {}; return final {:.1}; run dir {}",
                 summary.algo,
                 summary.task,
                 summary.seed,
                 summary.steps,
                 summary.wall_s,
+                match summary.wall_from_step {
+                    0 => String::new(),
+                    from => format!(" (timed from step {from})"),
+                },
                 summary.steps_per_s,
                 sc(summary.final_score),
                 sc(summary.last10_score),

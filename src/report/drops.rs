@@ -228,6 +228,7 @@ mod tests {
             evals: vec![],
             wall_s: 0.0,
             steps_per_s: 0.0,
+            wall_from_step: 0,
             provenance: None,
         };
         let rows = summarise(&[(run.join("eval.json"), s)]);

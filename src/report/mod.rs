@@ -375,6 +375,7 @@ mod tests {
                 evals,
                 wall_s: 1.0,
                 steps_per_s: 1.0,
+                wall_from_step: 0,
                 provenance: None,
             },
         )

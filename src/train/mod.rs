@@ -134,6 +134,9 @@ struct Member<'m> {
     metrics: std::fs::File,
     cfg_yaml: String,
     cfg_sha: String,
+    /// Wall time this run had spent before this process, and the step it counts from
+    /// ([`CheckpointState::wall_so_far`]; (0, 0) for a fresh run).
+    wall_before: (f64, u64),
 }
 
 /// What every stage shares: the data's statistics, the env's shape and the state tensors.
@@ -203,8 +206,9 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
         }
         let stop = stopped();
         if step % t.checkpoint_every == 0 || step == steps || stop {
+            let wall = t0.elapsed().as_secs_f64();
             for (i, m) in members.iter().enumerate() {
-                checkpoint_member(step, i, m, agent.as_ref(), &sh)?;
+                checkpoint_member(step, i, m, agent.as_ref(), &sh, wall)?;
             }
         }
         pb.inc(1);
@@ -214,7 +218,7 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
         }
     }
     pb.finish_and_clear();
-    finish(&members, inp.dataset, device, t0.elapsed().as_secs_f64(), start, steps)
+    finish(&members, inp.dataset, device, t0.elapsed().as_secs_f64(), steps)
 }
 
 /// Prepare / resume: each member's stream, evaluations and weights (from its checkpoint when
@@ -235,6 +239,7 @@ fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -
         let cfg_sha = checkpoint::sha256_hex(cfg_yaml.as_bytes());
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let mut evals = Vec::new();
+        let mut wall_before = (0.0, 0);
         if let Some((_, dir)) = &m.plan.checkpoint {
             let st = load_checkpoint_state(dir)?;
             if st.config_sha256 != cfg_sha && !m.plan.config_changed {
@@ -256,6 +261,7 @@ fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -
                 .parse()
                 .map_err(|e| checkpoint_err(&dir.join("state.json"), format!("rng_word_pos: {e}")))?;
             rng.set_word_pos(pos);
+            wall_before = st.wall_so_far();
             evals = st.evals;
         }
         if m.plan.wipe {
@@ -270,7 +276,7 @@ fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -
         let metrics = std::fs::OpenOptions::new().append(true).open(&metrics_path).map_err(|e| {
             TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: format!("metrics.csv: {e}") }
         })?;
-        members.push(Member { cfg, run_dir, rng, evals, metrics, cfg_yaml, cfg_sha });
+        members.push(Member { cfg, run_dir, rng, evals, metrics, cfg_yaml, cfg_sha, wall_before });
     }
     let steps = runs[0].cfg.train.steps;
     if start > steps {
@@ -329,7 +335,8 @@ fn write_metrics(members: &mut [Member], step: u64, stats: &[UpdateStats], evals
 
 /// Checkpoint: member i's tensors, stream position, evaluations and config, sealed in
 /// `checkpoints/step-<N>/` (a non-finite tensor is refused: the last good checkpoint stays).
-fn checkpoint_member(step: u64, i: usize, m: &Member, agent: &dyn Agent, sh: &Shared) -> Result<()> {
+/// `wall`: this process's seconds so far, added to the run's earlier ones.
+fn checkpoint_member(step: u64, i: usize, m: &Member, agent: &dyn Agent, sh: &Shared, wall: f64) -> Result<()> {
     let tensors = agent.state(i);
     if let Some(tensor) = first_non_finite(&tensors) {
         return Err(TrainError::Diverged {
@@ -352,6 +359,8 @@ fn checkpoint_member(step: u64, i: usize, m: &Member, agent: &dyn Agent, sh: &Sh
         max_action: sh.max_action,
         obs_dim: sh.spec.obs_dim,
         act_dim: sh.spec.act_dim,
+        wall_s: Some(m.wall_before.0 + wall),
+        wall_from_step: m.wall_before.1,
     };
     let json = serde_json::to_string_pretty(&st).map_err(|e| checkpoint_err(m.run_dir, e))?;
     checkpoint::save(m.run_dir, step, &tensors, json.as_bytes())?;
@@ -372,22 +381,18 @@ pub fn set_threads(threads: usize) {
     let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
 }
 
-/// Each member's `eval.json`: its evaluations, budget, wall time and provenance.
-fn finish(
-    members: &[Member],
-    dataset: &Dataset,
-    device: Device,
-    wall: f64,
-    start: u64,
-    steps: u64,
-) -> Result<Vec<EvalSummary>> {
+/// Each member's `eval.json`: its evaluations, budget, wall time (over every process that
+/// trained it) and provenance.
+fn finish(members: &[Member], dataset: &Dataset, device: Device, wall: f64, steps: u64) -> Result<Vec<EvalSummary>> {
     let mut out = Vec::new();
     let dataset_sha = crate::provenance::file_sha256(&dataset.path).ok();
     let content_sha = dataset.content_sha256();
     for m in members {
+        let (before, from) = m.wall_before;
         let mut summary =
-            EvalSummary::from_evals(m.cfg, &dataset.path.display().to_string(), &m.evals, wall, steps - start);
+            EvalSummary::from_evals(m.cfg, &dataset.path.display().to_string(), &m.evals, before + wall, steps - from);
         summary.steps = steps;
+        summary.wall_from_step = from;
         let mut prov = crate::provenance::Provenance::here(device, m.cfg.train.precision).with_config(&m.cfg_yaml);
         prov.dataset_sha256 = dataset_sha.clone();
         prov.dataset_content_sha256 = Some(content_sha.clone());

@@ -41,6 +41,31 @@ pub struct CheckpointState {
     pub max_action: f64,
     pub obs_dim: usize,
     pub act_dim: usize,
+    /// Training wall time up to this checkpoint, summed over every process that trained the
+    /// run (the work a killed process did after its last checkpoint is redone, and counted,
+    /// once). Absent in checkpoints written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wall_s: Option<f64>,
+    /// The step `wall_s` counts from: 0 unless the run was once resumed from a checkpoint
+    /// without `wall_s`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub wall_from_step: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
+}
+
+impl CheckpointState {
+    /// A resumed run's clock: the wall time already spent and the step it counts from. A
+    /// checkpoint from before wall times were recorded gives (0, its step): the time before
+    /// it is unknown, so the new process times only the steps after it.
+    pub fn wall_so_far(&self) -> (f64, u64) {
+        match self.wall_s {
+            Some(w) => (w, self.wall_from_step),
+            None => (0.0, self.step),
+        }
+    }
 }
 
 pub fn load_checkpoint_tensors(dir: &Path) -> Result<BTreeMap<String, Tensor>> {
@@ -181,4 +206,42 @@ pub fn default_run_dir(cfg: &Config) -> PathBuf {
         task,
         cfg.seed
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(step: u64, wall_s: Option<f64>, wall_from_step: u64) -> CheckpointState {
+        CheckpointState {
+            step,
+            rng_seed: [7; 32],
+            rng_stream: 0,
+            rng_word_pos: "0".into(),
+            norm: StateNorm { mean: vec![0.0], std: vec![1.0] },
+            config_yaml: String::new(),
+            config_sha256: String::new(),
+            evals: Vec::new(),
+            max_action: 1.0,
+            obs_dim: 1,
+            act_dim: 1,
+            wall_s,
+            wall_from_step,
+        }
+    }
+
+    #[test]
+    fn resumed_wall_time_continues_or_says_where_it_starts() {
+        // Recorded: the earlier seconds carry over and the count still starts at step 0.
+        assert_eq!(state(45_000, Some(1_612.5), 0).wall_so_far(), (1_612.5, 0));
+        // Recorded after an earlier resume from an old checkpoint: that start is kept.
+        assert_eq!(state(50_000, Some(230.0), 45_000).wall_so_far(), (230.0, 45_000));
+        // A checkpoint written before wall times were recorded (no key in state.json): the
+        // time before it is unknown, so the count starts at its step.
+        let mut v = serde_json::to_value(state(45_000, Some(1.0), 0)).unwrap();
+        assert!(v.as_object_mut().unwrap().remove("wall_s").is_some());
+        assert!(v.get("wall_from_step").is_none(), "a zero start is not written");
+        let old: CheckpointState = serde_json::from_value(v).unwrap();
+        assert_eq!(old.wall_so_far(), (0.0, 45_000));
+    }
 }

@@ -134,8 +134,23 @@ fn sigterm_writes_a_checkpoint_and_says_how_to_resume() {
     // The checkpoint is at the step the run stopped at, not the last periodic one.
     let stopped: u64 = stderr.split("after step ").nth(1).unwrap().split(';').next().unwrap().parse().unwrap();
     assert!(out.join(format!("checkpoints/step-{stopped:010}/manifest.json")).exists(), "{stderr}");
+    let json =
+        |p: PathBuf| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap() };
+    let before = json(out.join(format!("checkpoints/step-{stopped:010}/state.json")))["wall_s"]
+        .as_f64()
+        .expect("the checkpoint records the wall time so far");
+    assert!(before > 0.0, "{before}");
+    let t = Instant::now();
     let r = resume_and_compare(&out);
+    let resume_s = t.elapsed().as_secs_f64();
     assert!(r.stderr.contains(&format!("resuming from step {stopped}")), "{}", r.stderr);
+    // eval.json's wall time is the whole run's: the first process's seconds up to its
+    // checkpoint plus the resumed one's (at most the resume command's own wall time).
+    let ev = json(out.join("eval.json"));
+    let wall = ev["wall_s"].as_f64().unwrap();
+    assert!(wall >= before && wall - before <= resume_s, "wall_s {wall}, before {before}, resume {resume_s}");
+    assert!(ev.get("wall_from_step").is_none(), "the whole run is timed: {ev}");
+    assert!((ev["steps_per_s"].as_f64().unwrap() - STEPS as f64 / wall).abs() < 1e-6, "{ev}");
 }
 
 /// Ctrl-C in a terminal reaches `darl sweep` and its runs, and the sweep passes it on: two
