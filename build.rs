@@ -54,14 +54,26 @@ fn main() {
     println!("cargo:rustc-env=DARL_BUILD_PYDIR={}", manifest.join("py").display());
     println!("cargo:rustc-env=DARL_BUILD_ROOT={}", manifest.display());
     println!("cargo:rustc-env=DARL_BUILD_TORCH_VERSION={}", get("TORCHVERSION"));
-    // Provenance: the commit the binary was built from and whether the tree had uncommitted
-    // changes then (rebuilt when HEAD, the index or a source file changes).
+    // Provenance: the commit the binary was built from and whether what it is built from (or
+    // runs, py/) had uncommitted changes then; results/ and configs/ edits do not count
+    // (rebuilt when HEAD, the index or a source file changes).
     let git = |args: &[&str]| -> Option<String> {
         let o = Command::new("git").args(args).current_dir(&manifest).output().ok()?;
         o.status.success().then(|| String::from_utf8_lossy(&o.stdout).trim().to_string())
     };
     let commit = git(&["rev-parse", "HEAD"]).unwrap_or_default();
-    let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_none_or(|s| !s.is_empty());
+    let dirty = git(&[
+        "status",
+        "--porcelain",
+        "--untracked-files=no",
+        "--",
+        "src",
+        "py",
+        "build.rs",
+        "Cargo.toml",
+        "Cargo.lock",
+    ])
+    .is_none_or(|s| !s.is_empty());
     println!("cargo:rustc-env=DARL_BUILD_GIT_COMMIT={commit}");
     println!("cargo:rustc-env=DARL_BUILD_GIT_DIRTY={dirty}");
     for p in [".git/HEAD", ".git/index", "src", "py", "Cargo.toml"] {
