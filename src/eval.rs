@@ -416,18 +416,20 @@ pub struct EvalSummary {
     pub provenance: Option<crate::provenance::Provenance>,
 }
 
-fn is_zero(v: &u64) -> bool {
+/// `skip_serializing_if` for counters whose zero means "absent".
+pub(crate) fn is_zero(v: &u64) -> bool {
     *v == 0
 }
 
 impl EvalSummary {
-    /// `wall_s`: the seconds that timed `steps_timed` of the run's steps.
+    /// A run's summary after `steps` steps; `wall_s` timed the steps after `wall_from_step`.
     pub fn from_evals(
         cfg: &crate::config::Config,
         dataset: &str,
         evals: &[EvalRecord],
+        steps: u64,
         wall_s: f64,
-        steps_timed: u64,
+        wall_from_step: u64,
     ) -> Self {
         let rets: Vec<f64> = evals.iter().map(|e| e.return_mean).collect();
         let scores: Option<Vec<f64>> = evals.iter().map(|e| e.score_mean).collect();
@@ -437,7 +439,7 @@ impl EvalSummary {
             task: cfg.task.clone(),
             algo: cfg.label().to_string(),
             seed: cfg.seed,
-            steps: steps_timed,
+            steps,
             dataset: dataset.to_string(),
             final_score: scores.as_ref().and_then(|s| s.last().copied()),
             last10_score: scores.as_ref().filter(|s| !s.is_empty()).map(|s| last10(s)),
@@ -447,8 +449,8 @@ impl EvalSummary {
             best_return: if rets.is_empty() { f64::NAN } else { best(&rets) },
             evals: evals.to_vec(),
             wall_s,
-            steps_per_s: steps_timed as f64 / wall_s.max(1e-9),
-            wall_from_step: 0,
+            steps_per_s: steps.saturating_sub(wall_from_step) as f64 / wall_s.max(1e-9),
+            wall_from_step,
             provenance: None,
         }
     }

@@ -592,7 +592,7 @@ mod tests {
             std::fs::write(dir.join("metrics.csv"), format!("step,critic_loss\n10,{}\n", r.config.seed)).unwrap();
         }
         let rec = crate::eval::EvalRecord { step: 10, return_mean: 5.0, score_mean: Some(1.5) };
-        let summary = crate::eval::EvalSummary::from_evals(&src_runs[0].config, "ds", &[rec], 1.0, 10);
+        let summary = crate::eval::EvalSummary::from_evals(&src_runs[0].config, "ds", &[rec], 10, 1.0, 0);
         let s0 = src.run_dir(&src_runs[0].name);
         std::fs::write(s0.join("eval.json"), serde_json::to_string(&summary).unwrap()).unwrap();
 

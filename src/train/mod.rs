@@ -390,9 +390,7 @@ fn finish(members: &[Member], dataset: &Dataset, device: Device, wall: f64, step
     for m in members {
         let (before, from) = m.wall_before;
         let mut summary =
-            EvalSummary::from_evals(m.cfg, &dataset.path.display().to_string(), &m.evals, before + wall, steps - from);
-        summary.steps = steps;
-        summary.wall_from_step = from;
+            EvalSummary::from_evals(m.cfg, &dataset.path.display().to_string(), &m.evals, steps, before + wall, from);
         let mut prov = crate::provenance::Provenance::here(device, m.cfg.train.precision).with_config(&m.cfg_yaml);
         prov.dataset_sha256 = dataset_sha.clone();
         prov.dataset_content_sha256 = Some(content_sha.clone());

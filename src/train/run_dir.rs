@@ -48,12 +48,8 @@ pub struct CheckpointState {
     pub wall_s: Option<f64>,
     /// The step `wall_s` counts from: 0 unless the run was once resumed from a checkpoint
     /// without `wall_s`.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::eval::is_zero")]
     pub wall_from_step: u64,
-}
-
-fn is_zero(v: &u64) -> bool {
-    *v == 0
 }
 
 impl CheckpointState {
