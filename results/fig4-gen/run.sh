@@ -15,5 +15,7 @@ S=results/sweeps/fig4-gen
 $B table $S --out results/fig4-gen/table.md
 $B table $S --format csv --out results/fig4-gen/table.csv
 $B table $S --compare darl-eta100 --out results/fig4-gen/compare.md   # each eta against the default (eta = 100)
+# tqc (fixed truncation, fig3-gen's runs: same budget, seeds and sets) against each eta
+$B table $S results/sweeps/fig3-gen/runs/tqc-* --compare tqc --out results/fig4-gen/vs-tqc.md
 $B plot $S --out results/fig4-gen
 $B plot $S --drops --out results/fig4-gen   # also writes results/fig4-gen/drops.csv

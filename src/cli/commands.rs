@@ -521,27 +521,37 @@ fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
     Ok(())
 }
 
-/// `darl table DIR [--compare ALGO]`: the score table, or ALGO's verdicts against the others.
+/// `darl table DIR… [--compare ALGO]`: the score table, or ALGO's verdicts against the others.
 pub fn table_cmd(
-    runs_dir: &Path,
+    runs_dirs: &[PathBuf],
     format: crate::report::TableFormat,
     paper: bool,
     out: Option<&Path>,
     mixed: bool,
     compare: Option<&str>,
 ) -> Result<()> {
-    let runs = crate::report::find_runs(runs_dir)?;
+    // A run reached through two of the directories (or one named twice) is one run.
+    let mut seen = std::collections::HashSet::new();
+    let mut runs = Vec::new();
+    for d in runs_dirs {
+        for r in crate::report::find_runs(d)? {
+            if seen.insert(std::fs::canonicalize(&r.0).unwrap_or_else(|_| r.0.clone())) {
+                runs.push(r);
+            }
+        }
+    }
+    let dirs = runs_dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", ");
     if runs.is_empty() {
-        bail!("no eval.json under {}", runs_dir.display());
+        bail!("no eval.json under {dirs}");
     }
     refuse_mixed(&runs, mixed)?;
     let table = crate::report::build_table(&runs);
     let text = match compare {
         Some(base) if !table.algos.iter().any(|a| a == base) => {
-            bail!("--compare {base}: no such column under {} (columns: {})", runs_dir.display(), table.algos.join(", "))
+            bail!("--compare {base}: no such column under {dirs} (columns: {})", table.algos.join(", "))
         }
         Some(base) if table.algos.len() < 2 => {
-            bail!("--compare {base}: {} has no other column to compare with", runs_dir.display())
+            bail!("--compare {base}: {dirs} has no other column to compare with")
         }
         Some(_) if paper || format == crate::report::TableFormat::Latex => {
             bail!("--compare writes md or csv, without --paper")

@@ -79,8 +79,11 @@ pub enum Command {
     Collect(CollectArgs),
     /// Score table (rows = tasks, columns = algorithms) from the eval.json files under a dir.
     Table {
-        /// Directory searched recursively for eval.json (e.g. results/runs).
-        runs_dir: PathBuf,
+        /// Directories searched recursively for eval.json (e.g. results/runs); several are
+        /// read as one set of runs (a run named twice counts once), so columns of different
+        /// sweeps can be compared: `darl table SWEEP_A SWEEP_B/runs/tqc-* --compare tqc`.
+        #[arg(required = true, num_args = 1..)]
+        runs_dirs: Vec<PathBuf>,
         /// md, latex or csv.
         #[arg(long, value_enum, default_value = "md")]
         format: crate::report::TableFormat,
@@ -424,8 +427,8 @@ pub fn run(cli: Cli) -> Result<()> {
             rollout_cmd(&checkpoint, episodes, seed, video.as_deref(), fps)
         }
         Command::Collect(a) => collect_cmd(a),
-        Command::Table { runs_dir, format, paper, out, mixed, compare } => {
-            table_cmd(&runs_dir, format, paper, out.as_deref(), mixed, compare.as_deref())
+        Command::Table { runs_dirs, format, paper, out, mixed, compare } => {
+            table_cmd(&runs_dirs, format, paper, out.as_deref(), mixed, compare.as_deref())
         }
         Command::Readme { check } => {
             let root = std::path::Path::new(env!("DARL_BUILD_ROOT"));

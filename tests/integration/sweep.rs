@@ -89,6 +89,18 @@ fn local_sweep_survives_a_kill_and_aggregates() {
     let alone = darl(&["table", &one, "--compare", "darl"]);
     assert_eq!(alone.code, 1, "{}", alone.stdout);
     assert!(alone.stderr.contains("no other column to compare with"), "{}", alone.stderr);
+    // Several directories are one set of runs: two run dirs give two columns, and a run named
+    // twice (directly and through the sweep's directory) is counted once.
+    let bc = out.join("runs/bc-darl_PointMass-v0-s0").display().to_string();
+    let two = darl(&["table", &one, &bc, "--compare", "darl"]);
+    assert_eq!(two.code, 0, "{}", two.stderr);
+    assert!(two.stdout.starts_with("| task | darl vs bc |"), "{}", two.stdout);
+    let csv = darl(&["table", &one, &bc, &outs, &one, "--format", "csv"]);
+    assert_eq!(csv.code, 0, "{}", csv.stderr);
+    let (head, row) = (csv.stdout.lines().next().unwrap(), csv.stdout.lines().nth(1).unwrap());
+    let seeds = head.split(',').position(|h| h == "darl_seeds").expect("a darl_seeds column");
+    assert_eq!(row.split(',').nth(seeds), Some("1"), "{}", csv.stdout);
+    assert_eq!(csv.stdout, t.stdout, "the sweep's own table");
 }
 
 /// `darl sweep --pack 2` trains each algorithm's two seeds in one process, and the packed
