@@ -77,7 +77,7 @@ pub enum Command {
     },
     /// Generate a D4RL-style dataset with D4RL's recipe (online SAC + rollouts).
     Collect(CollectArgs),
-    /// Score table (rows = tasks, columns = algorithms) from the eval.json files under a dir.
+    /// Score table (rows = tasks, columns = algorithms) from the eval.json files under one or more dirs.
     Table {
         /// Directories searched recursively for eval.json (e.g. results/runs); several are
         /// read as one set of runs (a run named twice counts once), so columns of different
