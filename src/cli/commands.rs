@@ -530,16 +530,7 @@ pub fn table_cmd(
     mixed: bool,
     compare: Option<&str>,
 ) -> Result<()> {
-    // A run reached through two of the directories (or one named twice) is one run.
-    let mut seen = std::collections::HashSet::new();
-    let mut runs = Vec::new();
-    for d in runs_dirs {
-        for r in crate::report::find_runs(d)? {
-            if seen.insert(std::fs::canonicalize(&r.0).unwrap_or_else(|_| r.0.clone())) {
-                runs.push(r);
-            }
-        }
-    }
+    let runs = crate::report::find_runs(runs_dirs)?;
     let dirs = runs_dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", ");
     if runs.is_empty() {
         bail!("no eval.json under {dirs}");

@@ -454,7 +454,7 @@ pub fn run(cli: Cli) -> Result<()> {
             experiments::ood_cmd(&data, splits, seed, k, scale, anomaly_share, out, json)
         }
         Command::Plot { runs_dir, out, ablation, drops, mixed } => {
-            let runs = crate::report::find_runs(&runs_dir)?;
+            let runs = crate::report::find_runs(std::slice::from_ref(&runs_dir))?;
             if runs.is_empty() {
                 bail!("no eval.json under {}: nothing to plot", runs_dir.display());
             }

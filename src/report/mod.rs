@@ -41,17 +41,21 @@ fn plot_err<E: std::fmt::Display>(path: &Path) -> impl FnOnce(E) -> ReportError 
     move |e| ReportError::Plot { path: path.to_path_buf(), message: e.to_string() }
 }
 
-/// All `eval.json` files below `dir` (any depth).
-pub fn find_runs(dir: &Path) -> Result<Vec<(PathBuf, EvalSummary)>> {
+/// All `eval.json` files below the `dirs` (any depth), read as one set of runs: a file reached
+/// through two of them (or a directory named twice) counts once.
+pub fn find_runs(dirs: &[PathBuf]) -> Result<Vec<(PathBuf, EvalSummary)>> {
     let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
+    let mut seen = std::collections::HashSet::new();
+    let mut stack = dirs.to_vec();
     while let Some(d) = stack.pop() {
         let rd = std::fs::read_dir(&d).map_err(|e| input_err(&d, format!("cannot read: {e}")))?;
         for e in rd.flatten() {
             let p = e.path();
             if p.is_dir() {
                 stack.push(p);
-            } else if p.file_name().is_some_and(|n| n == "eval.json") {
+            } else if p.file_name().is_some_and(|n| n == "eval.json")
+                && seen.insert(std::fs::canonicalize(&p).unwrap_or_else(|_| p.clone()))
+            {
                 let text = crate::fsx::read_to_string(&p)?;
                 let s: EvalSummary =
                     serde_json::from_str(&text).map_err(|e| input_err(&p, format!("not a darl eval.json: {e}")))?;
