@@ -329,13 +329,8 @@ def check_loss(path):
                       "twin_mse": twin.item()}))
 
 
-def check_update(path_in, path_out):
-    """Two DARL updates in plain PyTorch autograd from darl's weights, minibatches, smoothing
-    noise and drop counts (written by darl's test `one_update_equals_pytorch_autograd`); the
-    resulting weights go back in darl's layout. Actor layers: `actor.actor.l<i>.weight` [out,
-    in] (nn.Linear's); critic layer l: `critic.critic.w<l>` [N, in, out], `b<l>` [N, 1, out]."""
-    z = np.load(path_in)
-    t = {k: torch.from_numpy(z[k]) for k in z.files}
+def _agent_from(t):
+    """A darl-layout agent (actor, critics, their targets, Adam) from darl's checkpoint tensors."""
     cfg = dict(c_min=int(t["c_min"]), c_max=int(t["c_max"]))
     n_layers = sum(1 for k in t if k.startswith("critic.critic.w"))
     n_crit = t["critic.critic.w0"].shape[0]
@@ -369,23 +364,12 @@ def check_update(path_in, path_out):
     ag.taus = (torch.arange(nq).float() + 0.5) / nq
     ag.actor_opt = torch.optim.Adam(ag.actor.parameters(), lr=LR)
     ag.critic_opt = torch.optim.Adam(ag.critic.parameters(), lr=LR)
-    steps = sorted({int(k.split(".")[0][1:]) for k in t if k.startswith("b") and "." in k})
-    for k in steps:
-        b = {f: t[f"b{k}.{f}"] for f in ("obs", "actions", "reward", "next_obs", "terminal", "noise", "drop")}
-        ag.it = k
-        with torch.no_grad():
-            noise = (b["noise"] * POLICY_NOISE).clamp(-NOISE_CLIP, NOISE_CLIP)
-            a2 = (ag.actor_target(b["next_obs"]) + noise).clamp(-1.0, 1.0)
-        loss = ag.critic_loss(b["obs"], b["actions"], b["reward"], b["next_obs"], a2, 1 - b["terminal"], b["drop"].long())
-        ag.critic_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        ag.critic_opt.step()
-        if k % POLICY_FREQ == 0:
-            actor_loss = ag.actor_loss(b["obs"], b["actions"])
-            ag.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            ag.actor_opt.step()
-            ag.polyak()
+    return ag
+
+
+def _weights_of(ag, t):
+    """The agent's weights back in darl's layout."""
+    n_layers = sum(1 for k in t if k.startswith("critic.critic.w"))
     out = {}
     for prefix, m in (("actor", ag.actor), ("actor_target", ag.actor_target)):
         for i, lin in enumerate(m.net[::2]):
@@ -395,7 +379,74 @@ def check_update(path_in, path_out):
         for l in range(n_layers):
             out[f"{prefix}.critic.w{l}"] = torch.stack([net[2 * l].weight.detach().T for net in m.nets]).numpy()
             out[f"{prefix}.critic.b{l}"] = torch.stack([net[2 * l].bias.detach()[None] for net in m.nets]).numpy()
-    np.savez(path_out, **out)
+    return out
+
+
+def check_update(path_in, path_out):
+    """Two DARL updates in plain PyTorch autograd from darl's weights, minibatches, smoothing
+    noise and drop counts (written by darl's test `one_update_equals_pytorch_autograd`); the
+    resulting weights go back in darl's layout. Actor layers: `actor.actor.l<i>.weight` [out,
+    in] (nn.Linear's); critic layer l: `critic.critic.w<l>` [N, in, out], `b<l>` [N, 1, out]."""
+    z = np.load(path_in)
+    t = {k: torch.from_numpy(z[k]) for k in z.files}
+    ag = _agent_from(t)
+    steps = sorted({int(k.split(".")[0][1:]) for k in t if k.startswith("b") and "." in k})
+    for k in steps:
+        b = {f: t[f"b{k}.{f}"] for f in ("obs", "actions", "reward", "next_obs", "terminal", "noise", "drop")}
+        ag.it = k
+        with torch.no_grad():
+            noise = (b["noise"] * POLICY_NOISE).clamp(-NOISE_CLIP, NOISE_CLIP)
+            a2 = (ag.actor_target(b["next_obs"]) + noise).clamp(-1.0, 1.0)
+        loss = ag.critic_loss(b["obs"], b["actions"], b["reward"], b["next_obs"], a2, 1 - b["terminal"], b["drop"].long())
+        _steps(ag, k, loss, b)
+    np.savez(path_out, **_weights_of(ag, t))
+
+
+def _steps(ag, k, critic_loss, b):
+    """The critic's Adam step on `critic_loss`; on every POLICY_FREQ-th update the TD3+BC actor's
+    step and the Polyak step of both targets."""
+    ag.critic_opt.zero_grad(set_to_none=True)
+    critic_loss.backward()
+    ag.critic_opt.step()
+    if k % POLICY_FREQ == 0:
+        actor_loss = ag.actor_loss(b["obs"], b["actions"])
+        ag.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        ag.actor_opt.step()
+        ag.polyak()
+
+
+def check_update_authors(path_in, path_out):
+    """The DARL authors' update as issue 37 describes their released code, in plain PyTorch
+    autograd, from darl's weights, minibatches and nearest-neighbour feature distances (written
+    by darl's test `one_update_under_the_authors_rule_equals_pytorch`): the target action is
+    pi_target(s') with no smoothing noise; the N_C*N_A pooled target atoms are sorted and the
+    lowest ceil((N - C_min) - (C_max - C_min)*clip(eta*d, 0, 1)) kept (a float32
+    `arange(N) < cond` mask); the quantile Huber loss is the mean over batch, critics, quantiles
+    and all N pooled atoms with the dropped ones zeroed; TD3+BC's actor loss; Polyak of both
+    targets on actor steps."""
+    z = np.load(path_in)
+    t = {k: torch.from_numpy(z[k]) for k in z.files}
+    c_min, c_max, eta = int(t["c_min"]), int(t["c_max"]), float(t["eta"])
+    ag = _agent_from(t)
+    steps = sorted({int(k.split(".")[0][1:]) for k in t if k.startswith("b") and "." in k})
+    for k in steps:
+        b = {f: t[f"b{k}.{f}"] for f in ("obs", "actions", "reward", "next_obs", "terminal", "dist")}
+        with torch.no_grad():
+            a2 = ag.actor_target(b["next_obs"])
+            next_z = ag.critic_target(b["next_obs"], a2)  # [B, N_C, N_A]
+            bsz, total = next_z.shape[0], next_z.shape[1] * next_z.shape[2]
+            sorted_z, _ = torch.sort(next_z.reshape(bsz, -1))
+            target = b["reward"][:, None] + (1 - b["terminal"])[:, None] * GAMMA * sorted_z  # [B, N]
+            cond = -torch.clamp(eta * b["dist"], 0, 1) * (c_max - c_min) + (total - c_min)
+            mask = (torch.arange(total).repeat(bsz, 1) < cond[:, None]).float()
+        cur_z = ag.critic(b["obs"], b["actions"])  # [B, N_C, N_A]
+        delta = target[:, None, None, :] - cur_z[:, :, :, None]
+        huber = torch.where(delta.abs() > KAPPA, delta.abs() - 0.5 * KAPPA, 0.5 * delta**2) / KAPPA
+        tau = ag.taus[None, None, :, None]
+        loss = ((tau - (delta < 0).float()).abs() * huber * mask[:, None, None, :]).mean()
+        _steps(ag, k, loss, b)
+    np.savez(path_out, **_weights_of(ag, t))
 
 
 def main():
@@ -414,10 +465,13 @@ def main():
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--check-loss")
     ap.add_argument("--check-update", nargs=2, metavar=("IN", "OUT"))
+    ap.add_argument("--check-update-authors", nargs=2, metavar=("IN", "OUT"))
     ap.add_argument("--compile", action="store_true", help="torch.compile the update (see the module doc)")
     args = ap.parse_args()
     if args.check_update:
         return check_update(*args.check_update)
+    if args.check_update_authors:
+        return check_update_authors(*args.check_update_authors)
     if args.check_loss:
         return check_loss(args.check_loss)
     if args.case:

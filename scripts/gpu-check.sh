@@ -47,6 +47,16 @@ print(json.dumps({"steps": e["steps"], "steps_per_s": e["steps_per_s"], "wall_s"
                   "last10_score": e["last10_score"], "best_score": e["best_score"]}, indent=2))
 PY
 cp "$DEST/run-darl-cuda/eval.json" "$DEST/eval-darl-cuda.json"
+
+# DARL as its authors ran it, full size (issue 37: 10 x 3 x 512 critics, 250 atoms, 50-150 dropped):
+# 4.5 steps/s on a 2-core CPU, so its 100k-step runs wait for a GPU. A 2,000-step smoke run and its rate.
+log "darl-authors on cuda: 2,000 steps"
+rm -rf "$DEST/run-darl-authors-cuda"
+$B train --algo darl-authors --task hopper-random-gen-v2 --device cuda --steps 2000 --eval-every 1000 \
+  --out "$DEST/run-darl-authors-cuda" 2>&1 | tail -3 | tee -a "$DEST/check.log"
+python3 -c "import json,sys; e=json.load(open(sys.argv[1])); print('darl-authors cuda', e['steps_per_s'], 'steps/s')" \
+  "$DEST/run-darl-authors-cuda/eval.json" | tee -a "$DEST/check.log"
+rm -rf "$DEST/run-darl-authors-cuda/checkpoints"
 cp "$DEST/run-darl-cuda/metrics.csv" "$DEST/metrics-darl-cuda.csv"
 rm -rf "$DEST/run-darl-cuda/checkpoints"
 log "done: $DEST"

@@ -9,6 +9,12 @@ use serde::{Deserialize, Serialize};
 /// (`uncertainty::index` re-exports it).
 pub const FEATURE_DIM: usize = 8;
 
+/// η of the `darl-authors` presets' linear-distance rule, chosen from the measured distances d
+/// (`darl calibrate --distances`): on generated hopper medium-replay it puts 54 % of a trained
+/// policy's targets strictly between C_min and C_max (58 % on hopper random); η = 1 puts 99.8 %
+/// there and η = 10 3 % (docs/DEVIATIONS.md, "η for the linear rule").
+pub const AUTHORS_ETA: f64 = 3.0;
+
 /// How time-limit rows are treated when building transitions (`data` re-exports it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -166,6 +172,9 @@ pub struct CriticConfig {
     pub tau: f64,
     /// Huber threshold κ of the quantile loss.
     pub kappa: f64,
+    /// What Eq. 4 averages over per target (written only when not the default).
+    #[serde(skip_serializing_if = "LossNorm::is_default")]
+    pub loss_norm: LossNorm,
 }
 
 impl Default for CriticConfig {
@@ -178,22 +187,67 @@ impl Default for CriticConfig {
             gamma: 0.99,
             tau: 0.005,
             kappa: 1.0,
+            loss_norm: LossNorm::Kept,
         }
     }
 }
 
+/// How many of the pooled N_C·N_A target atoms a run drops (darl only; tqc drops C_min, n-darl
+/// none): f(U) between C_min and C_max, by `rule`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TruncationConfig {
-    /// f(U) = clip(round(η·U_c), c_min, c_max) atoms dropped of the pooled N_C·N_A.
+    /// The drop function's scale: η in f(U) (both rules).
     pub eta: f64,
     pub c_min: i64,
     pub c_max: i64,
+    /// The drop function (written only when it is not the default, so the resolved configs of
+    /// runs made before the option existed read back unchanged).
+    #[serde(skip_serializing_if = "DropRule::is_default")]
+    pub rule: DropRule,
 }
 
 impl Default for TruncationConfig {
     fn default() -> Self {
-        TruncationConfig { eta: 100.0, c_min: 10, c_max: 60 }
+        TruncationConfig { eta: 100.0, c_min: 10, c_max: 60, rule: DropRule::LogDistance }
+    }
+}
+
+/// The drop function f of DARL's adaptive truncation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DropRule {
+    /// darl's default: f = clip(round(η·U_c), C_min, C_max) with U_c the calibrated
+    /// log-distance (`uncertainty.calibration`).
+    #[default]
+    LogDistance,
+    /// The DARL authors' released code: f = C_min + ⌊(C_max − C_min)·clip(η·d, 0, 1)⌋ with d
+    /// the raw feature distance to the nearest dataset pair (needs `uncertainty.k: 1`); the
+    /// float32 arithmetic keeps the ⌈(N − C_min) − (C_max − C_min)·clip(η·d, 0, 1)⌉ lowest atoms.
+    LinearDistance,
+}
+
+impl DropRule {
+    pub fn is_default(&self) -> bool {
+        *self == DropRule::LogDistance
+    }
+}
+
+/// What the quantile Huber loss (Eq. 4) of one target averages over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LossNorm {
+    /// darl's default, Eq. 4 as written: (1/(N'·N_A)) Σ over the N' kept atoms.
+    #[default]
+    Kept,
+    /// The DARL authors' code: the mean over all N_C·N_A pooled atoms with the dropped ones
+    /// zeroed, (1/(N_C·N_A·N_A)) Σ over the kept ones: a target with more drops weighs less.
+    All,
+}
+
+impl LossNorm {
+    pub fn is_default(&self) -> bool {
+        *self == LossNorm::Kept
     }
 }
 
@@ -344,7 +398,9 @@ impl Config {
         differing_keys(&self.to_yaml(), &other.to_yaml())
             .into_iter()
             .filter(|k| match k.as_str() {
-                "seed" | "label" | "truncation.eta" | "truncation.c_min" | "truncation.c_max" => false,
+                "seed" | "label" | "truncation.eta" | "truncation.c_min" | "truncation.c_max" | "truncation.rule" => {
+                    false
+                }
                 // Each darl member fits and queries its own estimator; the others have none.
                 k if k.starts_with("uncertainty.") || k == "uncertainty" => false,
                 "algo" => !(distributional(self.algo) && distributional(other.algo)),
@@ -362,21 +418,49 @@ impl Config {
 
     /// The YAML of an algorithm's shipped defaults for `task` (what `darl train --algo A --task T`
     /// starts from): the paper's settings, with TD3+BC's twin critics and TQC's fixed truncation.
+    ///
+    /// Two presets run darl as its authors' released code does (issue 37; docs/DEVIATIONS.md):
+    /// `darl-authors` at their sizes (10 critics × 3 × 512, 25 quantiles: 250 atoms, 50–150
+    /// dropped) and `darl-authors-s` at darl's (5 × 3 × 256, 125 atoms, 25–75 dropped: the same
+    /// 20–60 % shares), both with the linear-distance rule at [`AUTHORS_ETA`], k = 1, the loss
+    /// averaged over all pooled atoms, U and the target at π_target(s') with no smoothing noise.
+    /// Their runs are labelled by the preset's name.
+    /// The algorithm behind a `--algo` name: the base of a preset (`darl-authors` → `darl`),
+    /// else the name itself.
+    pub fn preset_base(name: &str) -> &str {
+        match name {
+            "darl-authors" | "darl-authors-s" => "darl",
+            other => other,
+        }
+    }
+
     pub fn defaults_yaml(algo: &str, task: &str) -> Result<String, ConfigError> {
-        let extra = match algo {
-            "darl" | "n-darl" | "bc" => "",
-            "tqc" => "truncation: {eta: 0.0, c_min: 10, c_max: 10}\n",
-            "td3bc" => "critic: {n_critics: 2, n_quantiles: 1, hidden: [256, 256]}\n",
+        let authors = |label: &str, critics: i64, hidden: i64, c_min: i64, c_max: i64| {
+            format!(
+                "label: {label}\nactor: {{policy_noise: 0.0}}\n\
+                 critic: {{n_critics: {critics}, n_quantiles: 25, hidden: [{hidden}, {hidden}, {hidden}], loss_norm: all}}\n\
+                 truncation: {{rule: linear-distance, eta: {AUTHORS_ETA:?}, c_min: {c_min}, c_max: {c_max}}}\n\
+                 uncertainty: {{k: 1, query: target}}\n"
+            )
+        };
+        let (name, extra) = match algo {
+            "darl" | "n-darl" | "bc" => (algo, String::new()),
+            "tqc" => (algo, "truncation: {eta: 0.0, c_min: 10, c_max: 10}\n".to_string()),
+            "td3bc" => (algo, "critic: {n_critics: 2, n_quantiles: 1, hidden: [256, 256]}\n".to_string()),
+            "darl-authors" => (Self::preset_base(algo), authors(algo, 10, 512, 50, 150)),
+            "darl-authors-s" => (Self::preset_base(algo), authors(algo, 5, 256, 25, 75)),
             other => {
                 return Err(ConfigError::Invalid {
                     path: PathBuf::from("--algo"),
                     key: "algo".into(),
-                    message: format!("unknown algorithm `{other}` (darl, n-darl, tqc, td3bc, bc)"),
+                    message: format!(
+                        "unknown algorithm `{other}` (darl, n-darl, tqc, td3bc, bc, or the presets darl-authors, darl-authors-s)"
+                    ),
                 })
             }
         };
         let quoted = serde_yaml::to_string(task).unwrap_or_default();
-        Ok(format!("algo: {algo}\ntask: {}\n{extra}", quoted.trim()))
+        Ok(format!("algo: {name}\ntask: {}\n{extra}", quoted.trim()))
     }
 
     /// `yaml` with `key=value` overrides applied (`truncation.eta=100`, `critic.hidden=[64,64]`);
@@ -412,15 +496,6 @@ impl Config {
     /// The column name of this run in tables and plots.
     pub fn label(&self) -> &str {
         self.label.as_deref().unwrap_or(self.algo.name())
-    }
-
-    /// The atoms actually dropped at least / at most, per algorithm.
-    pub fn drop_range(&self) -> (i64, i64) {
-        match self.algo {
-            Algo::Darl => (self.truncation.c_min, self.truncation.c_max),
-            Algo::Tqc => (self.truncation.c_min, self.truncation.c_min),
-            _ => (0, 0),
-        }
     }
 
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
@@ -507,6 +582,24 @@ impl Config {
                     "truncation",
                     format!("tqc drops a fixed number of atoms: set c_min = c_max (got {} and {})", tr.c_min, tr.c_max),
                 );
+            }
+            if tr.rule == DropRule::LinearDistance && self.algo != Algo::Darl {
+                return bad(
+                    "truncation.rule",
+                    format!("linear-distance is a darl drop rule; {} does not adapt", self.algo.name()),
+                );
+            }
+            if tr.rule == DropRule::LinearDistance && self.uncertainty.k != 1 {
+                return bad(
+                    "truncation.rule",
+                    format!(
+                        "linear-distance uses the distance to the nearest dataset pair (the authors' k = 1): set uncertainty.k: 1, got {}",
+                        self.uncertainty.k
+                    ),
+                );
+            }
+            if !tr.eta.is_finite() {
+                return bad("truncation.eta", format!("must be finite, got {}", tr.eta));
             }
         }
         let u = &self.uncertainty;

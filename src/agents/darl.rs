@@ -8,14 +8,17 @@ use tch::{Device, Kind, Tensor};
 use super::losses::{
     drop_counts, quantile_huber_loss, quantile_huber_surrogate, quantile_midpoints, td3bc_actor_loss, truncated_target,
 };
+use super::truncation::Truncation;
 use super::{percentile, ActorCritic, Agent, Batch, UpdateStats};
-use crate::config::{Algo, Config, QueryPoint};
+use crate::config::{Config, DropRule, QueryPoint};
 use crate::uncertainty::DistanceUncertainty;
 
 /// One packed member's own settings: its config (seed, η, C_min/C_max and algo may differ
 /// between members), its estimator and the k-NN shortcut bounds derived from them.
 struct Member {
     cfg: Config,
+    /// What this member drops (made once from its config).
+    truncation: Truncation,
     uncertainty: Option<Rc<DistanceUncertainty>>,
     /// Squared R_k below which f(U) = C_min ([`drop_floor_sq`]); 0 = always query exactly.
     floor_sq: f32,
@@ -75,11 +78,16 @@ impl Darl {
             .iter()
             .zip(estimators)
             .map(|(cfg, uncertainty)| {
-                let (c_min, c_max) = cfg.drop_range();
-                let eta = cfg.truncation.eta;
-                let floor_sq = uncertainty.as_ref().map_or(0.0, |u| drop_floor_sq(u, eta, c_min, c_max));
-                let ceil_sq = uncertainty.as_ref().map_or(f32::INFINITY, |u| drop_ceil_sq(u, eta, c_min, c_max));
-                Member { cfg: cfg.clone(), uncertainty, floor_sq, ceil_sq }
+                let truncation = Truncation::from_config(cfg);
+                // The exact k-NN shortcut bounds hold for the log-distance rule; the linear rule
+                // queries every distance exactly.
+                let (floor_sq, ceil_sq) = match (truncation, &uncertainty) {
+                    (Truncation::Adaptive { rule: DropRule::LogDistance, eta, c_min, c_max }, Some(u)) => {
+                        (drop_floor_sq(u, eta, c_min, c_max), drop_ceil_sq(u, eta, c_min, c_max))
+                    }
+                    _ => (0.0, f32::INFINITY),
+                };
+                Member { cfg: cfg.clone(), truncation, uncertainty, floor_sq, ceil_sq }
             })
             .collect();
         Darl { members, nets, taus }
@@ -97,7 +105,8 @@ impl Agent for Darl {
         let s = self.members.len() as i64;
         let b = batch.obs.size()[0] / s; // rows per member
         let rows = |t: &Tensor, i: usize| t.narrow(0, i as i64 * b, b);
-        let c_min_all = self.members.iter().map(|m| m.cfg.drop_range().0).min().unwrap_or(0);
+        let c_min_all = self.members.iter().map(|m| m.truncation.range().0).min().unwrap_or(0);
+        let total = c.n_critics * c.n_quantiles;
 
         // --- Critic loss (Eq. 4) against the adaptive truncated target ---
         let next_a =
@@ -131,20 +140,10 @@ impl Agent for Darl {
             let mut unc = Vec::new(); // per member: (raw U, calibrated U_c), `[B]` each
             let mut drops = Vec::new();
             for (m, r) in self.members.iter().zip(&dist) {
-                let (c_min, c_max) = m.cfg.drop_range();
-                let u = match (&m.uncertainty, r) {
-                    (Some(u), Some(r)) => {
-                        let raw = u.raw_from_distances(r, batch.obs.device());
-                        let cal = u.calibrate(&raw);
-                        Some((raw, cal))
-                    }
-                    _ => None,
-                };
-                // f(U) atoms dropped per sample (line 7).
-                drops.push(match (m.cfg.algo, &u) {
-                    (Algo::Darl, Some((_, cal))) => drop_counts(cal, m.cfg.truncation.eta, c_min, c_max),
-                    _ => Tensor::full([b], c_min, (Kind::Int64, batch.obs.device())),
-                });
+                // f(U) atoms dropped per sample (line 7), by the member's truncation.
+                let (drop, u) =
+                    m.truncation.drops(m.uncertainty.as_deref(), r.as_deref(), b, total, batch.obs.device());
+                drops.push(drop);
                 unc.push(u);
             }
             let drop = Tensor::cat(&drops, 0); // [S·B]
@@ -153,7 +152,7 @@ impl Agent for Darl {
             (target, mask, unc, drop)
         });
         // Eq. 4's gradient in closed form (the pairwise loss's gradient; see losses.rs), line 8.
-        let surrogate = quantile_huber_surrogate(&pred, &target, &mask, &self.taus, c.kappa, s);
+        let surrogate = quantile_huber_surrogate(&pred, &target, &mask, &self.taus, c.kappa, s, c.loss_norm);
         n.critic_opt.backward_step(&surrogate);
 
         // --- Actor loss (Eq. 1), delayed (line 9); then the target update ---
@@ -171,18 +170,18 @@ impl Agent for Darl {
         if !log {
             return None;
         }
-        let total = c.n_critics * c.n_quantiles;
         let share = |t: Tensor| t.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
         let stats = self
             .members
             .iter()
             .enumerate()
             .map(|(i, m)| {
-                let (c_min, c_max) = m.cfg.drop_range();
+                let (c_min, c_max) = m.truncation.range();
                 // This member's own target width (its C_min), as in a single run.
                 let (tg, mk) =
                     (rows(&target, i).narrow(1, 0, total - c_min), rows(&mask, i).narrow(1, 0, total - c_min));
-                let critic_loss = tch::no_grad(|| quantile_huber_loss(&rows(&pred, i), &tg, &mk, &self.taus, c.kappa));
+                let critic_loss =
+                    tch::no_grad(|| quantile_huber_loss(&rows(&pred, i), &tg, &mk, &self.taus, c.kappa, c.loss_norm));
                 let dr = rows(&drop, i);
                 let d = dr.to_kind(Kind::Float);
                 let mut st = UpdateStats {
@@ -318,6 +317,7 @@ mod equivalence {
 #[cfg(test)]
 mod pytorch {
     use super::*;
+    use crate::agents::losses::linear_drop_counts;
     use std::collections::BTreeMap;
 
     /// Golden check against PyTorch: four DARL updates (critic every step; actor and Polyak
@@ -339,59 +339,87 @@ mod pytorch {
         let u = Rc::new(DistanceUncertainty::fit(&s, &a, &cfg.uncertainty, 0).unwrap());
         let nets = ActorCritic::new(&cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
         let mut agent = Darl::new(std::slice::from_ref(&cfg), nets, vec![Some(u.clone())], Device::Cpu);
-        let is_weight = |k: &str| !k.contains("_opt.") && !k.starts_with("stats.");
-        let weights = |ag: &Darl| -> BTreeMap<String, Tensor> {
-            ag.state(0).into_iter().filter(|(k, _)| is_weight(k)).map(|(k, t)| (k, t.copy())).collect()
-        };
         let start = weights(&agent);
         let mut npz: Vec<(String, Tensor)> = start.iter().map(|(k, t)| (k.clone(), t.shallow_clone())).collect();
         npz.push(("c_min".into(), Tensor::from(2i64)));
         npz.push(("c_max".into(), Tensor::from(12i64)));
         let mut above_min = 0;
         for step in 1..=4u64 {
-            let idx = Tensor::randint(m, [b], (Kind::Int64, Device::Cpu));
-            let batch = Batch {
-                obs: s.index_select(0, &idx),
-                actions: a.index_select(0, &idx),
-                reward: Tensor::randn([b], cpu),
-                next_obs: s.index_select(0, &idx.roll([1], [0])),
-                terminal: Tensor::rand([b], cpu).lt(0.2).to_kind(Kind::Float),
-                noise: Tensor::randn([b, ad], cpu),
-            };
+            let batch = random_batch(&s, &a, b);
             // The drop counts this update uses: U(s', π(s')) through the exact query.
             let pi = tch::no_grad(|| agent.nets.actor.forward(&batch.next_obs));
             let r = u.index.kth_distance(&tch::no_grad(|| u.features(&batch.next_obs, &pi)));
             let drop = drop_counts(&u.calibrate(&u.raw_from_distances(&r, Device::Cpu)), 10.0, 2, 12);
             above_min += drop.gt(2).sum(Kind::Int64).int64_value(&[]);
-            for (f, t) in [
-                ("obs", &batch.obs),
-                ("actions", &batch.actions),
-                ("reward", &batch.reward),
-                ("next_obs", &batch.next_obs),
-                ("terminal", &batch.terminal),
-                ("noise", &batch.noise),
-                ("drop", &drop),
-            ] {
-                npz.push((format!("b{step}.{f}"), t.copy()));
-            }
+            push_batch(&mut npz, step, &batch, &[("noise", &batch.noise), ("drop", &drop)]);
             agent.update(&batch, step, false);
         }
         assert!(above_min > 5, "only {above_min} targets above C_min: the adaptive part is not exercised");
+        let peer = run_peer("--check-update", &npz);
+        assert_updates_match(&start, &weights(&agent), &peer);
+    }
+
+    /// A minibatch of `b` dataset pairs with random rewards, 20 % terminals and smoothing
+    /// noise; next states are the drawn states shifted by one.
+    fn random_batch(s: &Tensor, a: &Tensor, b: i64) -> Batch {
+        let cpu = (Kind::Float, Device::Cpu);
+        let idx = Tensor::randint(s.size()[0], [b], (Kind::Int64, Device::Cpu));
+        Batch {
+            obs: s.index_select(0, &idx),
+            actions: a.index_select(0, &idx),
+            reward: Tensor::randn([b], cpu),
+            next_obs: s.index_select(0, &idx.roll([1], [0])),
+            terminal: Tensor::rand([b], cpu).lt(0.2).to_kind(Kind::Float),
+            noise: Tensor::randn([b, a.size()[1]], cpu),
+        }
+    }
+
+    /// Appends update `step`'s minibatch (and `extra` tensors) to the peer's input as
+    /// `b{step}.{field}`.
+    fn push_batch(npz: &mut Vec<(String, Tensor)>, step: u64, batch: &Batch, extra: &[(&str, &Tensor)]) {
+        let fields = [
+            ("obs", &batch.obs),
+            ("actions", &batch.actions),
+            ("reward", &batch.reward),
+            ("next_obs", &batch.next_obs),
+            ("terminal", &batch.terminal),
+        ];
+        for (f, t) in fields.iter().chain(extra) {
+            npz.push((format!("b{step}.{f}"), t.copy()));
+        }
+    }
+
+    /// The weights (no optimiser state, no stats) of a single-run agent, as copies.
+    fn weights(ag: &Darl) -> BTreeMap<String, Tensor> {
+        let is_weight = |k: &str| !k.contains("_opt.") && !k.starts_with("stats.");
+        ag.state(0).into_iter().filter(|(k, _)| is_weight(k)).map(|(k, t)| (k, t.copy())).collect()
+    }
+
+    /// Runs `bench/peer_pytorch.py MODE IN OUT` on the tensors and returns its weights.
+    fn run_peer(mode: &str, npz: &[(String, Tensor)]) -> BTreeMap<String, Tensor> {
         let dir = tempfile::tempdir().unwrap();
         let (inp, out) = (dir.path().join("in.npz"), dir.path().join("out.npz"));
         Tensor::write_npz(&npz.iter().map(|(k, t)| (k.as_str(), t)).collect::<Vec<_>>(), &inp).unwrap();
         let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/peer_pytorch.py");
         let o = std::process::Command::new(crate::python::interpreter())
             .arg(&script)
-            .arg("--check-update")
+            .arg(mode)
             .args([&inp, &out])
             .output()
             .expect("run the .venv interpreter");
-        assert!(o.status.success(), "peer --check-update: {}", String::from_utf8_lossy(&o.stderr));
-        let peer: BTreeMap<String, Tensor> = Tensor::read_npz(&out).unwrap().into_iter().collect();
-        let end = weights(&agent);
+        assert!(o.status.success(), "peer {mode}: {}", String::from_utf8_lossy(&o.stderr));
+        Tensor::read_npz(&out).unwrap().into_iter().collect()
+    }
+
+    /// Every weight's total update (end − start) equals the peer's within 0.1 % of the step plus
+    /// 4 float32 ulps of the weight, and every weight moved.
+    fn assert_updates_match(
+        start: &BTreeMap<String, Tensor>,
+        end: &BTreeMap<String, Tensor>,
+        peer: &BTreeMap<String, Tensor>,
+    ) {
         assert_eq!(peer.keys().collect::<Vec<_>>(), end.keys().collect::<Vec<_>>());
-        for (k, ours) in &end {
+        for (k, ours) in end {
             // Compare the updates themselves (end − start), so the check is as tight as the
             // steps are small: Adam moves a weight by ~lr per step.
             let (d_ours, d_peer) = (ours - &start[k], &peer[k] - &start[k]);
@@ -402,5 +430,58 @@ mod pytorch {
             assert!(moved > 0.0, "{k} did not move");
             assert!(diff <= 1e-3 * moved + ulps, "{k}: update differs from PyTorch's by {diff:e} (moved {moved:e})");
         }
+    }
+
+    /// Golden check of the DARL authors' rule (issue 37's reading of their code) against PyTorch
+    /// (`bench/peer_pytorch.py --check-update-authors`, written from that description): four
+    /// updates from the same weights and minibatches, with the nearest-neighbour distances d of
+    /// (s', π_target(s')) that darl's index returns. The peer forms the mask itself from d
+    /// (⌈(N − C_min) − (C_max − C_min)·clip(η·d, 0, 1)⌉ of the N pooled atoms kept), averages
+    /// the loss over all N atoms and uses π_target(s') with no noise, so a change to the rule, the
+    /// loss normalisation or the target makes the updates differ. Tolerance as in
+    /// [`one_update_equals_pytorch_autograd`].
+    #[test]
+    fn one_update_under_the_authors_rule_equals_pytorch() {
+        let cpu = (Kind::Float, Device::Cpu);
+        let (m, od, ad, b, c_min, c_max) = (2000i64, 5i64, 2i64, 64i64, 3i64, 9i64);
+        let (s, a) = (Tensor::randn([m, od], cpu), Tensor::randn([m, ad], cpu) * 0.1);
+        let base = |eta: f64| {
+            format!(
+                "algo: darl\ntask: hopper-medium-v2\nseed: 0\ntrain: {{steps: 2, batch_size: 64}}\n\
+                 actor: {{hidden: [16, 16], policy_noise: 0.0}}\n\
+                 critic: {{n_critics: 3, n_quantiles: 5, hidden: [16, 16], loss_norm: all}}\n\
+                 truncation: {{rule: linear-distance, eta: {eta}, c_min: {c_min}, c_max: {c_max}}}\n\
+                 uncertainty: {{k: 1, query: target}}\n"
+            )
+        };
+        let probe = Config::from_yaml(&base(1.0), std::path::Path::new("t.yaml")).unwrap();
+        let u = Rc::new(DistanceUncertainty::fit(&s, &a, &probe.uncertainty, 0).unwrap());
+        // η from the data's own scale: η·d = ½ at the median leave-one-out distance, so the drop
+        // counts spread over the range.
+        let loo = u.index.kth_distance_loo(&u.features(&s.narrow(0, 0, 500), &a.narrow(0, 0, 500)));
+        let eta = 0.5 / percentile(&Tensor::from_slice(&loo), 0.5);
+        let cfg = Config::from_yaml(&base(eta), std::path::Path::new("t.yaml")).unwrap();
+        let nets = ActorCritic::new(&cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
+        let mut agent = Darl::new(std::slice::from_ref(&cfg), nets, vec![Some(u.clone())], Device::Cpu);
+        let start = weights(&agent);
+        let mut npz: Vec<(String, Tensor)> = start.iter().map(|(k, t)| (k.clone(), t.shallow_clone())).collect();
+        npz.push(("c_min".into(), Tensor::from(c_min)));
+        npz.push(("c_max".into(), Tensor::from(c_max)));
+        npz.push(("eta".into(), Tensor::from(eta)));
+        let total = cfg.critic.n_critics * cfg.critic.n_quantiles;
+        let mut between = 0;
+        for step in 1..=4u64 {
+            // (Its smoothing noise is ignored at policy_noise 0; the peer never sees it.)
+            let batch = random_batch(&s, &a, b);
+            let target_a = tch::no_grad(|| agent.nets.actor_target.forward(&batch.next_obs));
+            let d = u.index.kth_distance(&tch::no_grad(|| u.features(&batch.next_obs, &target_a)));
+            let drop = linear_drop_counts(&Tensor::from_slice(&d), eta, c_min, c_max, total);
+            between += drop.gt(c_min).logical_and(&drop.lt(c_max)).sum(Kind::Int64).int64_value(&[]);
+            push_batch(&mut npz, step, &batch, &[("dist", &Tensor::from_slice(&d))]);
+            agent.update(&batch, step, false);
+        }
+        assert!(between > 20, "only {between} targets strictly between C_min and C_max: the rule is not exercised");
+        let peer = run_peer("--check-update-authors", &npz);
+        assert_updates_match(&start, &weights(&agent), &peer);
     }
 }

@@ -8,6 +8,8 @@
 //! loss to differentiate: members share no parameters).
 use tch::{Kind, Tensor};
 
+use crate::config::LossNorm;
+
 /// τ_j = (j + 0.5) / N_A, `[n_quantiles]`.
 pub fn quantile_midpoints(n_quantiles: i64, device: tch::Device) -> Tensor {
     (Tensor::arange(n_quantiles, (Kind::Float, device)) + 0.5) / n_quantiles as f64
@@ -16,6 +18,17 @@ pub fn quantile_midpoints(n_quantiles: i64, device: tch::Device) -> Tensor {
 /// Number of atoms to drop per sample: f(U) = clip(round(η·U), C_min, C_max), `[batch]` Int64.
 pub fn drop_counts(u: &Tensor, eta: f64, c_min: i64, c_max: i64) -> Tensor {
     (u * eta).round().clamp(c_min as f64, c_max as f64).to_kind(Kind::Int64)
+}
+
+/// The DARL authors' drop rule from raw distances `d` `[batch]` (float32): of the `total`
+/// pooled atoms keep the lowest ⌈(total − C_min) − (C_max − C_min)·clip(η·d, 0, 1)⌉ (their
+/// float32 `arange(total) < cond` mask), so drop C_min + ⌊(C_max − C_min)·clip(η·d, 0, 1)⌋
+/// up to float32 rounding; `[batch]` Int64.
+pub fn linear_drop_counts(d: &Tensor, eta: f64, c_min: i64, c_max: i64, total: i64) -> Tensor {
+    let x = (d.to_kind(Kind::Float) * eta).clamp(0.0, 1.0);
+    let cond = (x * (c_max - c_min) as f64).neg() + (total - c_min) as f64; // float32, as theirs
+    let keep = cond.ceil().clamp(0.0, total as f64).to_kind(Kind::Int64);
+    keep.neg() + total
 }
 
 /// The adaptive truncated target. Pools the `N_C·N_A` target atoms of each sample, sorts them
@@ -46,10 +59,18 @@ pub fn truncated_target(
 }
 
 /// Eq. 4 with the Huber loss (κ): for each sample, (1 / (N'·N_A)) Σ_j Σ_i ρ^κ_{τ_j}(y_i − θ_j),
-/// over its own N' kept atoms; averaged over samples and critics.
+/// over its own N' kept atoms (`LossNorm::Kept`; `All` divides by the N_C·N_A pooled atoms
+/// instead of N'); averaged over samples and critics.
 /// `pred` `[batch, N_C, N_A]`, `target`/`mask` `[batch, m]`, `taus` `[N_A]`.
-pub fn quantile_huber_loss(pred: &Tensor, target: &Tensor, mask: &Tensor, taus: &Tensor, kappa: f64) -> Tensor {
-    let (b, _nc, na) = pred.size3().expect("pred is [batch, n_critics, n_quantiles]");
+pub fn quantile_huber_loss(
+    pred: &Tensor,
+    target: &Tensor,
+    mask: &Tensor,
+    taus: &Tensor,
+    kappa: f64,
+    norm: LossNorm,
+) -> Tensor {
+    let (b, nc, na) = pred.size3().expect("pred is [batch, n_critics, n_quantiles]");
     let (bt, m) = target.size2().expect("target is [batch, m]");
     debug_assert_eq!(b, bt);
     debug_assert_eq!(mask.size(), vec![b, m]);
@@ -60,8 +81,11 @@ pub fn quantile_huber_loss(pred: &Tensor, target: &Tensor, mask: &Tensor, taus: 
     let huber = quad.where_self(&abs.le(kappa), &lin) / kappa;
     let weight = (taus.view([1, 1, na, 1]) - delta.lt(0.0).to_kind(Kind::Float)).abs();
     let per_atom = (weight * huber * mask.view([b, 1, 1, m])).sum_dim_intlist([-1i64].as_slice(), false, Kind::Float);
-    let n_kept = mask.sum_dim_intlist([-1i64].as_slice(), false, Kind::Float).view([b, 1, 1]);
-    (per_atom / n_kept).mean(Kind::Float)
+    let n = match norm {
+        LossNorm::Kept => mask.sum_dim_intlist([-1i64].as_slice(), false, Kind::Float).view([b, 1, 1]),
+        LossNorm::All => Tensor::from((nc * na) as f32).to_device(pred.device()),
+    };
+    (per_atom / n).mean(Kind::Float)
 }
 
 /// dL/dθ of [`quantile_huber_loss`] in closed form, without the `[batch, N_C, N_A, m]`
@@ -72,7 +96,7 @@ pub fn quantile_huber_loss(pred: &Tensor, target: &Tensor, mask: &Tensor, taus: 
 /// result matches the pairwise form to ~1e-7.
 /// `pred` `[batch, N_C, N_A]`; `target` `[batch, m]` sorted ascending per row; `mask` as in
 /// `truncated_target` (the kept atoms are a prefix of each row). The gradient is that of each
-/// member's own mean (batch = `members`·B rows).
+/// member's own mean (batch = `members`·B rows), normalised by `norm` as the loss is.
 pub fn quantile_huber_grad(
     pred: &Tensor,
     target: &Tensor,
@@ -80,6 +104,7 @@ pub fn quantile_huber_grad(
     taus: &Tensor,
     kappa: f64,
     members: i64,
+    norm: LossNorm,
 ) -> Tensor {
     let (b, nc, na) = pred.size3().expect("pred is [batch, n_critics, n_quantiles]");
     let f64k = (Kind::Double, pred.device());
@@ -95,7 +120,11 @@ pub fn quantile_huber_grad(
     let mid_low = (&tau.neg() + 1.0) / kappa * (s(&p2) - s(&p1) - &theta * (&p2f - &p1f)); // −κ ≤ u < 0
     let mid_high = &tau / kappa * (s(&p3) - s(&p2) - &theta * (&p3f - &p2f)); // 0 ≤ u < κ
     let high = &tau * (&n - &p3f); // u ≥ κ: τ each
-    let dsum = -(low + mid_low + mid_high + high) / &n; // d/dθ of (1/N') Σ_i ρ(y_i − θ)
+    let denom = match norm {
+        LossNorm::Kept => n.shallow_clone(),                           // N' per sample
+        LossNorm::All => Tensor::full([b, 1], (nc * na) as f64, f64k), // every pooled atom
+    };
+    let dsum = -(low + mid_low + mid_high + high) / &denom; // d/dθ of (1/N') Σ_i ρ(y_i − θ), or 1/(N_C·N_A)
     (dsum / ((b / members) * nc * na) as f64).to_kind(pred.kind()).view([b, nc, na])
 }
 
@@ -137,8 +166,9 @@ pub fn quantile_huber_surrogate(
     taus: &Tensor,
     kappa: f64,
     members: i64,
+    norm: LossNorm,
 ) -> Tensor {
-    let g = tch::no_grad(|| quantile_huber_grad(pred, target, mask, taus, kappa, members));
+    let g = tch::no_grad(|| quantile_huber_grad(pred, target, mask, taus, kappa, members, norm));
     (pred * g).sum(Kind::Float)
 }
 
@@ -193,7 +223,7 @@ mod tests {
         let target = t(&[0.1, 0.3, 1.7, 2.2, -0.3, 0.9, 5.0, 7.0], &[2, 4]);
         let mask = t(&[1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0], &[2, 4]);
         let taus = quantile_midpoints(3, Device::Cpu);
-        let l = quantile_huber_loss(&pred, &target, &mask, &taus, 1.0).double_value(&[]);
+        let l = quantile_huber_loss(&pred, &target, &mask, &taus, 1.0, LossNorm::Kept).double_value(&[]);
         assert!((l - 0.301_406_264_305_114_75).abs() < 1e-6, "{l}");
     }
 
@@ -233,14 +263,14 @@ mod tests {
         assert_eq!(y.size(), vec![b, total - c_min]);
         let pred = (Tensor::randn([b, nc, na], (Kind::Float, Device::Cpu)) * 3.0 + 20.0).set_requires_grad(true);
         let taus = quantile_midpoints(na, Device::Cpu);
-        for kappa in [1.0, 0.5] {
-            let loss = quantile_huber_loss(&pred, &y, &mask, &taus, kappa);
+        for (kappa, norm) in [(1.0, LossNorm::Kept), (0.5, LossNorm::Kept), (1.0, LossNorm::All)] {
+            let loss = quantile_huber_loss(&pred, &y, &mask, &taus, kappa, norm);
             let g_ref = Tensor::run_backward(&[&loss], &[&pred], false, false).remove(0);
-            let g_fast = quantile_huber_grad(&pred.detach(), &y, &mask, &taus, kappa, 1);
+            let g_fast = quantile_huber_grad(&pred.detach(), &y, &mask, &taus, kappa, 1, norm);
             let err = (&g_ref - &g_fast).abs().max().double_value(&[]);
             let scale = g_ref.abs().max().double_value(&[]);
-            assert!(err <= 1e-5 * scale.max(1e-3), "κ={kappa}: max err {err} (scale {scale})");
-            let sur = quantile_huber_surrogate(&pred, &y, &mask, &taus, kappa, 1);
+            assert!(err <= 1e-5 * scale.max(1e-3), "κ={kappa} {norm:?}: max err {err} (scale {scale})");
+            let sur = quantile_huber_surrogate(&pred, &y, &mask, &taus, kappa, 1, norm);
             let g_sur = Tensor::run_backward(&[&sur], &[&pred], false, false).remove(0);
             assert!((&g_sur - &g_fast).abs().max().double_value(&[]) < 1e-9);
         }
@@ -264,6 +294,19 @@ mod tests {
         assert_eq!(Vec::<f32>::try_from(y.get(1)).unwrap(), vec![-1.0; 5]);
         assert_eq!(Vec::<f32>::try_from(mask.get(0)).unwrap(), vec![1.0, 1.0, 1.0, 1.0, 1.0]);
         assert_eq!(Vec::<f32>::try_from(mask.get(1)).unwrap(), vec![1.0, 1.0, 1.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn linear_drop_counts_equal_the_authors_mask() {
+        // python (.venv torch, the rule as issue 37 reads the authors' code):
+        //   d = torch.tensor([0.0, 0.001, 0.004, 0.0049, 0.005, 0.00333, 0.01, 0.5, 0.00499999])
+        //   cond = -torch.clamp_(200.0 * d, 0, 1) * 100 + 200
+        //   mask = (torch.arange(250).repeat(len(d), 1) < cond[:, None]).float()
+        //   print((250 - mask.sum(1)).long().tolist())
+        //   -> [50, 70, 130, 148, 150, 116, 150, 150, 149]
+        let d = Tensor::from_slice(&[0.0f32, 0.001, 0.004, 0.0049, 0.005, 0.00333, 0.01, 0.5, 0.00499999]);
+        let drop = linear_drop_counts(&d, 200.0, 50, 150, 250);
+        assert_eq!(Vec::<i64>::try_from(&drop).unwrap(), vec![50, 70, 130, 148, 150, 116, 150, 150, 149]);
     }
 
     #[test]

@@ -5,6 +5,7 @@ pub mod darl;
 pub mod losses;
 pub mod sac;
 pub mod td3bc;
+pub mod truncation;
 
 use std::collections::BTreeMap;
 
@@ -130,7 +131,8 @@ impl PackedActor {
     pub fn forward(&self, obs: &Tensor) -> Tensor {
         let (rows, d) = obs.size2().expect("actor input is [S·batch, obs_dim]");
         let s = self.net.members;
-        let out = self.net.forward(&obs.view([s, rows / s, d])).tanh() * self.max_action; // [S, batch, act]
+        let max_a = self.max_action;
+        let out = self.net.forward_then(&obs.view([s, rows / s, d]), |h| h.tanh() * max_a); // [S, batch, act]
         out.view([rows, -1])
     }
 
@@ -364,9 +366,10 @@ pub fn build(
             for c in cfgs {
                 tch::manual_seed(c.seed as i64);
                 // One estimator per (seed, uncertainty settings): members that share both share it.
-                let unc = if c.algo == Algo::Darl {
+                let adaptive = |c: &Config| truncation::Truncation::from_config(c).is_adaptive();
+                let unc = if adaptive(c) {
                     let same = cfgs.iter().zip(&estimators).find(|(o, e)| {
-                        e.is_some() && o.seed == c.seed && o.algo == Algo::Darl && o.uncertainty == c.uncertainty
+                        e.is_some() && o.seed == c.seed && adaptive(o) && o.uncertainty == c.uncertainty
                     });
                     // (The fit draws from its own seeded stream, not torch's: skipping it leaves
                     // the networks below unchanged.)
@@ -424,7 +427,9 @@ pub(crate) fn percentile(t: &Tensor, q: f64) -> f64 {
 /// uninterrupted one.
 fn last_actor_state(last: &Option<(Tensor, Tensor)>, s: i64) -> Vec<(String, Tensor)> {
     match last {
-        Some((l, lam)) => vec![("stats.actor_loss".into(), l.get(s)), ("stats.lambda".into(), lam.get(s))],
+        Some((l, lam)) => {
+            vec![("stats.actor_loss".into(), l.get(s).copy()), ("stats.lambda".into(), lam.get(s).copy())]
+        }
         None => Vec::new(),
     }
 }
@@ -584,17 +589,34 @@ mod packing {
     /// A one-member packed actor draws the same initial weights as the single `Actor` from the
     /// same torch seed, and its parameters come in the same order with the same shapes, so
     /// Adam's `m{i}`/`v{i}` of checkpoints written by single runs (before packing) line up.
+    ///
+    /// Torch's generator is global: a test on another thread that draws between the two seeded
+    /// constructions perturbs one of them (seen once on a 2-thread run). So the seeded pair is
+    /// drawn up to 5 times and one attempt must agree in every variable; a real difference in
+    /// order, shape or init disagrees on every attempt.
     #[test]
     fn a_packed_actor_is_laid_out_like_a_single_one() {
         let _guard = SEED_LOCK.lock().unwrap_or_else(|e| e.into_inner());
-        tch::manual_seed(5);
-        let single = Actor::new(7, 3, &[16, 16], 1.0, Device::Cpu);
-        tch::manual_seed(5);
-        let packed = PackedActor::new(1, 7, 3, &[16, 16], 1.0, Device::Cpu);
-        let member = packed.member(0);
-        for (k, v) in single.vs.variables() {
-            assert!(v.equal(&member.vs.variables()[&k]), "{k}");
-        }
+        let draw = || {
+            tch::manual_seed(5);
+            let single = Actor::new(7, 3, &[16, 16], 1.0, Device::Cpu);
+            tch::manual_seed(5);
+            (single, PackedActor::new(1, 7, 3, &[16, 16], 1.0, Device::Cpu))
+        };
+        let differing = |single: &Actor, packed: &PackedActor| -> Vec<String> {
+            let member = packed.member(0).vs.variables();
+            single.vs.variables().into_iter().filter(|(k, v)| !v.equal(&member[k])).map(|(k, _)| k).collect()
+        };
+        let mut attempts = Vec::new();
+        let (single, packed) = loop {
+            let (single, packed) = draw();
+            let bad = differing(&single, &packed);
+            if bad.is_empty() {
+                break (single, packed);
+            }
+            attempts.push(bad);
+            assert!(attempts.len() < 5, "initial weights differ on every attempt: {attempts:?}");
+        };
         let shapes = |vs: &nn::VarStore| -> Vec<Vec<i64>> {
             vs.trainable_variables().iter().map(|t| t.size().into_iter().filter(|d| *d != 1).collect()).collect()
         };
@@ -602,6 +624,37 @@ mod packing {
         let x = Tensor::randn([4, 7], (Kind::Float, Device::Cpu));
         let d = (single.forward(&x) - packed.forward(&x)).abs().max().double_value(&[]);
         assert!(d < 1e-6, "{d}");
+    }
+
+    /// A packed member's checkpoint holds only its own data: at S = 1, 2 and 8 every member's
+    /// serialised state is the size of a single run's (within 1 %), and the same bytes as a
+    /// single run holding the same tensors. (Views of the packed tensors would carry the whole
+    /// pack: S² growth on disk.) The single runs load the member's state rather than redraw it
+    /// from a seed, so another test's draws from torch's global generator cannot interfere.
+    #[test]
+    fn member_checkpoints_are_the_size_of_a_single_run() {
+        let cpu = (Kind::Float, Device::Cpu);
+        let (s, a) = (Tensor::randn([500, 5], cpu), Tensor::randn([500, 2], cpu));
+        let path = std::path::Path::new("model.pt");
+        let bytes = |t: &[(String, Tensor)]| crate::checkpoint::tensors_to_bytes(t, path).unwrap();
+        let seeds: Vec<Config> = (0..8).map(|i| cfg(&format!("algo: darl\nseed: {i}\n"))).collect();
+        for n in [1usize, 2, 8] {
+            let packed = build(&seeds[..n], 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
+            for (i, c) in seeds.iter().enumerate().take(n) {
+                let state = packed.state(i);
+                let mut single = build(std::slice::from_ref(c), 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
+                single.load_state(0, &state.iter().map(|(k, t)| (k.clone(), t.shallow_clone())).collect()).unwrap();
+                let (member, one) = (bytes(&state), bytes(&single.state(0)));
+                let ratio = member.len() as f64 / one.len() as f64;
+                assert!(
+                    (ratio - 1.0).abs() < 0.01,
+                    "S = {n}, member {i}: {} bytes, single {}",
+                    member.len(),
+                    one.len()
+                );
+                assert!(member == one, "S = {n}, member {i}: checkpoint bytes differ from the single run's");
+            }
+        }
     }
 
     #[test]

@@ -461,7 +461,8 @@ pub fn loss_check_case() -> Result<BenchResult> {
     let (target, mask) = losses::truncated_target(&next_atoms, &drop, &reward, &terminal, 0.99, c_min);
     let pred = Tensor::randn([b, nc, na], cpu) * 3.0 + 5.0;
     let taus = losses::quantile_midpoints(na, Device::Cpu);
-    let qh = losses::quantile_huber_loss(&pred, &target, &mask, &taus, 1.0).double_value(&[]);
+    let qh =
+        losses::quantile_huber_loss(&pred, &target, &mask, &taus, 1.0, crate::config::LossNorm::Kept).double_value(&[]);
     let q = Tensor::randn([b], cpu) * 10.0;
     let pi = Tensor::rand([b, 3], cpu) * 2.0 - 1.0;
     let actions = Tensor::rand([b, 3], cpu) * 2.0 - 1.0;

@@ -24,7 +24,7 @@ fn train_config(path: Option<&Path>, a: &TrainArgs) -> Result<crate::config::Con
     };
     let text = Config::apply_sets(&text, &a.set, &label)?;
     let path = label.as_path();
-    let mut cfg = Config::from_yaml(&text, path)?;
+    let mut cfg = Config::from_yaml(&text, path).map_err(|e| set_error(e, &a.set))?;
     if let Some(s) = a.seed {
         cfg.seed = s;
     }
@@ -165,7 +165,25 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
     }
     for m in &a.member {
         let (c, d) = m.split_once('=').with_context(|| format!("--member {m}: expected CONFIG=RUN_DIR"))?;
+        if c.trim().is_empty() || d.trim().is_empty() {
+            bail!(
+                "--member {m}: expected CONFIG=RUN_DIR with both parts (got an empty {})",
+                if c.trim().is_empty() { "CONFIG" } else { "RUN_DIR" }
+            );
+        }
         runs.push((train_config(Some(Path::new(c)), &a)?, PathBuf::from(d), true));
+    }
+    // One (config, seed) trains once, as `--seeds 0,0` is refused.
+    for (i, (cfg, dir, _)) in runs.iter().enumerate() {
+        if let Some((_, other, _)) = runs[..i].iter().find(|r| r.0.to_yaml() == cfg.to_yaml()) {
+            bail!(
+                "{} and {} would train the same config with the same seed ({} s{}): each (config, seed) trains once",
+                other.display(),
+                dir.display(),
+                cfg.label(),
+                cfg.seed
+            );
+        }
     }
     if a.out.is_none() && a.resume.is_none() && a.member.is_empty() {
         // The default lies under the project, not the current directory: say where.
@@ -177,7 +195,18 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
         }
     }
     let first = runs[0].0.clone();
-    crate::train::pick_device(first.device)?;
+    let device = crate::train::pick_device(first.device)?;
+    warn_busy_threads(&first, device);
+    let allow_bf16 = a.allow_slow_bf16 || std::env::var_os(crate::nets::ALLOW_SLOW_BF16_ENV).is_some();
+    if device == tch::Device::Cpu
+        && runs.iter().any(|r| r.0.train.precision == crate::config::Precision::Bf16)
+        && !crate::nets::cpu_has_native_bf16()
+        && !allow_bf16
+    {
+        bail!(
+            "train.precision: bf16, but this CPU has no native bf16 matmuls (no AMX-BF16 or AVX512-BF16): they would be emulated, ~19x slower than fp32; use --set train.precision=fp32, or pass --allow-slow-bf16"
+        );
+    }
     // Everything about the run dirs is settled before the (slow) loads, and nothing is written
     // to them until the inputs are known to be good.
     let mut members = Vec::new();
@@ -199,10 +228,22 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
     }
     let setup = || -> Result<()> {
         for (cfg, dir, resume) in runs {
-            if !dir.exists() {
-                created.push(dir.clone());
+            // The dir and each missing ancestor (a --seeds parent), innermost first.
+            let mut d = Some(dir.as_path());
+            while let Some(p) = d.filter(|p| !p.as_os_str().is_empty() && !p.exists()) {
+                if !created.iter().any(|c| c == p) {
+                    created.push(p.to_path_buf());
+                }
+                d = p.parent();
             }
-            let plan: RunPlan = crate::train::prepare(&cfg, &dir, resume, a.force)?;
+            let plan: RunPlan = crate::train::prepare(&cfg, &dir, resume, a.force).map_err(|e| match e {
+                // `--seeds` forbids --resume: its way to continue is --continue.
+                crate::train::TrainError::Exists { run_dir, detail } if a.seeds.is_some() => anyhow::anyhow!(
+                    "{}: already holds a run ({detail}); pass --continue to continue the --seeds runs, or --force to start them over",
+                    run_dir.display()
+                ),
+                e => e.into(),
+            })?;
             locks.push(crate::train::lock_run(&dir)?);
             members.push(MemberRun { cfg, run_dir: dir, plan });
         }
@@ -212,6 +253,8 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
     if result.is_err() {
         // A run that failed before writing anything leaves no empty directory behind.
         drop(locks);
+        // Innermost first (each ancestor after its children), so emptied parents go too.
+        created.sort_by_key(|d| std::cmp::Reverse(d.components().count()));
         for d in created {
             let only_lock =
                 std::fs::read_dir(&d).map(|rd| rd.flatten().all(|e| e.file_name() == ".lock")).unwrap_or(false);
@@ -492,6 +535,7 @@ fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
             p.dataset_sha256 = Some(sha.clone());
             Some(p)
         };
+        let recorded = previous.cloned();
         let previous = previous.and_then(|p| p.wall_s);
         let rec = DatasetRecord {
             name: set.name.clone(),
@@ -505,7 +549,12 @@ fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
             recipe: set.clone(),
             dataset_sha256: Some(sha),
             provenance,
+            content_sha256: Some(ds.content_sha256()),
+            recipe_file: Some(path.display().to_string()),
         };
+        if let Some(w) = recorded.as_ref().and_then(|p| recipe::differs_from_record(p, &rec)) {
+            eprintln!("darl: warning: {w}");
+        }
         println!(
             "{}: {} transitions, {} episodes, score {} (SAC env steps {})",
             set.name,
@@ -521,6 +570,55 @@ fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
     Ok(())
 }
 
+/// `train.threads: 0` (libtorch's default: every core) on a CPU where other work is already
+/// runnable: say that one thread is faster there (2-core EPYC, DARL update beside one other
+/// 1-thread training: 22.9 steps/s at 1 thread, 16.4–22.5 at 2; with both cores busy a 0-thread
+/// run has been seen at a tenth of a 1-thread one). The thread count is part of what a run
+/// computes (a threaded GEMM splits sums differently), so it is not changed behind the user's back.
+fn warn_busy_threads(cfg: &crate::config::Config, device: tch::Device) {
+    // For a person at a terminal: logs of sweeps and scripts (which set their threads) stay clean.
+    if cfg.train.threads != 0 || device != tch::Device::Cpu || !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        return;
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // /proc/loadavg's 4th field: runnable / total scheduling entities (this process included).
+    let runnable = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| {
+            s.split_whitespace().nth(3).and_then(|f| f.split('/').next()).and_then(|r| r.parse::<usize>().ok())
+        })
+        .unwrap_or(1);
+    let others = runnable.saturating_sub(1);
+    if cores > 1 && others >= 1 {
+        eprintln!(
+            "darl: note: {others} other runnable process(es) on {cores} cores; train.threads: 0 uses all {cores} cores, which beside other work runs slower than --set train.threads=1 (and a run's numbers depend on its thread count: keep one count per campaign)"
+        );
+    }
+}
+
+/// A config error caused by a `--set KEY=VALUE` names that argument, not a line of the YAML
+/// the value was merged into (which holds a valid value).
+fn set_error(e: crate::config::ConfigError, sets: &[String]) -> anyhow::Error {
+    use crate::config::ConfigError;
+    let key_of = |kv: &str| kv.split_once('=').map(|(k, _)| k.trim().to_string()).unwrap_or_default();
+    let (key, message) = match &e {
+        ConfigError::Parse { message, .. } => {
+            (message.split(':').next().unwrap_or_default().trim().to_string(), message.clone())
+        }
+        ConfigError::Invalid { key, message, .. } => (key.clone(), message.clone()),
+        _ => return e.into(),
+    };
+    match sets.iter().rev().find(|kv| !key.is_empty() && key_of(kv) == key) {
+        Some(kv) => {
+            // serde_yaml's position points into the merged text: drop it.
+            let message = message.split(" at line ").next().unwrap_or(&message).to_string();
+            let message = message.strip_prefix(&format!("{key}: ")).unwrap_or(&message).to_string();
+            anyhow::anyhow!("--set {kv}: {message}")
+        }
+        None => e.into(),
+    }
+}
+
 /// `darl table DIR… [--compare ALGO]`: the score table, or ALGO's verdicts against the others.
 pub fn table_cmd(
     runs_dirs: &[PathBuf],
@@ -529,12 +627,14 @@ pub fn table_cmd(
     out: Option<&Path>,
     mixed: bool,
     compare: Option<&str>,
+    dedupe: bool,
 ) -> Result<()> {
     let runs = crate::report::find_runs(runs_dirs)?;
     let dirs = runs_dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", ");
     if runs.is_empty() {
         bail!("no eval.json under {dirs}");
     }
+    let runs = refuse_duplicates(runs, dedupe)?;
     refuse_mixed(&runs, mixed)?;
     let table = crate::report::build_table(&runs);
     let text = match compare {

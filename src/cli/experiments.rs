@@ -130,10 +130,11 @@ pub(super) fn calibrate_cmd(
     seed: u64,
     out: Option<&Path>,
     json: bool,
+    distances: bool,
 ) -> Result<()> {
     use crate::experiments::calibration;
-    if samples == 0 || etas.is_empty() || etas.iter().any(|e| !(*e >= 0.0)) {
-        anyhow::bail!("--samples must be ≥ 1 and every --eta ≥ 0");
+    if samples == 0 || etas.is_empty() || etas.iter().any(|e| !(*e >= 0.0) || !e.is_finite()) {
+        anyhow::bail!("--samples must be ≥ 1 and every --eta finite and ≥ 0");
     }
     let (cfg, st, actor, device) = crate::train::load_actor(ck)?;
     let task = crate::env::gym::resolve_task(&cfg.task)?;
@@ -143,6 +144,20 @@ pub(super) fn calibrate_cmd(
     let d = crate::data::DeviceData::new(&tr, &st.norm, device);
     let cands = calibration::candidates(&cfg.uncertainty);
     let pairs = calibration::Pairs { obs: &d.obs, actions: &d.actions, next_obs: &d.next_obs };
+    if distances {
+        let r = calibration::distances(&cfg, pairs, &actor, etas, samples, seed)?;
+        if let Some(p) = out {
+            std::fs::write(p, serde_json::to_string_pretty(&r)?)
+                .with_context(|| format!("cannot write {}", p.display()))?;
+        }
+        if json {
+            println!("{}", serde_json::to_string_pretty(&r)?);
+        } else {
+            println!("{} at step {}: {} transitions sampled", ck.display(), st.step, r.samples);
+            print!("{}", calibration::distances_text(&r));
+        }
+        return Ok(());
+    }
     let r = calibration::run(&cfg, pairs, &actor, &cands, etas, samples, seed)?;
     if let Some(p) = out {
         std::fs::write(p, calibration::to_csv(&r)).with_context(|| format!("cannot write {}", p.display()))?;
@@ -159,6 +174,14 @@ pub(super) fn calibrate_cmd(
         r.c_min,
         r.c_max
     );
+    if cfg.algo != crate::config::Algo::Darl {
+        println!(
+            "note: a {} run has no adaptive truncation; the rows score its policy's queries with darl's default drop range (C_min {}, C_max {}), which this run never used",
+            cfg.algo.name(),
+            r.c_min,
+            r.c_max
+        );
+    }
     for (name, s, gain) in &r.references {
         println!("{name:<14} R_0 {:.4}  median R_k {:.4}  R_ood {:.4}  gain {gain:.3}", s.r0, s.r_median, s.r_ood);
     }

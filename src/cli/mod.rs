@@ -103,6 +103,10 @@ pub enum Command {
         /// no verdict below 3 seeds (md or csv).
         #[arg(long, value_name = "ALGO")]
         compare: Option<String>,
+        /// Where a cell holds one seed twice (a copied run dir, or a rerun), keep the newer run
+        /// (eval.json modification time) and say which was dropped (refused otherwise).
+        #[arg(long)]
+        dedupe: bool,
     },
     /// Rewrite the generated result tables of README.md and results/README.md (the blocks
     /// between `<!-- results: PATH -->` and `<!-- /results -->`) from the committed files they
@@ -129,6 +133,9 @@ pub enum Command {
         /// Draw a label's runs as one curve even when their configs, budgets or datasets differ.
         #[arg(long)]
         mixed: bool,
+        /// Where a label holds one seed twice, keep the newer run (as `table --dedupe`).
+        #[arg(long)]
+        dedupe: bool,
     },
     /// Benchmarks: update steps/s per agent and size, uncertainty path, KD build, env, eval, memory.
     Bench(BenchArgs),
@@ -170,6 +177,11 @@ pub enum Command {
         /// Print JSON.
         #[arg(long)]
         json: bool,
+        /// Instead: quantiles of the raw nearest-neighbour feature distance d (k = 1) at the three
+        /// query points, and the linear-distance rule's drop shares per --eta (how that rule's η
+        /// is chosen); --out then writes the report as JSON.
+        #[arg(long)]
+        distances: bool,
     },
     /// Anomaly detection with DARL's estimator (the paper's Tables 1 and 2).
     Ood {
@@ -267,7 +279,8 @@ pub struct TrainArgs {
     /// YAML config (see configs/). With --resume it defaults to the run's own config.yaml.
     #[arg(long, required_unless_present_any = ["resume", "member", "algo"], conflicts_with = "algo")]
     pub config: Option<PathBuf>,
-    /// Train without a YAML: this algorithm's defaults (darl, n-darl, tqc, td3bc, bc) plus
+    /// Train without a YAML: this algorithm's defaults (darl, n-darl, tqc, td3bc, bc, or the
+    /// presets darl-authors and darl-authors-s: DARL as its authors' code runs it) plus
     /// --task (and --dataset, --set, …); the resolved config is saved as always.
     #[arg(long, requires = "task")]
     pub algo: Option<String>,
@@ -296,6 +309,10 @@ pub struct TrainArgs {
     /// Start over in a directory that holds a run, or resume under a changed config.
     #[arg(long)]
     pub force: bool,
+    /// Train with `train.precision: bf16` on a CPU without native bf16 matmuls (no AMX-BF16 or
+    /// AVX512-BF16), where they are emulated and ~19× slower than fp32; refused otherwise.
+    #[arg(long)]
+    pub allow_slow_bf16: bool,
     /// Dataset path or name, overriding the config's.
     #[arg(long)]
     pub dataset: Option<String>,
@@ -417,6 +434,7 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             DatasetCommand::Check { path, task, limit, json } => dataset_check(&path, &task, limit, json),
         },
+        Command::Eval(a) if a.episodes == 0 => bail!("--episodes must be at least 1"),
         Command::Eval(a) if a.checkpoint.is_some() => eval_checkpoint(a),
         Command::Eval(a) => eval_baseline(a),
         Command::Train(a) => train_cmd(a),
@@ -427,8 +445,8 @@ pub fn run(cli: Cli) -> Result<()> {
             rollout_cmd(&checkpoint, episodes, seed, video.as_deref(), fps)
         }
         Command::Collect(a) => collect_cmd(a),
-        Command::Table { runs_dirs, format, paper, out, mixed, compare } => {
-            table_cmd(&runs_dirs, format, paper, out.as_deref(), mixed, compare.as_deref())
+        Command::Table { runs_dirs, format, paper, out, mixed, compare, dedupe } => {
+            table_cmd(&runs_dirs, format, paper, out.as_deref(), mixed, compare.as_deref(), dedupe)
         }
         Command::Readme { check } => {
             let root = std::path::Path::new(env!("DARL_BUILD_ROOT"));
@@ -447,17 +465,18 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(a) => bench::bench_cmd(a),
         Command::Toy { common } => experiments::toy_cmd(common),
         Command::Noise { dataset, samples, common } => experiments::noise_cmd(&dataset, samples, common),
-        Command::Calibrate { checkpoint, samples, eta, seed, out, json } => {
-            experiments::calibrate_cmd(&checkpoint, samples, &eta, seed, out.as_deref(), json)
+        Command::Calibrate { checkpoint, samples, eta, seed, out, json, distances } => {
+            experiments::calibrate_cmd(&checkpoint, samples, &eta, seed, out.as_deref(), json, distances)
         }
         Command::Ood { data, splits, seed, k, scale, anomaly_share, out, json } => {
             experiments::ood_cmd(&data, splits, seed, k, scale, anomaly_share, out, json)
         }
-        Command::Plot { runs_dir, out, ablation, drops, mixed } => {
+        Command::Plot { runs_dir, out, ablation, drops, mixed, dedupe } => {
             let runs = crate::report::find_runs(std::slice::from_ref(&runs_dir))?;
             if runs.is_empty() {
                 bail!("no eval.json under {}: nothing to plot", runs_dir.display());
             }
+            let runs = refuse_duplicates(runs, dedupe)?;
             refuse_mixed(&runs, mixed)?;
             let out = out.unwrap_or_else(|| runs_dir.join("plots"));
             if drops {
@@ -485,10 +504,41 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// A cell counts each seed once: two run directories of one (task, label, seed) — a copy, or
+/// a rerun — are refused, naming both, unless `--dedupe` keeps the newer (and says so).
+pub(super) fn refuse_duplicates(
+    runs: Vec<(PathBuf, crate::eval::EvalSummary)>,
+    dedupe: bool,
+) -> Result<Vec<(PathBuf, crate::eval::EvalSummary)>> {
+    let dups = crate::report::duplicate_seeds(&runs);
+    if dups.is_empty() {
+        return Ok(runs);
+    }
+    if !dedupe {
+        let lines: Vec<String> = dups
+            .iter()
+            .map(|((task, label, seed), v)| {
+                let dirs: Vec<String> = v.iter().map(|p| p.parent().unwrap_or(p).display().to_string()).collect();
+                format!("cell ({task}, {label}) has seed {seed} {} times: {}", v.len(), dirs.join(" and "))
+            })
+            .collect();
+        bail!(
+            "{} (a seed counts once; remove the copies, or pass --dedupe to keep the newer of each)",
+            lines.join("; ")
+        );
+    }
+    let (kept, notes) = crate::report::dedupe(runs);
+    for n in notes {
+        eprintln!("darl: --dedupe: {n}");
+    }
+    Ok(kept)
+}
+
 /// `table` / `plot` average a cell's runs as seeds: refuse cells whose runs are not (unless
 /// `--mixed`), naming the runs and the keys.
-fn refuse_mixed(runs: &[(PathBuf, crate::eval::EvalSummary)], mixed: bool) -> Result<()> {
-    let bad = crate::report::mixed_cells(runs);
+pub(super) fn refuse_mixed(runs: &[(PathBuf, crate::eval::EvalSummary)], mixed: bool) -> Result<()> {
+    let mut bad = crate::report::mixed_cells(runs);
+    bad.extend(crate::report::mixed_rows(runs));
     if bad.is_empty() || mixed {
         for b in &bad {
             eprintln!("darl: warning (--mixed): {b}");

@@ -41,6 +41,10 @@ pub struct SweepArgs {
     /// wildcards (`'darl-*-s0'`).
     #[arg(long)]
     pub only: Vec<String>,
+    /// Let the runs train in bf16 on a CPU that emulates it (~19x slower than fp32; as
+    /// `darl train --allow-slow-bf16`).
+    #[arg(long)]
+    pub allow_slow_bf16: bool,
     /// libtorch threads per local run (default: cores / jobs).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -113,6 +117,30 @@ pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
     sweep::prepare(&spec, &layout.out)?;
     layout.write_configs(&runs)?;
     println!("sweep {}: {} runs in {}", spec.name, runs.len(), layout.out.display());
+    // The precision each group trains in, and whether this CPU runs it natively.
+    let native_bf16 = crate::nets::cpu_has_native_bf16();
+    let mut precisions: Vec<(String, &'static str)> = Vec::new();
+    for r in &runs {
+        let p = match r.config.train.precision {
+            crate::config::Precision::Fp32 => "fp32 (native)",
+            crate::config::Precision::Bf16 if native_bf16 => "bf16 (native: AMX-BF16 / AVX512-BF16)",
+            crate::config::Precision::Bf16 => "bf16 (EMULATED on this CPU: ~19x slower than fp32)",
+        };
+        let key = format!("{} on {}", r.config.label(), r.config.task);
+        if !precisions.iter().any(|(k, _)| *k == key) {
+            precisions.push((key, p));
+        }
+    }
+    for (k, p) in &precisions {
+        println!("precision: {k}: {p}");
+    }
+    if a.allow_slow_bf16 {
+        std::env::set_var(crate::nets::ALLOW_SLOW_BF16_ENV, "1");
+    } else if !native_bf16 && runs.iter().any(|r| r.config.train.precision == crate::config::Precision::Bf16) {
+        println!(
+            "precision: bf16 runs will refuse to start here (pass --allow-slow-bf16, or set train.precision: fp32)"
+        );
+    }
     let reuse: Vec<PathBuf> = spec.reuse.iter().map(|d| sweep::project_path(d)).collect();
     for d in reuse.iter().filter(|d| !d.join("runs").is_dir()) {
         println!("reuse: {} has no runs yet; nothing taken from it", d.display());

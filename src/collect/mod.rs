@@ -209,6 +209,13 @@ fn check_reuse(o: &CollectOptions, out: &std::path::Path) -> Result<()> {
 /// Generates (or reuses) the dataset of one level. Returns its path.
 pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
     let out = o.out.clone().unwrap_or_else(|| default_out(o, o.level));
+    if out.is_dir() {
+        return Err(CollectError::Refused(format!(
+            "--out {}: is a directory; name the .hdf5 file to write (e.g. {})",
+            out.display(),
+            out.join("set.hdf5").display()
+        )));
+    }
     if out.exists() && !o.force {
         check_reuse(o, &out)?;
         eprintln!("darl collect: {} exists; reusing it (--force regenerates)", out.display());

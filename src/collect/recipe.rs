@@ -119,10 +119,47 @@ pub struct DatasetRecord {
     /// SHA-256 of the file's bytes.
     #[serde(default)]
     pub dataset_sha256: Option<String>,
+    /// SHA-256 of the set's arrays (`Dataset::content_sha256`): equal for the same data whatever
+    /// the file's metadata (which stores the generator's commit); absent in older records.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub content_sha256: Option<String>,
     /// The binary (commit, versions, threads) that made the file; null for files made before
     /// provenance was recorded (their hash is still checked and kept).
     #[serde(default)]
     pub provenance: Option<crate::provenance::Provenance>,
+    /// The recipe file the set was made by (`darl collect --recipe FILE`), as given; absent in
+    /// records written before it was recorded (those were made by configs/datasets.yaml).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recipe_file: Option<String>,
+}
+
+/// How a set just made (or found) differs from its record: the recorded vs the present episodes,
+/// mean return and content hash, where they differ (a content hash is compared only when both
+/// have one; without it, episodes and return). None = the same set, or nothing recorded.
+pub fn differs_from_record(previous: &DatasetRecord, now: &DatasetRecord) -> Option<String> {
+    let content = match (&previous.content_sha256, &now.content_sha256) {
+        (Some(a), Some(b)) => a != b,
+        _ => false,
+    };
+    // Means agree to ~1e-12 when the episodes are the same (summation order).
+    let ret = (previous.return_mean - now.return_mean).abs() > 1e-9 * previous.return_mean.abs().max(1.0);
+    if !(content || previous.episodes != now.episodes || ret || previous.transitions != now.transitions) {
+        return None;
+    }
+    let short =
+        |h: &Option<String>| h.as_deref().map_or("not recorded".to_string(), |h| h[..12.min(h.len())].to_string());
+    Some(format!(
+        "set {} differs from its record: recorded {} transitions, {} episodes, mean return {:.1}, content {}; made here {} transitions, {} episodes, mean return {:.1}, content {}. Runs on this file are not comparable with committed runs on the recorded set (sets made through SAC do not repeat across CPU families; random sets do)",
+        now.name,
+        previous.transitions,
+        previous.episodes,
+        previous.return_mean,
+        short(&previous.content_sha256),
+        now.transitions,
+        now.episodes,
+        now.return_mean,
+        short(&now.content_sha256)
+    ))
 }
 
 /// Reads `results/datasets.json` (empty when missing).
@@ -149,8 +186,17 @@ pub fn write_records(
     ordered.extend(recs.values().filter(|r| !recipe.sets.iter().any(|s| s.name == r.name)));
     let json = serde_json::to_string_pretty(&ordered).map_err(|e| io_err(json_path, e))?;
     crate::checkpoint::write_atomic(json_path, json.as_bytes())?;
-    let mut md = String::from(
-        "# Generated datasets\n\nMade by `darl collect --recipe configs/datasets.yaml` (D4RL's recipe; settings per set in \
+    // The recipe files the records name (older records, without one, came from the default).
+    let mut files: Vec<String> = Vec::new();
+    for r in &ordered {
+        let f = r.recipe_file.clone().unwrap_or_else(|| "configs/datasets.yaml".into());
+        if !files.contains(&f) {
+            files.push(f);
+        }
+    }
+    let made_by = files.iter().map(|f| format!("`darl collect --recipe {f}`")).collect::<Vec<_>>().join(" and ");
+    let mut md = format!(
+        "# Generated datasets\n\nMade by {made_by} (D4RL's recipe; settings per set in \
          that file). Scores are D4RL-normalised means over the set's episodes. Wall time is on the machine that made \
          the set (2 cores), SAC included.\n\n\
          | set | transitions | rows | episodes | return | score | SAC env steps | wall |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n",
@@ -238,6 +284,8 @@ mod tests {
             recipe: set(name),
             dataset_sha256: None,
             provenance: None,
+            content_sha256: None,
+            recipe_file: None,
         };
         let recs: BTreeMap<String, DatasetRecord> =
             [("a".to_string(), rec("a", Some(120.0))), ("b".to_string(), rec("b", None))].into_iter().collect();

@@ -13,9 +13,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tch::{Device, Kind, Tensor};
 
-use crate::agents::losses::drop_counts;
+use crate::agents::losses::{drop_counts, linear_drop_counts};
 use crate::agents::{percentile, Actor};
-use crate::config::{Algo, Calibration, Config, TruncationConfig, UncertaintyConfig};
+use crate::config::{Algo, Calibration, Config, DropRule, TruncationConfig, UncertaintyConfig};
 use crate::uncertainty::DistanceUncertainty;
 
 /// One calibration to measure.
@@ -78,15 +78,19 @@ pub struct Pairs<'a> {
     pub next_obs: &'a Tensor,
 }
 
-pub fn run(
-    cfg: &Config,
-    data: Pairs<'_>,
-    actor: &Actor,
-    cands: &[Candidate],
-    etas: &[f64],
-    samples: usize,
-    seed: u64,
-) -> super::Result<CalibrationReport> {
+/// The sampled transitions and the three query points of a calibration.
+struct Queries {
+    n: usize,
+    s: Tensor,
+    a: Tensor,
+    s2: Tensor,
+    /// π(s').
+    pi: Tensor,
+    /// The smoothed target action a' = clip(π(s') + clip(σ·ε, ±c), ±max_action).
+    target_a: Tensor,
+}
+
+fn queries(cfg: &Config, data: &Pairs<'_>, actor: &Actor, samples: usize, seed: u64) -> Queries {
     let m = data.obs.size()[0] as usize;
     let n = samples.min(m);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xca1b);
@@ -103,6 +107,137 @@ pub fn run(
         let t = (&pi + noise).clamp(-actor.max_action, actor.max_action);
         (pi, t)
     });
+    Queries { n, s, a, s2, pi, target_a }
+}
+
+/// Quantiles of the raw distance d from a query's features to the nearest dataset pair's (k = 1,
+/// darl's feature net with the run's seed): what the `linear-distance` drop rule reads.
+#[derive(Debug, Clone, Serialize)]
+pub struct DistanceRow {
+    /// `data` (dataset pairs, leave-one-out), `policy` (s', π(s')) or `target` (s', a').
+    pub query: String,
+    pub p05: f64,
+    pub p25: f64,
+    pub p50: f64,
+    pub p75: f64,
+    pub p95: f64,
+    pub p99: f64,
+}
+
+/// The `linear-distance` rule's drop counts at one η and query point.
+#[derive(Debug, Clone, Serialize)]
+pub struct LinearRow {
+    pub query: String,
+    pub eta: f64,
+    pub drop_mean: f64,
+    /// Shares (0–1) of the queries at C_min, strictly between C_min and C_max, and at C_max.
+    pub at_min: f64,
+    pub between: f64,
+    pub at_max: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DistanceReport {
+    pub samples: usize,
+    /// The drop range the rows use: the run's own for a linear-distance darl run, else the
+    /// authors' shares of the pooled atoms (20 % and 60 %: 50 / 150 of 250, 25 / 75 of 125).
+    pub c_min: i64,
+    pub c_max: i64,
+    pub total: i64,
+    pub quantiles: Vec<DistanceRow>,
+    pub rows: Vec<LinearRow>,
+}
+
+/// `darl calibrate --distances`: d's quantiles at the three query points of a trained run's
+/// policy, and the linear rule's drop shares for each η (how η is chosen for that rule).
+pub fn distances(
+    cfg: &Config,
+    data: Pairs<'_>,
+    actor: &Actor,
+    etas: &[f64],
+    samples: usize,
+    seed: u64,
+) -> super::Result<DistanceReport> {
+    let Queries { n, s, a, s2, pi, target_a } = queries(cfg, &data, actor, samples, seed);
+    let total = cfg.critic.n_critics * cfg.critic.n_quantiles;
+    let (c_min, c_max) = if cfg.algo == Algo::Darl && cfg.truncation.rule == DropRule::LinearDistance {
+        (cfg.truncation.c_min, cfg.truncation.c_max)
+    } else {
+        ((total as f64 * 0.2).round() as i64, (total as f64 * 0.6).round() as i64)
+    };
+    let u = DistanceUncertainty::fit(
+        data.obs,
+        data.actions,
+        &UncertaintyConfig { k: 1, ..cfg.uncertainty.clone() },
+        cfg.seed,
+    )?;
+    let r_data = u.index.kth_distance_loo(&u.features(&s, &a));
+    let r_pol = u.index.kth_distance(&u.features(&s2, &pi));
+    let r_tgt = u.index.kth_distance(&u.features(&s2, &target_a));
+    let (mut quantiles, mut rows) = (Vec::new(), Vec::new());
+    for (query, r) in [("data", &r_data), ("policy", &r_pol), ("target", &r_tgt)] {
+        let d = Tensor::from_slice(r);
+        let q = |p: f64| percentile(&d, p);
+        quantiles.push(DistanceRow {
+            query: query.into(),
+            p05: q(0.05),
+            p25: q(0.25),
+            p50: q(0.5),
+            p75: q(0.75),
+            p95: q(0.95),
+            p99: q(0.99),
+        });
+        for &eta in etas {
+            let drop = linear_drop_counts(&d, eta, c_min, c_max, total);
+            let share = |t: Tensor| t.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+            rows.push(LinearRow {
+                query: query.into(),
+                eta,
+                drop_mean: drop.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]),
+                at_min: share(drop.eq(c_min)),
+                between: share(drop.gt(c_min).logical_and(&drop.lt(c_max))),
+                at_max: share(drop.eq(c_max)),
+            });
+        }
+    }
+    Ok(DistanceReport { samples: n, c_min, c_max, total, quantiles, rows })
+}
+
+/// The distance report as text: the quantile table, then one row per query × η.
+pub fn distances_text(r: &DistanceReport) -> String {
+    let mut out = format!(
+        "{:<7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
+        "query", "d_p05", "d_p25", "d_p50", "d_p75", "d_p95", "d_p99"
+    );
+    for q in &r.quantiles {
+        out += &format!(
+            "{:<7} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>9.5}\n",
+            q.query, q.p05, q.p25, q.p50, q.p75, q.p95, q.p99
+        );
+    }
+    out += &format!(
+        "\nlinear-distance drops (C_min {}, C_max {} of {} atoms):\n{:<7} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
+        r.c_min, r.c_max, r.total, "query", "eta", "drop_mean", "at_min", "between", "at_max"
+    );
+    for x in &r.rows {
+        out += &format!(
+            "{:<7} {:>9} {:>9.3} {:>9.4} {:>9.4} {:>9.4}\n",
+            x.query, x.eta, x.drop_mean, x.at_min, x.between, x.at_max
+        );
+    }
+    out
+}
+
+pub fn run(
+    cfg: &Config,
+    data: Pairs<'_>,
+    actor: &Actor,
+    cands: &[Candidate],
+    etas: &[f64],
+    samples: usize,
+    seed: u64,
+) -> super::Result<CalibrationReport> {
+    let Queries { n, s, a, s2, pi, target_a } = queries(cfg, &data, actor, samples, seed);
     // A tqc / n-darl run's policy is measured against darl's default drop range.
     let tr = if cfg.algo == Algo::Darl { cfg.truncation.clone() } else { TruncationConfig::default() };
     let (c_min, c_max) = (tr.c_min, tr.c_max);

@@ -97,16 +97,35 @@ impl PackedMlp {
     }
 
     /// `x`: `[S, batch, in]` → `[S, batch, out]` (Float).
+    ///
+    /// Each member runs as its own batch-of-one matmul chain on its slice of the packed
+    /// tensors, so a packed member issues exactly the ops, shapes and strides of a single run
+    /// (S = 1), and gets its bits: a threaded GEMM decomposes a batch of S matrices differently
+    /// from a batch of one (measured on an AVX2 EPYC with 2 threads: the gradient of a
+    /// 5-input first layer differs by an ulp between S = 1 and S = 4).
     pub fn forward(&self, x: &Tensor) -> Tensor {
+        self.forward_then(x, |h| h)
+    }
+
+    /// [`Self::forward`] with `then` applied to each member's `[1, batch, out]` output before
+    /// the members are joined (so elementwise ops also see a single run's tensor).
+    pub fn forward_then(&self, x: &Tensor, then: impl Fn(Tensor) -> Tensor) -> Tensor {
         let last = self.ws.len() - 1;
-        let mut h = matmul_in(x, self.matmul);
-        for (i, (w, bias)) in self.ws.iter().zip(&self.bs).enumerate() {
-            h = matmul_in(bias, self.matmul).baddbmm(&h, &matmul_in(w, self.matmul).transpose(1, 2), 1.0, 1.0);
-            if i < last {
-                h = h.relu();
+        // One split per tensor (its backward is one concatenation; S narrows would each
+        // scatter into a zero tensor of the whole size).
+        let (xs, ws, bs) = (split_members(x, 1), per_member(&self.ws, 1), per_member(&self.bs, 1));
+        let member = |s: usize| {
+            let mut h = matmul_in(&xs[s], self.matmul);
+            for (i, (w, bias)) in ws.iter().zip(&bs).enumerate() {
+                let (w, bias) = (&w[s], &bias[s]);
+                h = matmul_in(bias, self.matmul).baddbmm(&h, &matmul_in(w, self.matmul).transpose(1, 2), 1.0, 1.0);
+                if i < last {
+                    h = h.relu();
+                }
             }
-        }
-        h.to_kind(Kind::Float)
+            then(h.to_kind(Kind::Float))
+        };
+        join_members((0..self.members as usize).map(member).collect())
     }
 
     /// The variables with the names a single [`Mlp`] gives them (`l{i}.bias` `[out]`,
@@ -119,6 +138,29 @@ impl PackedMlp {
         }
         v
     }
+}
+
+/// `t` split into member slices of `rows` along the first dimension (`t` itself for one
+/// member, so a single run's graph has no extra op).
+fn split_members(t: &Tensor, rows: i64) -> Vec<Tensor> {
+    if t.size()[0] == rows {
+        return vec![t.shallow_clone()];
+    }
+    t.split(rows, 0)
+}
+
+/// [`split_members`] of every tensor: `out[layer][member]`.
+fn per_member(ts: &[Tensor], rows: i64) -> Vec<Vec<Tensor>> {
+    ts.iter().map(|t| split_members(t, rows)).collect()
+}
+
+/// The members' outputs joined along the first dimension (member-major); one member's output
+/// is returned as it is, so a single run's graph has no extra op.
+fn join_members(mut parts: Vec<Tensor>) -> Tensor {
+    if parts.len() == 1 {
+        return parts.remove(0);
+    }
+    Tensor::cat(&parts, 0)
 }
 
 /// `t` in the matmul kind: itself for Float; a bf16 copy otherwise (autograd casts the
@@ -158,13 +200,16 @@ pub enum Slot {
 }
 
 impl Slot {
-    /// Member `s`'s tensor in the single run's layout (a copy).
+    /// Member `s`'s tensor in the single run's layout: a copy that owns its own storage (a
+    /// view would carry the whole pack's storage into the member's checkpoint, so S members'
+    /// files would grow as S²).
     pub fn get(self, packed: &Tensor, s: i64) -> Tensor {
-        match self {
+        let view = match self {
             Slot::LinearBias => packed.get(s).reshape([-1]),
-            Slot::Rows(1) => packed.get(s).contiguous(),
-            Slot::Rows(n) => packed.narrow(0, s * n, n).contiguous(),
-        }
+            Slot::Rows(1) => packed.get(s),
+            Slot::Rows(n) => packed.narrow(0, s * n, n),
+        };
+        tch::no_grad(|| view.copy())
     }
 
     /// Writes a single run's tensor (checkpoint key `key`) into member `s`'s place; the shape is
@@ -182,6 +227,18 @@ impl Slot {
         Ok(())
     }
 }
+
+/// Whether this CPU runs bf16 matmuls natively (AMX-BF16 or AVX512-BF16 in /proc/cpuinfo).
+/// Without either, oneDNN emulates them: a DARL step measured ~19× slower than fp32 on a 2-core
+/// AMD EPYC (1.39 vs 26.2 steps/s, one thread, `darl bench --case darl --precision bf16`).
+pub fn cpu_has_native_bf16() -> bool {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .is_ok_and(|s| s.split_whitespace().any(|w| w == "amx_bf16" || w == "avx512_bf16"))
+}
+
+/// The environment variable with which `darl sweep --allow-slow-bf16` lets its runs train in
+/// emulated bf16 (as `darl train --allow-slow-bf16` does).
+pub const ALLOW_SLOW_BF16_ENV: &str = "DARL_ALLOW_SLOW_BF16";
 
 /// The tensor kind a precision's matmuls run in.
 pub fn matmul_kind(p: crate::config::Precision) -> Kind {
@@ -230,27 +287,33 @@ impl Ensemble {
 
     /// Packed form: the ensemble holds S members × n/S critics (member-major), and member s
     /// sees only its own rows. `x`: `[S·batch, in]` (member-major rows) → `[S·batch, n/S, out]`.
+    /// Each member runs on its own slices with a single run's ops, shapes and strides (see
+    /// [`PackedMlp::forward`]), and the members' outputs are joined at the end.
     pub fn forward_members(&self, x: &Tensor, members: i64) -> Tensor {
         let (rows, input) = x.size2().expect("ensemble input is [S·batch, in]");
         let (b, nc) = (rows / members, self.n / members);
-        let x = matmul_in(x, self.matmul);
-        let mut h = x.view([members, 1, b, input]).expand([members, nc, b, input], false).reshape([self.n, b, input]);
         let last = self.ws.len() - 1;
-        for (i, (w, bias)) in self.ws.iter().zip(&self.bs).enumerate() {
-            h = matmul_in(bias, self.matmul).baddbmm(&h, &matmul_in(w, self.matmul), 1.0, 1.0); // [S·n_c, batch, out_i]
-            if i < last {
-                h = h.relu();
+        let identity = self.identity.narrow(0, 0, nc);
+        let (xs, ws, bs) = (split_members(x, b), per_member(&self.ws, nc), per_member(&self.bs, nc));
+        let member = |s: usize| {
+            let x = matmul_in(&xs[s], self.matmul);
+            let mut h = x.view([1, b, input]).expand([nc, b, input], false);
+            for (i, (w, bias)) in ws.iter().zip(&bs).enumerate() {
+                let (w, bias) = (&w[s], &bias[s]);
+                h = matmul_in(bias, self.matmul).baddbmm(&h, &matmul_in(w, self.matmul), 1.0, 1.0); // [n_c, batch, out_i]
+                if i < last {
+                    h = h.relu();
+                }
             }
-        }
-        let h = h.to_kind(Kind::Float);
-        // An identity gather whose backward writes a fresh contiguous gradient: without it the
-        // last layer's gradient arrives as a strided view when S = 1 and as a copy when S > 1,
-        // and the bias gradient (a sum over the batch) is summed in a different order, so a
-        // packed member would drift from its single run by rounding.
-        let h = h.index_select(0, &self.identity);
-        // Contiguous for every S (a view when S = 1, a copy otherwise), so reductions over it
-        // run in one order.
-        h.view([members, nc, b, self.output]).permute([0, 2, 1, 3]).reshape([rows, nc, self.output]).contiguous()
+            let h = h.to_kind(Kind::Float);
+            // An identity gather whose backward writes a fresh contiguous gradient: without it
+            // the last layer's gradient would arrive as a strided view, and the bias gradient
+            // (a sum over the batch) would be summed in another order than a copy's.
+            let h = h.index_select(0, &identity);
+            // Contiguous, so reductions over it run in one order.
+            h.permute([1, 0, 2]).contiguous() // [batch, n_c, out]
+        };
+        join_members((0..members as usize).map(member).collect())
     }
 
     /// The variables (`w{i}`, `b{i}`) and how member s's `n/S` critics sit in each.

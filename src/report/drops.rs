@@ -14,8 +14,11 @@ use crate::scores::mean_std;
 /// The metrics columns read here, in this order.
 const COLUMNS: [&str; 6] = ["drop_p05", "drop_p50", "drop_p95", "drop_at_min", "drop_at_max", "drop_mean"];
 
-/// One run's logged drop columns: (step, [drop_p05, drop_p50, drop_p95, drop_at_min, drop_at_max, drop_mean]).
-pub fn read_drops(metrics: &Path) -> Result<Vec<(u64, [f64; 6])>, ReportError> {
+/// One logged row's drop columns: (step, [drop_p05, drop_p50, drop_p95, drop_at_min, drop_at_max, drop_mean]).
+pub type DropRow = (u64, [f64; 6]);
+
+/// One run's logged drop columns, row by row.
+pub fn read_drops(metrics: &Path) -> Result<Vec<DropRow>, ReportError> {
     let text = std::fs::read_to_string(metrics).map_err(|e| input_err(metrics, format!("cannot read: {e}")))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
@@ -27,8 +30,18 @@ pub fn read_drops(metrics: &Path) -> Result<Vec<(u64, [f64; 6])>, ReportError> {
         })
         .collect::<Result<_, _>>()?;
     let mut out = Vec::new();
-    for line in lines {
+    let rows: Vec<&str> = lines.collect();
+    for (i, line) in rows.iter().enumerate() {
         let f: Vec<&str> = line.split(',').collect();
+        if f.len() != header.len() {
+            let at = format!("line {} has {} fields, the header {}", i + 2, f.len(), header.len());
+            // A torn last line (a run killed mid-write; resume cuts it too) is left out, saying so.
+            if i + 1 == rows.len() {
+                eprintln!("darl: warning: {}: {at}: a cut-off last row, left out", metrics.display());
+                continue;
+            }
+            return Err(input_err(metrics, format!("{at}: not a complete metrics row")));
+        }
         let Some(step) = f.first().and_then(|s| s.parse::<u64>().ok()) else { continue };
         let v: Vec<f64> = idx.iter().map(|&i| f.get(i).and_then(|s| s.parse().ok()).unwrap_or(f64::NAN)).collect();
         if v.iter().all(|x| x.is_finite()) {
@@ -57,11 +70,28 @@ fn metrics_of(eval_json: &Path) -> PathBuf {
     eval_json.with_file_name("metrics.csv")
 }
 
+/// [`read_drops`] of a run's metrics, None for a run whose metrics.csv has no drop columns
+/// (runs from before the diagnostics): those are skipped, every other failure (unreadable
+/// file, a malformed row) is the error, naming the file.
+fn drops_of(eval_json: &Path) -> Result<Option<Vec<DropRow>>, ReportError> {
+    let metrics = metrics_of(eval_json);
+    let header = std::fs::read_to_string(&metrics)
+        .map_err(|e| input_err(&metrics, format!("cannot read: {e}")))?
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .to_string();
+    if !COLUMNS.iter().all(|c| header.split(',').any(|h| h == *c)) {
+        return Ok(None);
+    }
+    read_drops(&metrics).map(Some)
+}
+
 /// The second-half summary of every run that has drop columns (others are skipped).
-pub fn summarise(runs: &[(PathBuf, EvalSummary)]) -> Vec<DropSummary> {
+pub fn summarise(runs: &[(PathBuf, EvalSummary)]) -> Result<Vec<DropSummary>, ReportError> {
     let mut out = Vec::new();
     for (p, s) in runs {
-        let Ok(rows) = read_drops(&metrics_of(p)) else { continue };
+        let Some(rows) = drops_of(p)? else { continue };
         let half: Vec<&[f64; 6]> = rows.iter().filter(|(st, _)| *st * 2 > s.steps).map(|(_, v)| v).collect();
         if half.is_empty() {
             continue;
@@ -81,7 +111,7 @@ pub fn summarise(runs: &[(PathBuf, EvalSummary)]) -> Vec<DropSummary> {
         });
     }
     out.sort_by(|a, b| (&a.task, &a.label, a.seed).cmp(&(&b.task, &b.label, b.seed)));
-    out
+    Ok(out)
 }
 
 pub fn summary_csv(rows: &[DropSummary]) -> String {
@@ -105,7 +135,7 @@ pub fn plot_drops(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec
     type ByStep = BTreeMap<u64, Vec<[f64; 6]>>;
     let mut by_task: BTreeMap<String, BTreeMap<String, ByStep>> = BTreeMap::new();
     for (p, s) in runs {
-        let Ok(rows) = read_drops(&metrics_of(p)) else { continue };
+        let Some(rows) = drops_of(p)? else { continue };
         if rows.is_empty() {
             continue; // td3bc / bc: the columns exist but are empty
         }
@@ -184,7 +214,7 @@ pub fn plot_drops(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec
         files.push(file);
     }
     let csv = out_dir.join("drops.csv");
-    crate::fsx::write(&csv, summary_csv(&summarise(runs)))?;
+    crate::fsx::write(&csv, summary_csv(&summarise(runs)?))?;
     files.push(csv);
     Ok(files)
 }
@@ -231,7 +261,7 @@ mod tests {
             wall_from_step: 0,
             provenance: None,
         };
-        let rows = summarise(&[(run.join("eval.json"), s)]);
+        let rows = summarise(&[(run.join("eval.json"), s.clone())]).unwrap();
         assert_eq!(rows.len(), 1);
         let r = &rows[0];
         // Second half: steps 300 and 400 (step·2 > 400).
@@ -244,5 +274,16 @@ mod tests {
         std::fs::write(run.join("metrics.csv"), "step,drop_mean\n1,2\n").unwrap();
         let e = read_drops(&run.join("metrics.csv")).unwrap_err().to_string();
         assert!(e.contains("drop_p05"), "{e}");
+        // ... which `summarise` skips (an older run), while a malformed row in the middle is an
+        // error naming the file and the line, not a skipped run.
+        assert!(summarise(&[(run.join("eval.json"), s.clone())]).unwrap().is_empty());
+        let header = "step,drop_p05,drop_p50,drop_p95,drop_at_min,drop_at_max,drop_mean";
+        std::fs::write(
+            run.join("metrics.csv"),
+            format!("{header}\n100,1,2,3,0.5,0.5,2\n200,1,2\n300,1,2,3,0.5,0.5,2\n"),
+        )
+        .unwrap();
+        let e = summarise(&[(run.join("eval.json"), s.clone())]).unwrap_err().to_string();
+        assert!(e.contains("metrics.csv") && e.contains("line 3"), "{e}");
     }
 }

@@ -67,6 +67,43 @@ pub fn find_runs(dirs: &[PathBuf]) -> Result<Vec<(PathBuf, EvalSummary)>> {
     Ok(out)
 }
 
+/// Runs that one cell (task, label) would count twice: two run directories of the same seed,
+/// whether copied (`cp -r`) or trained twice. One entry per (task, label, seed) with its run
+/// directories, oldest `eval.json` first (modification time, then path).
+pub fn duplicate_seeds(runs: &[(PathBuf, EvalSummary)]) -> Vec<((String, String, u64), Vec<PathBuf>)> {
+    let mut by: BTreeMap<(String, String, u64), Vec<PathBuf>> = BTreeMap::new();
+    for (p, s) in runs {
+        by.entry((s.task.clone(), s.algo.clone(), s.seed)).or_default().push(p.clone());
+    }
+    let mtime = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    by.into_iter()
+        .filter(|(_, v)| v.len() > 1)
+        .map(|(k, mut v)| {
+            v.sort_by(|a, b| mtime(a).cmp(&mtime(b)).then_with(|| a.cmp(b)));
+            (k, v)
+        })
+        .collect()
+}
+
+/// `runs` with each duplicated seed ([`duplicate_seeds`]) reduced to its newest run; returns
+/// the kept runs and one line per dropped run directory.
+pub fn dedupe(runs: Vec<(PathBuf, EvalSummary)>) -> (Vec<(PathBuf, EvalSummary)>, Vec<String>) {
+    let mut drop = std::collections::HashSet::new();
+    let mut notes = Vec::new();
+    for ((task, label, seed), v) in duplicate_seeds(&runs) {
+        let keep = v.last().cloned().unwrap_or_default();
+        for old in &v[..v.len() - 1] {
+            notes.push(format!(
+                "cell ({task}, {label}) seed {seed}: kept {} (newer), dropped {}",
+                keep.parent().unwrap_or(&keep).display(),
+                old.parent().unwrap_or(old).display()
+            ));
+            drop.insert(old.clone());
+        }
+    }
+    (runs.into_iter().filter(|(p, _)| !drop.contains(p)).collect(), notes)
+}
+
 /// One table cell: mean ± std over seeds of the last-10 and the best evaluation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cell {
@@ -141,6 +178,33 @@ pub fn mixed_cells(runs: &[(PathBuf, EvalSummary)]) -> Vec<String> {
         }
     }
     out
+}
+
+/// Rows (tasks) whose columns trained on different dataset contents: two runs of one task
+/// with different recorded content hashes (`dataset_content_sha256`), in any columns — e.g.
+/// darl on the recorded file and another column on a set regenerated on another CPU. Runs
+/// without a content hash (made before it was recorded) are not compared. One line per row.
+pub fn mixed_rows(runs: &[(PathBuf, EvalSummary)]) -> Vec<String> {
+    let mut by_task: BTreeMap<String, BTreeMap<String, Vec<String>>> = BTreeMap::new();
+    for (p, s) in runs {
+        if let Some(h) = s.provenance.as_ref().and_then(|p| p.dataset_content_sha256.clone()) {
+            let dir = p.parent().unwrap_or(p).display().to_string();
+            by_task.entry(s.task.clone()).or_default().entry(h).or_default().push(format!("{} ({dir})", s.algo));
+        }
+    }
+    by_task
+        .into_iter()
+        .filter(|(_, hs)| hs.len() > 1)
+        .map(|(task, hs)| {
+            let parts: Vec<String> = hs
+                .iter()
+                .map(|(h, rs)| {
+                    format!("content {} in {}", &h[..12.min(h.len())], rs.first().cloned().unwrap_or_default())
+                })
+                .collect();
+            format!("row {task}: its columns trained on {} different dataset contents: {}", hs.len(), parts.join("; "))
+        })
+        .collect()
 }
 
 pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
@@ -394,6 +458,23 @@ mod tests {
         ]
     }
 
+    /// A seed reached through two run directories is found, and `dedupe` keeps one per seed.
+    #[test]
+    fn a_seed_counted_twice_is_found_and_deduped() {
+        let mut rs = runs();
+        assert!(duplicate_seeds(&rs).is_empty());
+        let mut copy = run("hopper-medium-v2", "darl", 1, 90.0, 95.0);
+        copy.0 = PathBuf::from("copy/eval.json");
+        rs.push(copy);
+        let d = duplicate_seeds(&rs);
+        assert_eq!(d.len(), 1);
+        assert_eq!(d[0].0, ("hopper-medium-v2".to_string(), "darl".to_string(), 1));
+        assert_eq!(d[0].1.len(), 2);
+        let (kept, notes) = dedupe(rs);
+        assert_eq!((kept.len(), notes.len()), (4, 1), "{notes:?}");
+        assert_eq!(build_table(&kept).rows["hopper-medium-v2"]["darl"].seeds, 2);
+    }
+
     #[test]
     fn cells_are_mean_and_std_over_seeds() {
         let t = build_table(&runs());
@@ -488,6 +569,26 @@ mod tests {
         assert!(m.len() == 1 && m[0].contains("dataset file"), "{m:?}");
         assert!(cell(vec![prov(None, "f1"), prov(Some("c1"), "f1")]).is_empty());
         assert!(cell(vec![None, prov(Some("c1"), "f1")]).is_empty(), "no provenance: nothing to compare");
+    }
+
+    /// A row whose columns trained on different dataset contents is named (one cell each, so
+    /// `mixed_cells` sees nothing); the same contents in every column, or a run without a
+    /// content hash, raise nothing.
+    #[test]
+    fn rows_whose_columns_trained_on_different_data_are_named() {
+        let with = |algo: &str, content: Option<&str>| {
+            let (p, mut s) = run("hopper-medium-replay-gen-v2", algo, 0, 30.0, 31.0);
+            let mut pv = crate::provenance::Provenance::here(tch::Device::Cpu, crate::config::Precision::Fp32);
+            pv.dataset_content_sha256 = content.map(String::from);
+            s.provenance = Some(pv);
+            (p, s)
+        };
+        let same = vec![with("darl", Some("c1")), with("tqc-matched", Some("c1")), with("td3bc", None)];
+        assert!(mixed_rows(&same).is_empty() && mixed_cells(&same).is_empty());
+        let other = vec![with("darl", Some("c1")), with("tqc-matched", Some("c2"))];
+        assert!(mixed_cells(&other).is_empty(), "each cell alone is consistent");
+        let m = mixed_rows(&other);
+        assert!(m.len() == 1 && m[0].contains("hopper-medium-replay-gen-v2") && m[0].contains("2 different"), "{m:?}");
     }
 
     #[test]

@@ -219,7 +219,9 @@ pub fn expand(spec: &SweepSpec, path: &Path, out: &Path, ov: &Overrides) -> Resu
                     };
                     for &seed in &g.seeds {
                         let mut v = base.clone();
-                        set_key(&mut v, "algo", serde_yaml::Value::String(algo.clone()));
+                        // A preset (darl-authors…) names its base algorithm's defaults plus its own
+                        // label: the config's `algo` is the base's.
+                        set_key(&mut v, "algo", serde_yaml::Value::String(Config::preset_base(algo).to_string()));
                         set_key(&mut v, "task", serde_yaml::Value::String(task.clone()));
                         set_key(&mut v, "seed", serde_yaml::Value::Number(seed.into()));
                         for (k, val) in g.set.iter().chain(combo.iter().map(|(k, v)| (k, v))) {
@@ -561,6 +563,37 @@ mod tests {
             assert_eq!(got.to_yaml(), want.to_yaml(), "{}", r.name);
         }
         assert_eq!(runs[0].config.truncation.c_max, 10, "tqc's defaults");
+    }
+
+    /// The darl-authors presets work in sweeps: runs named and labelled by the preset, with the
+    /// authors' rule, sizes, loss normalisation and target settings.
+    #[test]
+    fn the_authors_presets_expand_in_sweeps() {
+        use crate::config::{DropRule, LossNorm, QueryPoint};
+        let d = tempfile::tempdir().unwrap();
+        let y = "name: t\ngroups:\n  - algos: [darl-authors-s, darl-authors]\n    tasks: [hopper-random-gen-v2]\n    seeds: [1]\n";
+        let spec: SweepSpec = serde_yaml::from_str(y).unwrap();
+        let runs = expand(&spec, Path::new("s.yaml"), d.path(), &Overrides::default()).unwrap();
+        let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(names, ["darl-authors-s-hopper-random-gen-v2-s1", "darl-authors-hopper-random-gen-v2-s1"]);
+        for (r, (critics, hidden, c_min, c_max)) in runs.iter().zip([(5, 256, 25, 75), (10, 512, 50, 150)]) {
+            let c = &r.config;
+            assert_eq!((c.algo, c.seed), (crate::config::Algo::Darl, 1));
+            assert_eq!(
+                (c.critic.n_critics, c.critic.n_quantiles, c.critic.hidden.clone()),
+                (critics, 25, vec![hidden; 3])
+            );
+            assert_eq!(
+                (c.truncation.rule, c.truncation.c_min, c.truncation.c_max),
+                (DropRule::LinearDistance, c_min, c_max)
+            );
+            assert_eq!(
+                (c.critic.loss_norm, c.uncertainty.k, c.uncertainty.query),
+                (LossNorm::All, 1, QueryPoint::Target)
+            );
+            assert_eq!(c.actor.policy_noise, 0.0);
+        }
+        assert_eq!((runs[0].config.label(), runs[1].config.label()), ("darl-authors-s", "darl-authors"));
     }
 
     /// A run whose resolved config equals a finished run of another sweep apart from its label

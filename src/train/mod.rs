@@ -86,6 +86,8 @@ pub enum TrainError {
     NoCuda { torch: &'static str, devices: i64 },
     #[error("no run to train")]
     NoRuns,
+    #[error("{}: not enough disk space for the checkpoints: {members} member(s) of {member_mb:.1} MB each (up to {keep} checkpoints held at once): {need_mb:.1} MB more needed, {free_mb:.1} MB free; free space, or train fewer members", run_dir.display(), keep = checkpoint::KEEP + 1)]
+    NoSpace { run_dir: PathBuf, members: usize, member_mb: f64, need_mb: f64, free_mb: f64 },
     #[error("{}: no transitions left after the time-limit rule", path.display())]
     NoTransitions { path: PathBuf },
     #[error("packed runs must continue from one step, but {at}; continue them one at a time")]
@@ -171,6 +173,7 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     // noise come from each member's `rng`).
     let cfgs: Vec<Config> = inp.members.iter().map(|m| m.cfg.clone()).collect();
     let mut agent = agents::build(&cfgs, od, ad, max_action, &data.obs, &data.actions, device)?;
+    check_disk_space(&inp.members, agent.as_ref())?;
     let (mean, std) = norm.tensors(device);
     let sh = Shared { norm, max_action, spec, mean, std };
     let (mut members, start) = open_members(&inp.members, &sh, agent.as_mut())?;
@@ -221,6 +224,47 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     finish(&members, inp.dataset, device, t0.elapsed().as_secs_f64(), steps)
 }
 
+/// The new checkpoint bytes a run of `members` members must find room for, each member's of
+/// `member_bytes`: [`checkpoint::KEEP`] sealed checkpoints and one being written, less the
+/// `sealed` ones a resumed member already has (the oldest is removed only after a new one is
+/// sealed).
+pub fn checkpoint_need(member_bytes: u64, members: usize, sealed: usize) -> u64 {
+    member_bytes * members as u64 * (checkpoint::KEEP + 1).saturating_sub(sealed.min(checkpoint::KEEP)) as u64
+}
+
+/// Free bytes for an unprivileged writer on the filesystem holding `p` (its nearest existing
+/// ancestor); None where it cannot be read.
+fn free_bytes(p: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let mut dir = p;
+    while !dir.exists() {
+        dir = dir.parent()?;
+    }
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    // SAFETY: `c` is a valid NUL-terminated path and `s` a zeroed statvfs for libc to fill.
+    let mut s: libc::statvfs = unsafe { std::mem::zeroed() };
+    (unsafe { libc::statvfs(c.as_ptr(), &mut s) } == 0).then(|| s.f_bavail as u64 * s.f_frsize as u64)
+}
+
+/// Before anything is written: the run's checkpoints must fit on its disk (a member's state
+/// serialised once, times members × checkpoints held at once), else one clear error.
+fn check_disk_space(runs: &[MemberRun], agent: &dyn Agent) -> Result<()> {
+    let Some(first) = runs.first() else { return Ok(()) };
+    let bytes = checkpoint::tensors_to_bytes(&agent.state(0), &first.run_dir.join("model.pt"))?.len() as u64;
+    let sealed = runs.iter().map(|m| checkpoint::list(&m.run_dir).len()).min().unwrap_or(0);
+    let need = checkpoint_need(bytes, runs.len(), sealed);
+    match free_bytes(&first.run_dir) {
+        Some(free) if need > free => Err(TrainError::NoSpace {
+            run_dir: first.run_dir.clone(),
+            members: runs.len(),
+            member_mb: bytes as f64 / 1e6,
+            need_mb: need as f64 / 1e6,
+            free_mb: free as f64 / 1e6,
+        }),
+        _ => Ok(()),
+    }
+}
+
 /// Prepare / resume: each member's stream, evaluations and weights (from its checkpoint when
 /// it resumes), its `config.yaml`, and its `metrics.csv` cut back to the start step.
 fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -> Result<(Vec<Member<'m>>, u64)> {
@@ -247,6 +291,13 @@ fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -
                     run_dir: run_dir.to_path_buf(),
                     keys: crate::config::differing_keys(&st.config_yaml, &cfg_yaml).join(", "),
                 });
+            }
+            if st.config_sha256 != cfg_sha {
+                eprintln!(
+                    "darl: --force: resuming {} under a config that differs from its checkpoint's ({})",
+                    run_dir.display(),
+                    crate::config::differing_keys(&st.config_yaml, &cfg_yaml).join(", ")
+                );
             }
             if st.norm != sh.norm {
                 return Err(TrainError::OtherDataset { dir: dir.clone() });

@@ -116,6 +116,9 @@ pub fn prepare(cfg: &Config, run_dir: &Path, resume: bool, force: bool) -> Resul
             plan.config_changed = true;
         }
     }
+    // `--resume RUN --force` after a hand edit of RUN/config.yaml: the file and the request
+    // agree, but the checkpoint was written under the old config; --force accepts that too.
+    plan.config_changed |= force;
     match checkpoint::newest_valid(run_dir) {
         Ok((step, dir, warnings)) => {
             plan.warnings.extend(warnings);
@@ -169,7 +172,11 @@ pub fn lock_held(run_dir: &Path) -> bool {
 }
 
 /// The checkpoint a path names: a checkpoint directory, or a run directory's newest valid one
-/// (saying on stderr which newer ones were skipped and why).
+/// (saying on stderr which newer ones were skipped and why). Every form is checked against its
+/// seal: a checkpoint directory given directly is verified against its manifest, and a
+/// `checkpoints/step-N` directory without one (an interrupted save) is refused; a directory
+/// outside `checkpoints/` with no manifest (an old `checkpoint/`, a hand-made copy) loads with
+/// a warning that it cannot be verified.
 pub fn checkpoint_dir(p: &Path) -> Result<PathBuf> {
     if !p.join("model.pt").exists() && p.join("checkpoints").is_dir() {
         let (_, dir, warnings) = checkpoint::newest_valid(p)?;
@@ -178,7 +185,30 @@ pub fn checkpoint_dir(p: &Path) -> Result<PathBuf> {
         }
         return Ok(dir);
     }
-    Ok(checkpoint::resolve(p)?)
+    let dir = checkpoint::resolve(p)?;
+    let sealed_kind = dir.parent().and_then(|d| d.file_name()).is_some_and(|n| n == "checkpoints");
+    if dir.join("manifest.json").exists() || sealed_kind {
+        checkpoint::verify(&dir)?;
+    } else {
+        eprintln!("darl: warning: {} has no manifest.json: its files cannot be verified", dir.display());
+    }
+    Ok(dir)
+}
+
+/// Refuses tensors with NaN or ±inf entries, naming the first (a damaged or diverged checkpoint
+/// would otherwise evaluate to `score NaN` and exit 0).
+pub fn check_finite(tensors: &BTreeMap<String, Tensor>, file: &Path) -> Result<()> {
+    for (k, t) in tensors {
+        let floating = matches!(t.kind(), tch::Kind::Float | tch::Kind::Double | tch::Kind::BFloat16 | tch::Kind::Half);
+        if floating && t.isfinite().logical_not().any().int64_value(&[]) != 0 {
+            let bad = t.isfinite().logical_not().sum(tch::Kind::Int64).int64_value(&[]);
+            return Err(checkpoint_err(
+                file,
+                format!("tensor {k} has {bad} non-finite value(s) (NaN or inf): the checkpoint is damaged or the run diverged"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A checkpoint's actor: (config, state, actor, device).
@@ -187,6 +217,7 @@ pub fn load_actor(ck: &Path) -> Result<(Config, CheckpointState, agents::Actor, 
     let st = load_checkpoint_state(&dir)?;
     let cfg = Config::from_yaml(&st.config_yaml, &dir.join("state.json"))?;
     let tensors = load_checkpoint_tensors(&dir)?;
+    check_finite(&tensors, &dir.join("model.pt"))?;
     let device = pick_device(cfg.device).unwrap_or(Device::Cpu);
     let actor = agents::Actor::new(st.obs_dim as i64, st.act_dim as i64, &cfg.actor.hidden, st.max_action, device);
     crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(|e| checkpoint_err(&dir.join("model.pt"), e))?;

@@ -156,6 +156,27 @@ fn recipe_makes_missing_sets_once_and_records_them() {
     assert_eq!(again.code, 0, "{}", again.stderr);
     assert!(again.stderr.contains("exists"), "{}", again.stderr);
     assert_eq!(read()[0]["wall_s"].as_f64(), Some(wall));
+    // The record names the recipe file it came from (and datasets.md says so) and keeps the
+    // set's content hash; the same set found again raises no warning.
+    assert_eq!(read()[0]["recipe_file"], recipe.to_str().unwrap());
+    assert!(read()[0]["content_sha256"].as_str().is_some_and(|h| h.len() == 64));
+    let md = std::fs::read_to_string(recs.join("datasets.md")).unwrap();
+    assert!(md.contains(&format!("--recipe {}`", recipe.display())), "{md}");
+    assert!(!again.stderr.contains("differs from its record"), "{}", again.stderr);
+    // A record that does not match the file (tampered here: as a set made on another CPU
+    // would differ) is reported in one warning naming the set, recorded vs made.
+    let mut v = read();
+    v[0]["episodes"] = serde_json::json!(v[0]["episodes"].as_u64().unwrap() + 7);
+    v[0]["content_sha256"] = serde_json::json!("0".repeat(64));
+    std::fs::write(recs.join("datasets.json"), serde_json::to_string_pretty(&v).unwrap()).unwrap();
+    let tampered = darl(&args);
+    assert_eq!(tampered.code, 0, "{}", tampered.stderr);
+    let w = tampered.stderr.lines().find(|l| l.contains("differs from its record")).unwrap_or_default().to_string();
+    assert!(
+        w.contains("darl_pointmass-v0-random-gen-v2") && w.contains("recorded") && w.contains("not comparable"),
+        "{}",
+        tampered.stderr
+    );
     // A set whose name is not the file collect makes is refused, naming both.
     std::fs::write(&recipe, format!("sets:\n  - {{name: wrong-name, task: {TASK}, level: random, size: 500}}\n"))
         .unwrap();

@@ -196,6 +196,94 @@ fn a_damaged_newest_checkpoint_falls_back_to_the_previous_one() {
     assert!(r.stderr.contains(&format!("resuming from step {}", STEPS - 100)), "{}", r.stderr);
 }
 
+/// A packed run whose checkpoints cannot fit is refused before anything is written: 16 members
+/// (~100 KB each, 3 held at once: ~4.8 MB) on a private 2 MiB tmpfs; one error naming the need
+/// and the free space, and no run directory left. (One member, ~0.3 MB, fits.)
+#[test]
+fn a_packed_run_whose_checkpoints_cannot_fit_is_refused_before_writing() {
+    let root = scratch("rel").join("no-space");
+    let _ = std::fs::remove_dir_all(&root);
+    let (mnt, out) = (root.join("mnt"), root.join("out"));
+    std::fs::create_dir_all(&mnt).unwrap();
+    std::fs::create_dir_all(&out).unwrap();
+    let cfg = write_config("nospace.yaml", &config_text(""));
+    let script = format!(
+        "mount -t tmpfs -o size=2m tmpfs {m} || exit 3; {b} train --config {c} --dataset {d} --seeds 0-15 --steps 10 --out {m}/p > {o}/stdout 2> {o}/stderr; echo $? > {o}/rc; ls -A {m} > {o}/left",
+        m = mnt.display(),
+        b = bin(),
+        c = cfg,
+        d = point_mass_dataset(),
+        o = out.display()
+    );
+    // SAFETY: geteuid(2) has no preconditions.
+    let ns = if unsafe { libc::geteuid() } == 0 { "-m" } else { "-rm" };
+    let st = Command::new("unshare").args([ns, "sh", "-c", &script]).env("PATH", "/usr/bin:/bin").status();
+    assert!(st.expect("unshare(1) is needed for this test (util-linux)").success());
+    let read = |f: &str| std::fs::read_to_string(out.join(f)).unwrap_or_default();
+    let stderr = read("stderr");
+    assert_eq!(read("rc").trim(), "1", "{stderr}");
+    assert!(
+        stderr.contains("not enough disk space") && stderr.contains("16 member(s)") && stderr.contains("MB free"),
+        "{stderr}"
+    );
+    assert_eq!(read("left").trim(), "", "the refused run left files: {}", read("left"));
+}
+
+/// Every `--checkpoint` form checks the seal: a `checkpoints/step-N` directory given directly,
+/// with a bit flipped in model.pt, is refused by eval, rollout and calibrate (exit 1, naming the
+/// file and the manifest); with +inf weights under a valid seal, each names the tensor.
+#[test]
+fn a_step_directory_is_verified_and_non_finite_weights_are_refused() {
+    let out = scratch("rel").join("step-dir");
+    let _ = std::fs::remove_dir_all(&out);
+    Command::new("cp").arg("-r").arg(reference()).arg(&out).status().unwrap();
+    let step = out.join(format!("checkpoints/step-{STEPS:010}"));
+    let s = step.to_str().unwrap();
+    let forms: [&[&str]; 3] = [
+        &["eval", "--checkpoint", s, "--episodes", "1"],
+        &["rollout", "--checkpoint", s, "--episodes", "1"],
+        &["calibrate", "--checkpoint", s, "--samples", "50"],
+    ];
+    // (rollout cannot make the point-mass env, so only eval and calibrate run to the end on
+    // the intact checkpoint; rollout checks the checkpoint before it makes an env.)
+    for f in [forms[0], forms[2]] {
+        let r = darl(f);
+        assert_eq!(r.code, 0, "{f:?} on the intact checkpoint: {}", r.stderr);
+    }
+    let model = step.join("model.pt");
+    let intact = std::fs::read(&model).unwrap();
+    let mut b = intact.clone();
+    let n = b.len();
+    b[n / 2] ^= 0x01;
+    std::fs::write(&model, &b).unwrap();
+    for f in forms {
+        let r = darl(f);
+        assert_eq!(r.code, 1, "{f:?} on a damaged model.pt: {}", r.stdout);
+        assert!(
+            r.stderr.contains("model.pt") && r.stderr.contains("does not match the manifest"),
+            "{f:?}: {}",
+            r.stderr
+        );
+    }
+    // +inf in one actor weight, re-sealed: the seal is valid, the weights are not.
+    std::fs::write(&model, &intact).unwrap();
+    let mut t: Vec<(String, tch::Tensor)> = tch::Tensor::load_multi(&model).unwrap();
+    let key = "actor.actor.l0.weight";
+    let w = t.iter_mut().find(|(k, _)| k == key).map(|(_, w)| w).expect("actor weight");
+    let _ = w.get(0).get(0).fill_(f64::INFINITY);
+    let named: Vec<(&str, &tch::Tensor)> = t.iter().map(|(k, v)| (k.as_str(), v)).collect();
+    tch::Tensor::save_multi(&named, &model).unwrap();
+    let manifest = step.join("manifest.json");
+    let mut m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    m["sha256"]["model.pt"] = serde_json::Value::String(darl::checkpoint::sha256_hex(&std::fs::read(&model).unwrap()));
+    std::fs::write(&manifest, serde_json::to_string_pretty(&m).unwrap()).unwrap();
+    for f in forms {
+        let r = darl(f);
+        assert_eq!(r.code, 1, "{f:?} on +inf weights: {}", r.stdout);
+        assert!(r.stderr.contains(key) && r.stderr.contains("non-finite"), "{f:?}: {}", r.stderr);
+    }
+}
+
 /// A disk that fills during a checkpoint (a private 2 MiB tmpfs in a mount namespace, filled
 /// by tests/fixtures/disk_full.sh once two checkpoints are sealed): one error line naming the
 /// file and the OS's "No space left on device", exit 1, no libtorch abort; the sealed
@@ -247,12 +335,14 @@ fn a_full_disk_during_a_checkpoint_is_one_clear_error_and_resume_is_exact() {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .collect();
     assert!(names.iter().all(|n| !n.starts_with(".tmp-")), "{names:?}");
-    // A resume onto a completely full disk: one clear error at its first write, nothing lost.
+    // A resume onto a completely full disk: one clear error, before its first write (the disk
+    // estimate: no room for one more checkpoint) or at it (the OS's), and nothing lost.
     let full = read("full.stderr");
     assert_eq!(read("full.rc").trim(), "1", "{full}");
     let last = full.lines().last().unwrap_or("");
-    assert!(last.starts_with("darl: error: ") && last.contains("No space left on device"), "{full}");
-    assert!(last.contains("/run/"), "the error names the file: {full}");
+    let clear = last.contains("No space left on device") || last.contains("not enough disk space");
+    assert!(last.starts_with("darl: error: ") && clear, "{full}");
+    assert!(last.contains("/mnt/run"), "the error names the run's file or directory: {full}");
     assert!(!full.contains("terminate called"), "{full}");
     let after = out.join("after-full");
     assert_eq!(

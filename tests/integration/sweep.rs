@@ -101,6 +101,25 @@ fn local_sweep_survives_a_kill_and_aggregates() {
     let seeds = head.split(',').position(|h| h == "darl_seeds").expect("a darl_seeds column");
     assert_eq!(row.split(',').nth(seeds), Some("1"), "{}", csv.stdout);
     assert_eq!(csv.stdout, t.stdout, "the sweep's own table");
+    // A copied run dir is the same seed twice: `table` and `plot` refuse the cell, naming both
+    // dirs; `--dedupe` keeps the newer and gives the table of the runs without the copy.
+    let copy = out.join("runs/darl-copy");
+    let st = std::process::Command::new("cp").args(["-r", &one, copy.to_str().unwrap()]).status().unwrap();
+    assert!(st.success());
+    for cmd in [&["table", &outs][..], &["plot", &outs, "--out", &out.join("p").display().to_string()][..]] {
+        let r = darl(cmd);
+        assert_eq!(r.code, 1, "{cmd:?}: {}", r.stdout);
+        assert!(
+            r.stderr.contains("seed 0 2 times") && r.stderr.contains("darl-copy") && r.stderr.contains(&one),
+            "{}",
+            r.stderr
+        );
+    }
+    let dd = darl(&["table", &outs, "--format", "csv", "--dedupe"]);
+    assert_eq!(dd.code, 0, "{}", dd.stderr);
+    assert!(dd.stderr.contains("--dedupe") && dd.stderr.contains("dropped"), "{}", dd.stderr);
+    assert_eq!(dd.stdout, t.stdout, "the table without the copy");
+    std::fs::remove_dir_all(&copy).unwrap();
 }
 
 /// `darl sweep --pack 2` trains each algorithm's two seeds in one process, and the packed

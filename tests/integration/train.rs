@@ -334,3 +334,104 @@ fn train_without_yaml_and_with_set_overrides() {
     assert_eq!(r.code, 1);
     assert!(r.stderr.contains("expected KEY=VALUE"), "{}", r.stderr);
 }
+
+/// `--member` refuses an empty config or run dir and a (config, seed) given twice, as `--seeds
+/// 0,0` is refused; a bf16 run on a CPU without native bf16 matmuls is refused up front unless
+/// `--allow-slow-bf16` (on a CPU with them it starts as before). Nothing is written by a refusal.
+#[test]
+fn member_and_precision_inputs_are_checked() {
+    let (cd, ds) = (config("td3bc"), point_mass_dataset());
+    let dir = scratch("member-checks");
+    let a = dir.join("a").display().to_string();
+    for (m, want) in [(format!("{cd}="), "empty RUN_DIR"), (format!("={a}"), "empty CONFIG")] {
+        let r = darl(&["train", "--dataset", ds, "--member", &m]);
+        assert_eq!(r.code, 1, "--member {m}: {}", r.stdout);
+        assert!(r.stderr.contains(want), "--member {m}: {}", r.stderr);
+    }
+    let b = dir.join("b").display().to_string();
+    let r = darl(&["train", "--dataset", ds, "--member", &format!("{cd}={a}"), "--member", &format!("{cd}={b}")]);
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    assert!(r.stderr.contains("same config with the same seed") && r.stderr.contains("(td3bc s"), "{}", r.stderr);
+    let r = darl(&["train", "--config", &cd, "--dataset", ds, "--member", &format!("{cd}={b}"), "--out", &a]);
+    assert_eq!(r.code, 1, "--config C --member C=DIR2 trains seed 0 twice: {}", r.stdout);
+    assert!(!std::path::Path::new(&a).exists() && !std::path::Path::new(&b).exists());
+    let native = std::fs::read_to_string("/proc/cpuinfo")
+        .is_ok_and(|s| s.split_whitespace().any(|w| w == "amx_bf16" || w == "avx512_bf16"));
+    let bf = dir.join("bf16").display().to_string();
+    let args =
+        ["train", "--config", &cd, "--dataset", ds, "--set", "train.precision=bf16", "--steps", "20", "--out", &bf];
+    let r = darl(&args);
+    if native {
+        assert_eq!(r.code, 0, "native bf16: {}", r.stderr);
+    } else {
+        assert_eq!(r.code, 1, "{}", r.stdout);
+        assert!(r.stderr.contains("no native bf16") && r.stderr.contains("--allow-slow-bf16"), "{}", r.stderr);
+        assert!(!std::path::Path::new(&bf).exists(), "a refused run writes nothing");
+        let mut allowed = args.to_vec();
+        allowed.push("--allow-slow-bf16");
+        let r = darl(&allowed);
+        assert_eq!(r.code, 0, "--allow-slow-bf16: {}", r.stderr);
+    }
+}
+
+/// `--force` does what the refusal says: after a hand edit of RUN/config.yaml, `--resume RUN`
+/// refuses naming the keys and `--resume RUN --force` resumes (in any flag order); an existing
+/// `--seeds` run's hint names `--continue` (which `--seeds` takes), not `--resume`.
+#[test]
+fn force_resumes_a_hand_edited_config_and_seeds_hint_continue() {
+    let out = scratch("force").join("run").display().to_string();
+    assert_eq!(train("td3bc", &out, &[]).code, 0);
+    let cfg = format!("{out}/config.yaml");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    assert!(text.contains("lr: 0.0003"), "{text}");
+    std::fs::write(&cfg, text.replace("lr: 0.0003", "lr: 0.0001")).unwrap();
+    let r = darl(&["train", "--resume", &out]);
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    assert!(r.stderr.contains("actor.lr") && r.stderr.contains("--force"), "{}", r.stderr);
+    for args in [["train", "--resume", &out, "--force"], ["train", "--force", "--resume", &out]] {
+        let r = darl(&args);
+        assert_eq!(r.code, 0, "{args:?}: {}", r.stderr);
+        assert!(r.stderr.contains("--force: resuming"), "{}", r.stderr);
+    }
+    let (cd, ds) = (config("td3bc"), point_mass_dataset());
+    let parent = scratch("force").join("seeds").display().to_string();
+    let seeds = ["train", "--config", &cd, "--dataset", ds, "--seeds", "0-1", "--out", &parent];
+    assert_eq!(darl(&seeds).code, 0);
+    let r = darl(&seeds);
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    assert!(r.stderr.contains("--continue") && !r.stderr.contains("pass --resume"), "{}", r.stderr);
+}
+
+/// The vague errors of issue 38, each now one clear line: a bad `--set` value names the `--set`
+/// argument (not a line of the merged YAML), `eval --checkpoint … --episodes 0` is refused by
+/// the CLI (not a Python IndexError), and `collect --out DIR` says DIR is a directory.
+#[test]
+fn vague_errors_name_the_argument() {
+    let (cd, ds) = (config("td3bc"), point_mass_dataset());
+    let out = scratch("vague").join("r").display().to_string();
+    for (set, want) in [("actor.alpha=abc", "invalid type"), ("critic.gamma=2", "(0, 1]")] {
+        let r = darl(&["train", "--config", &cd, "--dataset", ds, "--set", set, "--out", &out]);
+        assert_eq!(r.code, 1, "{set}: {}", r.stdout);
+        assert!(r.stderr.contains(&format!("--set {set}:")) && r.stderr.contains(want), "{set}: {}", r.stderr);
+        assert!(!r.stderr.contains(" at line "), "{}", r.stderr);
+    }
+    assert_eq!(train("td3bc", &out, &[]).code, 0);
+    let r = darl(&["eval", "--checkpoint", &out, "--episodes", "0"]);
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    assert!(r.stderr.contains("--episodes must be at least 1") && !r.stderr.contains("IndexError"), "{}", r.stderr);
+    let dir = scratch("vague").join("a-dir");
+    std::fs::create_dir_all(&dir).unwrap();
+    let r = darl(&[
+        "collect",
+        "--task",
+        "darl/PointMass-v0",
+        "--level",
+        "random",
+        "--size",
+        "100",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    assert!(r.stderr.contains("is a directory") && r.stderr.lines().count() <= 2, "{}", r.stderr);
+}
