@@ -26,28 +26,41 @@ $(STAMP): py/requirements.txt
 build: $(STAMP)
 	cargo build --release
 
-# The main job: generate the default dataset (hopper random, D4RL's recipe and size), train
-# darl and td3bc on it for a budget that fits ~30 min on 2 cores, evaluate, tabulate, plot.
-# `make run TASK=hopper-medium-v2` runs a real D4RL task instead (file in ~/.d4rl/datasets).
-RUN_STEPS ?= 20000
+# The main job: generate the default dataset (hopper random, D4RL's recipe and size) while the
+# Fig. 1 toy draws DARL's estimator, then train darl and td3bc side by side (one libtorch thread
+# each), evaluate, tabulate, plot, and print the context of the fresh table: its budget as a
+# share of the full config's, the committed campaign's verdicts (results/table3-gen) and the
+# toy's AUROC. `make run TASK=hopper-medium-v2` runs a real D4RL task (file in ~/.d4rl/datasets).
+RUN_STEPS ?= 10000
 RUN_EVAL ?= 2000
 RUN_SEED ?= 0
 RUN_SIZE ?= 1000000
 RUN_DIR := results/default
 RUN_TASK := $(if $(TASK),$(TASK),hopper-random-gen-v2)
+RUN_ALGOS := darl td3bc
 
 run: setup
 	$(BIN) info
-	$(if $(TASK),,$(BIN) collect --task hopper --level random --size $(RUN_SIZE) --seed $(RUN_SEED))
+	@mkdir -p $(RUN_DIR)/logs
+	@echo "darl toy (Fig. 1) -> $(RUN_DIR)/toy, beside the dataset; log $(RUN_DIR)/logs/toy.log"
+	@OMP_NUM_THREADS=1 $(BIN) toy --out $(RUN_DIR)/toy > $(RUN_DIR)/logs/toy.log 2>&1 & toy=$$!; \
+	  $(if $(TASK),true,$(BIN) collect --task hopper --level random --size $(RUN_SIZE) --seed $(RUN_SEED)); c=$$?; \
+	  wait $$toy || { echo "darl toy failed: $(RUN_DIR)/logs/toy.log"; tail -5 $(RUN_DIR)/logs/toy.log; exit 1; }; exit $$c
 	$(BIN) dataset info $(if $(TASK),$(TASK),data/hopper-random-gen-v2.hdf5) --task $(RUN_TASK)
-	@for algo in darl td3bc; do \
-	  $(BIN) train --config configs/$$algo/$(RUN_TASK).yaml --resume $(RUN_DIR)/runs/$$algo-$(RUN_TASK)-s$(RUN_SEED) --steps $(RUN_STEPS) --eval-every $(RUN_EVAL) \
-	    --seed $(RUN_SEED) || exit 1; \
-	done
+	@set -o pipefail; pids=; for algo in $(RUN_ALGOS); do \
+	  ( $(BIN) train --config configs/$$algo/$(RUN_TASK).yaml --resume $(RUN_DIR)/runs/$$algo-$(RUN_TASK)-s$(RUN_SEED) \
+	      --steps $(RUN_STEPS) --eval-every $(RUN_EVAL) --seed $(RUN_SEED) --set train.threads=1 2>&1 \
+	    | sed -u "s/^/[$$algo] /" ) & pids="$$pids $$!"; \
+	done; fail=0; for p in $$pids; do wait $$p || fail=1; done; exit $$fail
 	$(BIN) table $(RUN_DIR)/runs --paper --out $(RUN_DIR)/table.md
 	$(BIN) plot $(RUN_DIR)/runs --out $(RUN_DIR)
 	@cat $(RUN_DIR)/table.md
-	@echo "results: $(RUN_DIR)/table.md and $(RUN_DIR)/*.png (runs in $(RUN_DIR)/runs)"
+	@echo
+	@$(BIN) context $(RUN_DIR)/runs --full-config configs/darl/$(RUN_TASK).yaml \
+	  --verdicts results/table3-gen/compare.md --campaign results/sweeps/table3-gen --curves $(RUN_DIR)
+	@echo "toy (Fig. 1): AUROC of telling far from near (state, action) cells by each estimator's uncertainty; picture $(RUN_DIR)/toy/toy_uncertainty.png"
+	@grep AUROC $(RUN_DIR)/logs/toy.log | sed 's|^|  |'
+	@echo "results: $(RUN_DIR)/table.md and $(RUN_DIR)/*.png (runs in $(RUN_DIR)/runs, toy in $(RUN_DIR)/toy)"
 
 test: setup
 	cargo test --release -- --test-threads=2

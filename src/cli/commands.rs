@@ -656,3 +656,25 @@ pub fn table_cmd(
     }
     Ok(())
 }
+
+pub(super) fn context_cmd(
+    runs_dirs: &[PathBuf],
+    full_config: &Path,
+    verdicts: &Path,
+    campaign: Option<&Path>,
+    curves: &Path,
+) -> Result<()> {
+    let runs = crate::report::find_runs(runs_dirs)?;
+    if runs.is_empty() {
+        bail!(
+            "no eval.json under {}",
+            runs_dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", ")
+        );
+    }
+    let campaign = campaign.map(|c| crate::report::find_runs(&[c.to_path_buf()])).transpose()?;
+    let src = crate::report::context::Sources { full_config, verdicts, campaign: campaign.as_deref(), curves };
+    for line in crate::report::context::lines(&runs, &src)? {
+        println!("{line}");
+    }
+    Ok(())
+}

@@ -17,7 +17,7 @@ mod experiments;
 mod sweep;
 pub use crate::train::checkpoint_dir;
 pub use bench::BenchArgs;
-use commands::{collect_cmd, eval_checkpoint, rollout_cmd, table_cmd, train_cmd};
+use commands::{collect_cmd, context_cmd, eval_checkpoint, rollout_cmd, table_cmd, train_cmd};
 pub use sweep::{Launcher, SweepAction, SweepArgs, SweepCommon};
 
 pub const LONG_VERSION: &str = concat!(
@@ -107,6 +107,26 @@ pub enum Command {
         /// (eval.json modification time) and say which was dropped (refused otherwise).
         #[arg(long)]
         dedupe: bool,
+    },
+    /// The context of a fresh table (what `make run` prints under it), every line read from
+    /// files: the budget as a share of the full config's, the committed campaign's verdicts (one line per set) and where the curves are.
+    Context {
+        /// The fresh runs (directories searched for eval.json).
+        #[arg(required = true, num_args = 1..)]
+        runs_dirs: Vec<PathBuf>,
+        /// The config whose `train.steps` is the full budget.
+        #[arg(long)]
+        full_config: PathBuf,
+        /// A committed `darl table --compare` markdown table with a column pairing the runs'
+        /// algorithms (e.g. results/table3-gen/compare.md).
+        #[arg(long)]
+        verdicts: PathBuf,
+        /// The committed campaign's runs, for its budget and seeds in the campaign line.
+        #[arg(long)]
+        campaign: Option<PathBuf>,
+        /// Where the fresh runs' curves were drawn (`darl plot --out`).
+        #[arg(long, default_value = ".")]
+        curves: PathBuf,
     },
     /// Rewrite the generated result tables of README.md and results/README.md (the blocks
     /// between `<!-- results: PATH -->` and `<!-- /results -->`) from the committed files they
@@ -422,7 +442,12 @@ pub fn run(cli: Cli) -> Result<()> {
     // package is reported as one line, before any other context is attached.
     if !matches!(
         cli.command,
-        Command::Info { .. } | Command::Table { .. } | Command::Plot { .. } | Command::Sweep(_) | Command::Toy { .. }
+        Command::Info { .. }
+            | Command::Table { .. }
+            | Command::Context { .. }
+            | Command::Plot { .. }
+            | Command::Sweep(_)
+            | Command::Toy { .. }
     ) {
         crate::python::ensure()?;
     }
@@ -447,6 +472,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Collect(a) => collect_cmd(a),
         Command::Table { runs_dirs, format, paper, out, mixed, compare, dedupe } => {
             table_cmd(&runs_dirs, format, paper, out.as_deref(), mixed, compare.as_deref(), dedupe)
+        }
+        Command::Context { runs_dirs, full_config, verdicts, campaign, curves } => {
+            context_cmd(&runs_dirs, &full_config, &verdicts, campaign.as_deref(), &curves)
         }
         Command::Readme { check } => {
             let root = std::path::Path::new(env!("DARL_BUILD_ROOT"));

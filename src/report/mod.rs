@@ -2,6 +2,7 @@
 //! published numbers), the cells' comparisons, drop diagnostics, the README's result blocks, and
 //! (in `plot`) learning-curve PNGs and Fig. 3's ablation bars.
 pub mod compare;
+pub mod context;
 pub mod drops;
 mod plot;
 pub mod readme;
@@ -310,7 +311,9 @@ pub enum TableFormat {
 }
 
 /// Renders the table. Cells read "last ± std / best ± std (n)"; the best last-10 mean of a
-/// row is bold. With `paper`, the published columns follow, labelled as such.
+/// row is bold when every cell of the row has at least [`compare::MIN_SEEDS`] seeds (no
+/// ranking from fewer), and a table with such cells ends with a line naming them (md, and as a
+/// comment in LaTeX). With `paper`, the published columns follow, labelled as such.
 pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
     let paper_cols: Vec<&str> = if paper {
         let mut v: Vec<&str> = Vec::new();
@@ -344,7 +347,7 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
         .collect();
     match format {
         TableFormat::Md => {
-            out.push_str("Cells: last-10-evaluation mean ± std / best evaluation mean ± std over seeds (n); normalised D4RL scores, or raw returns for tasks without references. Bold: best last-10 mean in the row. \"(paper)\" columns are the published numbers of the DARL paper on the real D4RL data, shown only for rows whose runs all trained on that task's D4RL file.\n\n");
+            out.push_str("Cells: last-10-evaluation mean ± std / best evaluation mean ± std over seeds (n); normalised D4RL scores, or raw returns for tasks without references. Bold: best last-10 mean in the row, in rows whose every cell has n ≥ 3. \"(paper)\" columns are the published numbers of the DARL paper on the real D4RL data, shown only for rows whose runs all trained on that task's D4RL file.\n\n");
             out.push_str(&format!("| {} |\n", header.join(" | ")));
             out.push_str(&format!("|{}\n", " --- |".repeat(header.len())));
         }
@@ -365,6 +368,7 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
     }
     for (task, cells) in &t.rows {
         let best = cells.values().map(|c| c.last_mean).fold(f64::NEG_INFINITY, f64::max);
+        let ranked = cells.len() > 1 && cells.values().all(|c| c.seeds >= compare::MIN_SEEDS);
         let pub_row =
             if t.d4rl_rows.contains(task) { paper_row(task).map(|(_, v)| v).unwrap_or_default() } else { Vec::new() };
         let pub_val = |c: &str| pub_row.iter().find(|(k, _)| *k == c).map(|(_, v)| *v).unwrap_or("-");
@@ -390,7 +394,7 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
                 let mut f = vec![if latex { task.replace('_', "\\_") } else { task.clone() }];
                 for a in &t.algos {
                     f.push(match cells.get(a) {
-                        Some(c) => fmt_cell(c, c.last_mean == best && cells.len() > 1, latex),
+                        Some(c) => fmt_cell(c, ranked && c.last_mean == best, latex),
                         None => "-".into(),
                     });
                 }
@@ -412,7 +416,35 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
     if format == TableFormat::Latex {
         out.push_str("\\hline\n\\end{tabular}\n");
     }
+    if let Some(note) = few_seeds_note(t) {
+        match format {
+            TableFormat::Md => out.push_str(&format!("\n{note}\n")),
+            TableFormat::Latex => out.push_str(&format!("% {note}\n")),
+            TableFormat::Csv => {}
+        }
+    }
     out
+}
+
+/// The line a table with cells of fewer than [`compare::MIN_SEEDS`] seeds ends with, naming
+/// them; `None` when every cell has enough.
+pub fn few_seeds_note(t: &Table) -> Option<String> {
+    let few: Vec<String> = t
+        .rows
+        .iter()
+        .flat_map(|(task, cells)| {
+            cells
+                .iter()
+                .filter(|(_, c)| c.seeds < compare::MIN_SEEDS)
+                .map(move |(a, c)| format!("{a} on {task} (n={})", c.seeds))
+        })
+        .collect();
+    if few.is_empty() {
+        return None;
+    }
+    let n1 = t.rows.values().flat_map(|r| r.values()).all(|c| c.seeds == 1 || c.seeds >= compare::MIN_SEEDS);
+    let why = if n1 { "no ranking from one seed" } else { "no ranking from fewer than 3 seeds" };
+    Some(format!("n < {}: {}: {why}, so those rows have no bold cell.", compare::MIN_SEEDS, few.join(", ")))
 }
 
 #[cfg(test)]
@@ -487,9 +519,21 @@ mod tests {
 
     #[test]
     fn markdown_bolds_the_row_best_and_adds_paper_columns() {
+        // With 3 seeds in every cell the row's best last-10 mean is bold, and no note follows.
+        let mut three: Vec<_> = runs().into_iter().filter(|r| r.1.task == "hopper-medium-v2").collect();
+        three.push(run("hopper-medium-v2", "darl", 2, 62.0, 72.0));
+        three.extend((1..3).map(|s| run("hopper-medium-v2", "td3bc", s, 50.0, 55.0)));
+        let md = render(&build_table(&three), TableFormat::Md, false);
+        assert!(md.contains("**62.0 ± 1.6 / 72.0 ± 1.6 (n=3)**"), "{md}");
+        assert!(md.contains("| 50.0 ± 0.0 / 55.0 ± 0.0 (n=3) |") && !md.contains("n < 3"), "{md}");
+        // With fewer than 3 seeds in a cell the row is not ranked, and the table says which cells.
         let md = render(&build_table(&runs()), TableFormat::Md, true);
-        assert!(md.contains("**62.0 ± 2.0 / 72.0 ± 2.0 (n=2)**"), "{md}");
+        assert!(md.contains("| 62.0 ± 2.0 / 72.0 ± 2.0 (n=2) |") && !md.contains("**"), "{md}");
         assert!(md.contains("| 50.0 ± 0.0 / 55.0 ± 0.0 (n=1) |"), "{md}");
+        assert!(
+            md.contains("n < 3: darl on hopper-medium-v2 (n=2), td3bc on hopper-medium-v2 (n=1), darl on walker2d-random-v2 (n=1): no ranking from fewer than 3 seeds"),
+            "{md}"
+        );
         assert!(md.contains("DARL (paper)") && md.contains("63.7±2.6"), "{md}");
         // The same runs on a generated set (or any other file) get no published numbers.
         let generated: Vec<_> = runs()

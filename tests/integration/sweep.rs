@@ -141,3 +141,76 @@ fn packed_sweep_runs_equal_unpacked_ones() {
     let again = darl(&["sweep", &file, "--out", &packed, "--pack", "2"]);
     assert_eq!(again.stdout.matches("done (skipped)").count(), 4, "{}", again.stdout);
 }
+
+/// `darl context` (what `make run` prints under its table) reads every line from files: the
+/// budget from the runs' eval.json and the full config, one verdict line per set from the
+/// committed `results/table3-gen/compare.md`, the curves from disk. A verdict changed in a copy
+/// of compare.md changes the printed line.
+#[test]
+fn context_lines_come_from_the_committed_files() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let runs = root.join("results/sweeps/table3-gen/runs");
+    let (d, t) = (runs.join("darl-hopper-random-gen-v2-s0"), runs.join("td3bc-hopper-random-gen-v2-s0"));
+    let compare = root.join("results/table3-gen/compare.md");
+    let full = root.join("configs/darl/hopper-random-gen-v2.yaml");
+    let s = |p: &Path| p.display().to_string();
+    let ctx = |verdicts: &Path| {
+        let r = darl(&[
+            "context",
+            &s(&d),
+            &s(&t),
+            "--full-config",
+            &s(&full),
+            "--verdicts",
+            &s(verdicts),
+            "--curves",
+            &s(&root.join("results/table3-gen")),
+        ]);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        r.stdout
+    };
+    let out = ctx(&compare);
+    let steps = |p: &Path| -> u64 {
+        let j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p.join("eval.json")).unwrap()).unwrap();
+        j["steps"].as_u64().unwrap()
+    };
+    let share = 100.0 * steps(&d) as f64 / 1_000_000.0;
+    assert!(out.contains(&format!("= {share:.1} % of the full 1,000,000 (train.steps of {})", s(&full))), "{out}");
+    // One line per row of the committed table's "darl vs td3bc" column, as written there.
+    let text = std::fs::read_to_string(&compare).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().trim_matches('|').split('|').map(str::trim).collect();
+    let col = header.iter().position(|h| *h == "darl vs td3bc").expect("committed compare.md has darl vs td3bc");
+    let mut rows = 0;
+    for line in text.lines().skip(2).take_while(|l| l.starts_with('|')) {
+        let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
+        assert!(out.contains(&format!("  {}: {}", cells[0], cells[col])), "{} missing:\n{out}", cells[0]);
+        rows += 1;
+    }
+    assert!(rows >= 6 && out.contains("hopper-random-gen-v2: ") && out.contains("<- this run's set"), "{out}");
+    assert!(out.contains("curves (hopper-random-gen-v2): this run"), "{out}");
+    // A changed verdict in a copy changes the printed line.
+    let dir = scratch("context");
+    let copy = dir.join("compare.md");
+    let changed: String = text
+        .lines()
+        .map(|l| {
+            if l.starts_with("| hopper-random-gen-v2 |") {
+                l.replace("beats (Δ +8.3", "loses (Δ -8.3")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert_ne!(changed, text.trim_end(), "the committed hopper random verdict is the one this test edits");
+    std::fs::write(&copy, changed).unwrap();
+    let out2 = ctx(&copy);
+    let line = |o: &str| o.lines().find(|l| l.starts_with("  hopper-random-gen-v2:")).map(str::to_string);
+    assert_ne!(line(&out), line(&out2));
+    assert!(line(&out2).unwrap().contains("loses (Δ -8.3"), "{out2}");
+    // A table with no column pairing the runs' algorithms is one clear error naming the file.
+    std::fs::write(&copy, "| task | tqc vs bc |\n| --- | --- |\n| x | ties |\n").unwrap();
+    let r = darl(&["context", &s(&d), &s(&t), "--full-config", &s(&full), "--verdicts", &s(&copy)]);
+    assert!(r.code != 0 && r.stderr.contains("compare.md") && r.stderr.contains("td3bc, darl"), "{}", r.stderr);
+}
