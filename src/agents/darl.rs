@@ -6,11 +6,11 @@ use std::rc::Rc;
 use tch::{Device, Kind, Tensor};
 
 use super::losses::{
-    drop_counts, quantile_huber_loss, quantile_huber_surrogate, quantile_midpoints, td3bc_actor_loss, truncated_target,
+    quantile_huber_loss, quantile_huber_surrogate, quantile_midpoints, td3bc_actor_loss, truncated_target,
 };
 use super::truncation::Truncation;
 use super::{percentile, ActorCritic, Agent, Batch, UpdateStats};
-use crate::config::{Config, DropRule, QueryPoint};
+use crate::config::{Config, QueryPoint};
 use crate::uncertainty::DistanceUncertainty;
 
 /// One packed member's own settings: its config (seed, η, C_min/C_max and algo may differ
@@ -20,9 +20,9 @@ struct Member {
     /// What this member drops (made once from its config).
     truncation: Truncation,
     uncertainty: Option<Rc<DistanceUncertainty>>,
-    /// Squared R_k below which f(U) = C_min ([`drop_floor_sq`]); 0 = always query exactly.
+    /// Squared R_k below which f(U) = C_min, and above which f(U) = C_max
+    /// ([`Truncation::shortcut_bounds`]); (0, ∞) = always query exactly.
     floor_sq: f32,
-    /// Squared R_k above which f(U) = C_max ([`drop_ceil_sq`]); ∞ = no ceiling.
     ceil_sq: f32,
 }
 
@@ -33,35 +33,6 @@ pub struct Darl {
     nets: ActorCritic,
     /// τ_j = (j + 0.5)/N_A, `[N_A]`.
     taus: Tensor,
-}
-
-/// The squared R_k whose calibrated uncertainty is `u_c`, if the real Eq. 3 → calibration →
-/// f(U) path gives it `want` atoms (the check that makes the shortcut exact); else None.
-fn checked_bound_sq(u: &DistanceUncertainty, u_c: f64, eta: f64, c_min: i64, c_max: i64, want: i64) -> Option<f32> {
-    let r = (u.distance_at(u_c) as f32).min(f32::MAX.sqrt() / 2.0);
-    let r_sq = r * r;
-    // What the clamped query returns for a target settled at this bound.
-    let drop = drop_counts(&u.calibrate(&u.raw_from_distances(&[r_sq.sqrt()], Device::Cpu)), eta, c_min, c_max);
-    (r_sq.is_finite() && r_sq > 0.0 && drop.int64_value(&[0]) == want).then_some(r_sq)
-}
-
-/// The squared k-th-neighbour distance below which the drop count is C_min. f(U) is monotone
-/// in R_k and constant (C_min) below R_0·exp((C_min + ½)/(η·gain)), so an unlogged training step
-/// only needs max(R_k, floor) (`KnnIndex::kth_distance_clamped`). The floor sits 0.1 % inside
-/// that bound and is checked through the pipeline itself; if the check fails, 0 (no floor).
-pub fn drop_floor_sq(u: &DistanceUncertainty, eta: f64, c_min: i64, c_max: i64) -> f32 {
-    checked_bound_sq(u, (c_min as f64 + 0.5) / eta - 1e-3, eta, c_min, c_max, c_min).unwrap_or(0.0)
-}
-
-/// The squared k-th-neighbour distance above which the drop count is C_max: f(U) reaches
-/// C_max at U_c = (C_max − ½)/η, so an unlogged step only needs min(R_k, ceiling), and a far
-/// target is settled by a radius search over the few points near it. The ceiling sits 0.1 %
-/// outside that bound and is checked like the floor; ∞ if the check fails (no ceiling).
-pub fn drop_ceil_sq(u: &DistanceUncertainty, eta: f64, c_min: i64, c_max: i64) -> f32 {
-    if !(eta > 0.0) || c_max <= c_min {
-        return f32::INFINITY;
-    }
-    checked_bound_sq(u, (c_max as f64 - 0.5) / eta + 1e-3, eta, c_min, c_max, c_max).unwrap_or(f32::INFINITY)
 }
 
 impl Darl {
@@ -79,14 +50,7 @@ impl Darl {
             .zip(estimators)
             .map(|(cfg, uncertainty)| {
                 let truncation = Truncation::from_config(cfg);
-                // The exact k-NN shortcut bounds hold for the log-distance rule; the linear rule
-                // queries every distance exactly.
-                let (floor_sq, ceil_sq) = match (truncation, &uncertainty) {
-                    (Truncation::Adaptive { rule: DropRule::LogDistance, eta, c_min, c_max }, Some(u)) => {
-                        (drop_floor_sq(u, eta, c_min, c_max), drop_ceil_sq(u, eta, c_min, c_max))
-                    }
-                    _ => (0.0, f32::INFINITY),
-                };
+                let (floor_sq, ceil_sq) = truncation.shortcut_bounds(uncertainty.as_deref());
                 Member { cfg: cfg.clone(), truncation, uncertainty, floor_sq, ceil_sq }
             })
             .collect();
@@ -99,63 +63,33 @@ impl Agent for Darl {
         self.members.len()
     }
 
+    /// Algorithm 1's lines 5–10 for every member at once, in the paper's order: the target
+    /// (a', U, f(U), the truncated atoms), Eq. 4's critic step, Eq. 1's delayed actor step, the
+    /// Polyak update.
     fn update(&mut self, batch: &Batch, step: u64, log: bool) -> Option<Vec<UpdateStats>> {
-        let (cfg, n) = (&self.members[0].cfg, &mut self.nets);
-        let (a, c) = (&cfg.actor, &cfg.critic);
-        let s = self.members.len() as i64;
+        let Darl { members, nets: n, taus } = self;
+        let (a, c) = (&members[0].cfg.actor, &members[0].cfg.critic);
+        let s = members.len() as i64;
         let b = batch.obs.size()[0] / s; // rows per member
-        let rows = |t: &Tensor, i: usize| t.narrow(0, i as i64 * b, b);
-        let c_min_all = self.members.iter().map(|m| m.truncation.range().0).min().unwrap_or(0);
-        let total = c.n_critics * c.n_quantiles;
+        let total = c.n_critics * c.n_quantiles; // pooled atoms N_C·N_A
 
-        // --- Critic loss (Eq. 4) against the adaptive truncated target ---
+        // --- The target (lines 5–7): a' = π_target(s') + clipped noise, U, f(U), truncation ---
         let next_a =
             tch::no_grad(|| n.smoothed_target_action(&batch.next_obs, &batch.noise, a.policy_noise, a.noise_clip));
-        // U(s', π(s')) for each target (Algorithm 1, line 6; `query: target` uses a' instead):
-        // features on the device, the k-NN query on the host, per member. Unlogged steps need
-        // only clamp(R_k, floor, ceiling): the same drop counts.
-        let needs_pi =
-            self.members.iter().any(|m| m.uncertainty.is_some() && m.cfg.uncertainty.query == QueryPoint::Policy);
-        let pi_next = needs_pi.then(|| tch::no_grad(|| n.actor.forward(&batch.next_obs)));
-        let dist: Vec<Option<Vec<f32>>> = self
-            .members
-            .iter()
-            .enumerate()
-            .map(|(i, m)| {
-                m.uncertainty.as_ref().map(|u| {
-                    let query_a = match (&m.cfg.uncertainty.query, &pi_next) {
-                        (QueryPoint::Policy, Some(pi)) => pi,
-                        _ => &next_a,
-                    };
-                    let (floor_sq, ceil_sq) = if log { (0.0, f32::INFINITY) } else { (m.floor_sq, m.ceil_sq) };
-                    let points = tch::no_grad(|| u.features(&rows(&batch.next_obs, i), &rows(query_a, i)));
-                    u.index.kth_distance_clamped(&points, floor_sq, ceil_sq)
-                })
-            })
-            .collect();
+        let dist = knn_distances(members, n, batch, &next_a, log); // per member: R_k `[B]`
         let next_atoms =
             tch::no_grad(|| n.critic_target.forward_members(&Tensor::cat(&[&batch.next_obs, &next_a], 1), s)); // [S·B, N_C, N_A]
         let pred = n.critic.forward_members(&Tensor::cat(&[&batch.obs, &batch.actions], 1), s); // [S·B, N_C, N_A]
-        let (target, mask, unc, drop) = tch::no_grad(|| {
-            let mut unc = Vec::new(); // per member: (raw U, calibrated U_c), `[B]` each
-            let mut drops = Vec::new();
-            for (m, r) in self.members.iter().zip(&dist) {
-                // f(U) atoms dropped per sample (line 7), by the member's truncation.
-                let (drop, u) =
-                    m.truncation.drops(m.uncertainty.as_deref(), r.as_deref(), b, total, batch.obs.device());
-                drops.push(drop);
-                unc.push(u);
-            }
-            let drop = Tensor::cat(&drops, 0); // [S·B]
-            let (target, mask) =
-                truncated_target(&next_atoms, &drop, &batch.reward, &batch.terminal, c.gamma, c_min_all);
-            (target, mask, unc, drop)
-        });
-        // Eq. 4's gradient in closed form (the pairwise loss's gradient; see losses.rs), line 8.
-        let surrogate = quantile_huber_surrogate(&pred, &target, &mask, &self.taus, c.kappa, s, c.loss_norm);
+        let (drop, unc) = tch::no_grad(|| member_drops(members, &dist, b, total, batch.obs.device())); // [S·B]
+        let c_min_all = members.iter().map(|m| m.truncation.range().0).min().unwrap_or(0);
+        let (target, mask) =
+            tch::no_grad(|| truncated_target(&next_atoms, &drop, &batch.reward, &batch.terminal, c.gamma, c_min_all)); // [S·B, N_C·N_A − C_min] each
+
+        // --- Critic loss (Eq. 4), line 8: the pairwise loss's gradient in closed form ---
+        let surrogate = quantile_huber_surrogate(&pred, &target, &mask, taus, c.kappa, s, c.loss_norm);
         n.critic_opt.backward_step(&surrogate);
 
-        // --- Actor loss (Eq. 1), delayed (line 9); then the target update ---
+        // --- Actor loss (Eq. 1), delayed (line 9); then the target update (line 10) ---
         if step.is_multiple_of(a.policy_delay) {
             n.critic_vs.freeze();
             let pi = n.actor.forward(&batch.obs);
@@ -167,91 +101,120 @@ impl Agent for Darl {
             n.update_targets(c.tau);
             n.last_actor = Some((actor_loss.detach(), lambda));
         }
-        if !log {
-            return None;
-        }
-        let share = |t: Tensor| t.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
-        let stats = self
-            .members
-            .iter()
-            .enumerate()
-            .map(|(i, m)| {
-                let (c_min, c_max) = m.truncation.range();
-                // This member's own target width (its C_min), as in a single run.
-                let (tg, mk) =
-                    (rows(&target, i).narrow(1, 0, total - c_min), rows(&mask, i).narrow(1, 0, total - c_min));
-                let critic_loss =
-                    tch::no_grad(|| quantile_huber_loss(&rows(&pred, i), &tg, &mk, &self.taus, c.kappa, c.loss_norm));
-                let dr = rows(&drop, i);
-                let d = dr.to_kind(Kind::Float);
-                let mut st = UpdateStats {
-                    critic_loss: critic_loss.double_value(&[]),
-                    actor_loss: self.nets.last_actor_stats(i as i64).0,
-                    q_mean: rows(&pred, i).mean(Kind::Float).double_value(&[]),
-                    lambda: self.nets.last_actor_stats(i as i64).1,
-                    drop_mean: d.mean(Kind::Float).double_value(&[]),
-                    drop_p05: percentile(&d, 0.05),
-                    drop_p50: percentile(&d, 0.5),
-                    drop_p95: percentile(&d, 0.95),
-                    drop_max: d.max().double_value(&[]),
-                    drop_at_min: share(dr.eq(c_min)),
-                    drop_at_max: share(dr.eq(c_max)),
-                    ..UpdateStats::nan()
-                };
-                if let Some((raw, cal)) = &unc[i] {
-                    st.u_raw_mean = raw.mean(Kind::Float).double_value(&[]);
-                    st.u_mean = cal.mean(Kind::Float).double_value(&[]);
-                    st.u_p50 = percentile(cal, 0.5);
-                    st.u_p95 = percentile(cal, 0.95);
-                    st.u_p99 = percentile(cal, 0.99);
-                }
-                st
-            })
-            .collect();
-        Some(stats)
+        log.then(|| {
+            logged_stats(
+                members,
+                n,
+                taus,
+                &Step { pred: &pred, target: &target, mask: &mask, drop: &drop, unc: &unc, b },
+            )
+        })
     }
 
     super::agent_state_via_nets!();
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::config::UncertaintyConfig;
+/// Each member's k-th-neighbour feature distance R_k of its targets (Algorithm 1, line 6;
+/// `[B]` per member, None without an estimator): features of (s', π(s')) — or of (s', a') with
+/// `query: target` — on the device, the k-NN query on the host. Unlogged steps need only
+/// clamp(R_k, floor, ceiling), which gives the same drop counts.
+fn knn_distances(
+    members: &[Member],
+    n: &ActorCritic,
+    batch: &Batch,
+    next_a: &Tensor,
+    log: bool,
+) -> Vec<Option<Vec<f32>>> {
+    let b = batch.obs.size()[0] / members.len() as i64;
+    let rows = |t: &Tensor, i: usize| t.narrow(0, i as i64 * b, b);
+    let needs_pi = members.iter().any(|m| m.uncertainty.is_some() && m.cfg.uncertainty.query == QueryPoint::Policy);
+    let pi_next = needs_pi.then(|| tch::no_grad(|| n.actor.forward(&batch.next_obs)));
+    let distances = |(i, m): (usize, &Member)| {
+        m.uncertainty.as_ref().map(|u| {
+            let query_a = match (&m.cfg.uncertainty.query, &pi_next) {
+                (QueryPoint::Policy, Some(pi)) => pi,
+                _ => next_a,
+            };
+            let (floor_sq, ceil_sq) = if log { (0.0, f32::INFINITY) } else { (m.floor_sq, m.ceil_sq) };
+            let points = tch::no_grad(|| u.features(&rows(&batch.next_obs, i), &rows(query_a, i)));
+            u.index.kth_distance_clamped(&points, floor_sq, ceil_sq)
+        })
+    };
+    members.iter().enumerate().map(distances).collect()
+}
 
-    #[test]
-    fn floored_query_gives_the_exact_drop_counts() {
-        tch::manual_seed(4);
-        let cpu = (Kind::Float, Device::Cpu);
-        let s = Tensor::randn([5000, 4], cpu);
-        let a = Tensor::rand([5000, 2], cpu) * 2.0 - 1.0;
-        let u = DistanceUncertainty::fit(&s, &a, &UncertaintyConfig::default(), 2).unwrap();
-        let (eta, c_min, c_max) = (10.0, 10, 60);
-        let floor_sq = drop_floor_sq(&u, eta, c_min, c_max);
-        assert!(floor_sq > 0.0);
-        // Query actions from in-distribution to far outside, so every drop count range occurs.
-        let qs = s.narrow(0, 0, 600);
-        let qa = &a.narrow(0, 0, 600) * Tensor::linspace(0.0, 6.0, 600, cpu).unsqueeze(1);
-        let points = u.features(&qs, &qa);
-        let drops = |r: Vec<f32>| drop_counts(&u.calibrate(&u.raw_from_distances(&r, Device::Cpu)), eta, c_min, c_max);
-        let exact = drops(u.index.kth_distance(&points));
-        let floored = drops(u.index.kth_distance_floored(&points, floor_sq));
-        assert_eq!(Vec::<i64>::try_from(&exact).unwrap(), Vec::<i64>::try_from(&floored).unwrap());
-        let ceil_sq = drop_ceil_sq(&u, eta, c_min, c_max);
-        assert!(ceil_sq.is_finite() && ceil_sq > floor_sq);
-        let clamped = drops(u.index.kth_distance_clamped(&points, floor_sq, ceil_sq));
-        assert_eq!(Vec::<i64>::try_from(&exact).unwrap(), Vec::<i64>::try_from(&clamped).unwrap());
-        let at_max = exact.eq(c_max).sum(Kind::Int64).int64_value(&[]);
-        assert!(at_max > 20, "{at_max} of 600 queries at C_max");
-        // The ceiling is tight: 1 % below it the count is C_max − 1.
-        assert_eq!(drops(vec![ceil_sq.sqrt() * 0.99]).int64_value(&[0]), c_max - 1);
-        let at_min = exact.eq(c_min).sum(Kind::Int64).int64_value(&[]);
-        assert!(at_min > 50 && at_min < 550, "{at_min} of 600 queries at C_min");
-        // The floor is tight: 1 % above it the count is already C_min + 1.
-        assert_eq!(drops(vec![floor_sq.sqrt() * 1.01]).int64_value(&[0]), c_min + 1);
-        // η = 0 drops C_min whatever U is: the floor is as large as it can be.
-        assert!(drop_floor_sq(&u, 0.0, c_min, c_max) > 1e30);
-    }
+/// Per member, the uncertainty its rule saw: (raw U, the rule's input), `[B]` each.
+type SeenUncertainty = Option<(Tensor, Tensor)>;
+
+/// f(U) atoms dropped per target (line 7) by each member's truncation, `[S·B]` Int64, and
+/// what each member's rule saw (for the logs).
+fn member_drops(
+    members: &[Member],
+    dist: &[Option<Vec<f32>>],
+    b: i64,
+    total: i64,
+    device: Device,
+) -> (Tensor, Vec<SeenUncertainty>) {
+    let (drops, unc): (Vec<Tensor>, Vec<SeenUncertainty>) = members
+        .iter()
+        .zip(dist)
+        .map(|(m, r)| m.truncation.drops(m.uncertainty.as_deref(), r.as_deref(), b, total, device))
+        .unzip();
+    (Tensor::cat(&drops, 0), unc)
+}
+
+/// One update's tensors that the logged stats read.
+struct Step<'a> {
+    /// `[S·B, N_C, N_A]`.
+    pred: &'a Tensor,
+    /// `[S·B, N_C·N_A − min C_min]` each.
+    target: &'a Tensor,
+    mask: &'a Tensor,
+    /// `[S·B]`.
+    drop: &'a Tensor,
+    unc: &'a [SeenUncertainty],
+    /// Rows per member.
+    b: i64,
+}
+
+/// Each member's logged row: its critic loss over its own target width (its C_min, as in a
+/// single run), its last actor step, and its drop and uncertainty distributions.
+fn logged_stats(members: &[Member], n: &ActorCritic, taus: &Tensor, t: &Step) -> Vec<UpdateStats> {
+    let c = &members[0].cfg.critic;
+    let total = c.n_critics * c.n_quantiles;
+    let rows = |x: &Tensor, i: usize| x.narrow(0, i as i64 * t.b, t.b);
+    let share = |x: Tensor| x.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+    let member = |(i, m): (usize, &Member)| {
+        let (c_min, c_max) = m.truncation.range();
+        let (tg, mk) = (rows(t.target, i).narrow(1, 0, total - c_min), rows(t.mask, i).narrow(1, 0, total - c_min));
+        let critic_loss = tch::no_grad(|| quantile_huber_loss(&rows(t.pred, i), &tg, &mk, taus, c.kappa, c.loss_norm));
+        let dr = rows(t.drop, i);
+        let d = dr.to_kind(Kind::Float);
+        let (actor_loss, lambda) = n.last_actor_stats(i as i64);
+        let mut st = UpdateStats {
+            critic_loss: critic_loss.double_value(&[]),
+            actor_loss,
+            q_mean: rows(t.pred, i).mean(Kind::Float).double_value(&[]),
+            lambda,
+            drop_mean: d.mean(Kind::Float).double_value(&[]),
+            drop_p05: percentile(&d, 0.05),
+            drop_p50: percentile(&d, 0.5),
+            drop_p95: percentile(&d, 0.95),
+            drop_max: d.max().double_value(&[]),
+            drop_at_min: share(dr.eq(c_min)),
+            drop_at_max: share(dr.eq(c_max)),
+            ..UpdateStats::nan()
+        };
+        if let Some((raw, cal)) = &t.unc[i] {
+            st.u_raw_mean = raw.mean(Kind::Float).double_value(&[]);
+            st.u_mean = cal.mean(Kind::Float).double_value(&[]);
+            st.u_p50 = percentile(cal, 0.5);
+            st.u_p95 = percentile(cal, 0.95);
+            st.u_p99 = percentile(cal, 0.99);
+        }
+        st
+    };
+    members.iter().enumerate().map(member).collect()
 }
 
 #[cfg(test)]
@@ -317,7 +280,7 @@ mod equivalence {
 #[cfg(test)]
 mod pytorch {
     use super::*;
-    use crate::agents::losses::linear_drop_counts;
+    use crate::agents::truncation::{drop_counts, linear_drop_counts};
     use std::collections::BTreeMap;
 
     /// Golden check against PyTorch: four DARL updates (critic every step; actor and Polyak

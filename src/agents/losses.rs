@@ -1,5 +1,5 @@
 //! The losses, as pure functions of tensors: quantile Huber (Eq. 4), the adaptive truncated
-//! target, TD3+BC's actor loss (Eq. 1), TD3's twin-critic loss, behaviour cloning.
+//! target (the drop counts come from [`super::truncation`]), TD3+BC's actor loss (Eq. 1), TD3's twin-critic loss, behaviour cloning.
 //!
 //! Layouts: critic atoms `[batch, n_critics, n_quantiles]`; pooled targets `[batch, m]` with a
 //! `[batch, m]` mask (1 = kept atom); actions `[batch, act_dim]`; scalars per sample `[batch]`.
@@ -13,22 +13,6 @@ use crate::config::LossNorm;
 /// τ_j = (j + 0.5) / N_A, `[n_quantiles]`.
 pub fn quantile_midpoints(n_quantiles: i64, device: tch::Device) -> Tensor {
     (Tensor::arange(n_quantiles, (Kind::Float, device)) + 0.5) / n_quantiles as f64
-}
-
-/// Number of atoms to drop per sample: f(U) = clip(round(η·U), C_min, C_max), `[batch]` Int64.
-pub fn drop_counts(u: &Tensor, eta: f64, c_min: i64, c_max: i64) -> Tensor {
-    (u * eta).round().clamp(c_min as f64, c_max as f64).to_kind(Kind::Int64)
-}
-
-/// The DARL authors' drop rule from raw distances `d` `[batch]` (float32): of the `total`
-/// pooled atoms keep the lowest ⌈(total − C_min) − (C_max − C_min)·clip(η·d, 0, 1)⌉ (their
-/// float32 `arange(total) < cond` mask), so drop C_min + ⌊(C_max − C_min)·clip(η·d, 0, 1)⌋
-/// up to float32 rounding; `[batch]` Int64.
-pub fn linear_drop_counts(d: &Tensor, eta: f64, c_min: i64, c_max: i64, total: i64) -> Tensor {
-    let x = (d.to_kind(Kind::Float) * eta).clamp(0.0, 1.0);
-    let cond = (x * (c_max - c_min) as f64).neg() + (total - c_min) as f64; // float32, as theirs
-    let keep = cond.ceil().clamp(0.0, total as f64).to_kind(Kind::Int64);
-    keep.neg() + total
 }
 
 /// The adaptive truncated target. Pools the `N_C·N_A` target atoms of each sample, sorts them
@@ -294,26 +278,6 @@ mod tests {
         assert_eq!(Vec::<f32>::try_from(y.get(1)).unwrap(), vec![-1.0; 5]);
         assert_eq!(Vec::<f32>::try_from(mask.get(0)).unwrap(), vec![1.0, 1.0, 1.0, 1.0, 1.0]);
         assert_eq!(Vec::<f32>::try_from(mask.get(1)).unwrap(), vec![1.0, 1.0, 1.0, 0.0, 0.0]);
-    }
-
-    #[test]
-    fn linear_drop_counts_equal_the_authors_mask() {
-        // python (.venv torch, the rule as issue 37 reads the authors' code):
-        //   d = torch.tensor([0.0, 0.001, 0.004, 0.0049, 0.005, 0.00333, 0.01, 0.5, 0.00499999])
-        //   cond = -torch.clamp_(200.0 * d, 0, 1) * 100 + 200
-        //   mask = (torch.arange(250).repeat(len(d), 1) < cond[:, None]).float()
-        //   print((250 - mask.sum(1)).long().tolist())
-        //   -> [50, 70, 130, 148, 150, 116, 150, 150, 149]
-        let d = Tensor::from_slice(&[0.0f32, 0.001, 0.004, 0.0049, 0.005, 0.00333, 0.01, 0.5, 0.00499999]);
-        let drop = linear_drop_counts(&d, 200.0, 50, 150, 250);
-        assert_eq!(Vec::<i64>::try_from(&drop).unwrap(), vec![50, 70, 130, 148, 150, 116, 150, 150, 149]);
-    }
-
-    #[test]
-    fn drop_counts_clip_and_round() {
-        let u = t(&[-3.0, 0.04, 0.26, 10.0], &[4]);
-        let d = Vec::<i64>::try_from(drop_counts(&u, 10.0, 1, 50)).unwrap();
-        assert_eq!(d, vec![1, 1, 3, 50]);
     }
 
     #[test]

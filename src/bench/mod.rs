@@ -303,8 +303,8 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
     let u = crate::uncertainty::DistanceUncertainty::fit(&data.obs, &data.actions, &cfg.uncertainty, 0)?;
     let fit_s = tb.elapsed().as_secs_f64();
     let tr = &cfg.truncation;
-    let floor_sq = crate::agents::darl::drop_floor_sq(&u, tr.eta, tr.c_min, tr.c_max);
-    let ceil_sq = crate::agents::darl::drop_ceil_sq(&u, tr.eta, tr.c_min, tr.c_max);
+    let floor_sq = crate::agents::truncation::drop_floor_sq(&u, tr.eta, tr.c_min, tr.c_max);
+    let ceil_sq = crate::agents::truncation::drop_ceil_sq(&u, tr.eta, tr.c_min, tr.c_max);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let (mut times, mut train_times, mut searched, mut queried) = (Vec::new(), Vec::new(), 0usize, 0usize);
     for i in 0..repeats.max(5) + 3 {

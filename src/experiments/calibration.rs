@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tch::{Device, Kind, Tensor};
 
-use crate::agents::losses::{drop_counts, linear_drop_counts};
+use crate::agents::truncation::{drop_counts, linear_drop_counts};
 use crate::agents::{percentile, Actor};
 use crate::config::{Algo, Calibration, Config, DropRule, TruncationConfig, UncertaintyConfig};
 use crate::uncertainty::DistanceUncertainty;
