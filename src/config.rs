@@ -113,7 +113,20 @@ pub struct TrainConfig {
     /// the saved config when fp32, so older runs resume unchanged.
     #[serde(skip_serializing_if = "Precision::is_fp32")]
     pub precision: Precision,
+    /// TensorBoard event files in `RUN_DIR/tb/`, mirroring `metrics.csv` (`--no-tensorboard`
+    /// turns them off). Left out of the saved config when on, and never part of a config
+    /// comparison ([`NEUTRAL_KEYS`]): it changes no number a run computes.
+    #[serde(skip_serializing_if = "is_true")]
+    pub tensorboard: bool,
 }
+
+fn is_true(b: &bool) -> bool {
+    *b
+}
+
+/// Config keys that change no number a run computes: [`differing_keys`] ignores them, so a
+/// resume or a table cell does not tell runs apart by them.
+pub const NEUTRAL_KEYS: [&str; 1] = ["train.tensorboard"];
 
 impl Default for TrainConfig {
     fn default() -> Self {
@@ -130,6 +143,7 @@ impl Default for TrainConfig {
             state_norm_eps: 1e-3,
             threads: 0,
             precision: Precision::Fp32,
+            tensorboard: true,
         }
     }
 }
@@ -367,7 +381,7 @@ pub fn differing_keys(a: &str, b: &str) -> Vec<String> {
     };
     let (fa, fb) = (flat(a), flat(b));
     let keys: std::collections::BTreeSet<&String> = fa.keys().chain(fb.keys()).collect();
-    keys.into_iter().filter(|k| fa.get(*k) != fb.get(*k)).cloned().collect()
+    keys.into_iter().filter(|k| fa.get(*k) != fb.get(*k) && !NEUTRAL_KEYS.contains(&k.as_str())).cloned().collect()
 }
 
 /// Sets `a.b.c` in a YAML mapping (creating the inner mappings).

@@ -24,5 +24,6 @@ pub mod python;
 pub mod report;
 pub mod scores;
 pub mod sweep;
+pub mod tensorboard;
 pub mod train;
 pub mod uncertainty;

@@ -51,6 +51,9 @@ fn train_config(path: Option<&Path>, a: &TrainArgs) -> Result<crate::config::Con
     if let Some(v) = a.checkpoint_every {
         cfg.train.checkpoint_every = v;
     }
+    if a.no_tensorboard {
+        cfg.train.tensorboard = false;
+    }
     if let Some(d) = a.device {
         cfg.device = match d {
             DeviceArg::Cpu => DeviceChoice::Cpu,

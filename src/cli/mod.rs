@@ -333,6 +333,10 @@ pub struct TrainArgs {
     /// AVX512-BF16), where they are emulated and ~19× slower than fp32; refused otherwise.
     #[arg(long)]
     pub allow_slow_bf16: bool,
+    /// Write no TensorBoard event files (`train.tensorboard: false`; on by default, in
+    /// `RUN_DIR/tb/`).
+    #[arg(long)]
+    pub no_tensorboard: bool,
     /// Dataset path or name, overriding the config's.
     #[arg(long)]
     pub dataset: Option<String>,

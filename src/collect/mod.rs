@@ -409,6 +409,7 @@ mod tests {
             return_mean: score,
             score_mean: Some(score),
             det_return_mean: score,
+            losses: None,
         };
         let f = Some(Family::Hopper);
         // hopper's SAC run: 37.2 at 50k, 43.2 at 55k, 65.4 at 60k (target 44, band ±15).
@@ -429,6 +430,7 @@ mod tests {
             return_mean: r,
             score_mean: s,
             det_return_mean: r,
+            losses: None,
         };
         let evals = vec![ev(100.0, Some(3.0)), ev(1500.0, Some(46.0)), ev(900.0, Some(28.0))];
         assert_eq!(medium_point(&evals, Some(Family::Hopper), false), Some(1));

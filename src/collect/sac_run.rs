@@ -31,6 +31,61 @@ pub struct EvalPoint {
     /// With the mean action tanh(μ) (how SAC is usually reported).
     #[serde(default)]
     pub det_return_mean: f64,
+    /// SAC's losses at the update of this step (absent before warm-up ends, and in runs
+    /// checkpointed before they were kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub losses: Option<EvalLosses>,
+}
+
+/// [`crate::agents::sac::SacStats`] as kept with an evaluation point.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct EvalLosses {
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub alpha: f64,
+    pub entropy: f64,
+}
+
+/// `curve.csv`'s columns; `SAC_DIR/tb/` holds the same columns as TensorBoard scalars.
+pub const CURVE_HEADER: &str = "env_step,grad_steps_at_eval,eval_return_sampled,eval_score_sampled,\
+eval_return_mean_action,critic_loss,actor_loss,alpha,entropy";
+
+/// One `curve.csv` line (no newline); absent values are empty fields.
+fn curve_line(e: &EvalPoint, warmup: u64) -> String {
+    let opt = |x: Option<f64>| x.map(|v| v.to_string()).unwrap_or_default();
+    let l = e.losses;
+    format!(
+        "{},{},{},{},{},{},{},{},{}",
+        e.step,
+        e.step.saturating_sub(warmup),
+        e.return_mean,
+        opt(e.score_mean),
+        e.det_return_mean,
+        opt(l.map(|l| l.critic_loss)),
+        opt(l.map(|l| l.actor_loss)),
+        opt(l.map(|l| l.alpha)),
+        opt(l.map(|l| l.entropy)),
+    )
+}
+
+/// A fresh `SAC_DIR/tb/` holding the evaluations so far (those of the checkpoint a resumed run
+/// starts from: points a killed process wrote after it are dropped).
+fn open_tensorboard(
+    dir: &std::path::Path,
+    evals: &[EvalPoint],
+    warmup: u64,
+) -> Result<crate::tensorboard::EventWriter> {
+    let tb_dir = dir.join("tb");
+    let io = |e: std::io::Error| io_err(&tb_dir, e);
+    match std::fs::remove_dir_all(&tb_dir) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io(e)),
+        _ => {}
+    }
+    let mut tb = crate::tensorboard::EventWriter::create(&tb_dir).map_err(io)?;
+    for e in evals {
+        crate::tensorboard::mirror_csv_line(&mut tb, CURVE_HEADER, &curve_line(e, warmup)).map_err(io)?;
+    }
+    Ok(tb)
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -260,6 +315,8 @@ impl SacRun {
             rng: ChaCha8Rng::seed_from_u64(o.seed ^ 0xA11),
         };
         let cfg = self.sac.cfg.clone();
+        let mut tb = open_tensorboard(&self.dir, &self.evals, cfg.warmup_steps as u64)?;
+        let mut last_losses = None;
         let mut last_msg = String::new();
         let mut last_stats = String::new();
         while self.step < budget {
@@ -307,6 +364,12 @@ impl SacRun {
                 // Loss/temperature statistics are read (a host sync) only on evaluation steps.
                 let is_eval = self.step.is_multiple_of(o.eval_every) || self.step == budget;
                 if let Some(st) = self.sac.update(&b, is_eval) {
+                    last_losses = Some(EvalLosses {
+                        critic_loss: st.critic_loss,
+                        actor_loss: st.actor_loss,
+                        alpha: st.alpha,
+                        entropy: st.entropy,
+                    });
                     last_stats =
                         format!(" | α {:.3} entropy {:.2} critic loss {:.3}", st.alpha, st.entropy, st.critic_loss);
                 }
@@ -338,7 +401,10 @@ impl SacRun {
                     return_mean: s.return_mean,
                     score_mean: s.score_mean,
                     det_return_mean: det_mean,
+                    losses: last_losses.take(),
                 });
+                let line = curve_line(&self.evals[self.evals.len() - 1], cfg.warmup_steps as u64);
+                crate::tensorboard::mirror_csv_line(&mut tb, CURVE_HEADER, &line).map_err(|e| io_err(&self.dir, e))?;
                 let snap = self.snapshot_path(self.step);
                 let actor = crate::nets::named(&self.sac.actor.vs, "actor");
                 checkpoint::write_atomic(&snap, &checkpoint::tensors_to_bytes(&actor, &snap)?)?;
@@ -365,19 +431,10 @@ impl SacRun {
             pb.set_position(self.step);
         }
         self.save()?;
-        let mut curve = String::from(
-            "env_step,grad_steps_at_eval,eval_return_sampled,eval_score_sampled,eval_return_mean_action\n",
-        );
+        let mut curve = format!("{CURVE_HEADER}\n");
         for e in &self.evals {
-            let warm = self.sac.cfg.warmup_steps as u64;
-            curve.push_str(&format!(
-                "{},{},{},{},{}\n",
-                e.step,
-                e.step.saturating_sub(warm),
-                e.return_mean,
-                e.score_mean.map(|s| s.to_string()).unwrap_or_default(),
-                e.det_return_mean
-            ));
+            curve.push_str(&curve_line(e, self.sac.cfg.warmup_steps as u64));
+            curve.push('\n');
         }
         checkpoint::write_atomic(&self.dir.join("curve.csv"), curve.as_bytes())?;
         pb.finish_and_clear();

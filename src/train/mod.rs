@@ -7,6 +7,7 @@
 //! run prints and logs.
 mod progress;
 mod run_dir;
+mod tensorboard;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -139,6 +140,8 @@ struct Member<'m> {
     /// Wall time this run had spent before this process, and the step it counts from
     /// ([`CheckpointState::wall_so_far`]; (0, 0) for a fresh run).
     wall_before: (f64, u64),
+    /// `RUN_DIR/tb/`'s event stream, mirroring `metrics.csv` (None with `train.tensorboard: false`).
+    tb: Option<crate::tensorboard::EventWriter>,
 }
 
 /// What every stage shares: the data's statistics, the env's shape and the state tensors.
@@ -176,7 +179,7 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     check_disk_space(&inp.members, agent.as_ref())?;
     let (mean, std) = norm.tensors(device);
     let sh = Shared { norm, max_action, spec, mean, std };
-    let (mut members, start) = open_members(&inp.members, &sh, agent.as_mut())?;
+    let (mut members, start) = open_members(&inp.members, &sh, agent.as_mut(), device)?;
     let (t, steps) = (&first.train, first.train.steps);
 
     let name = run_name(&members);
@@ -267,7 +270,12 @@ fn check_disk_space(runs: &[MemberRun], agent: &dyn Agent) -> Result<()> {
 
 /// Prepare / resume: each member's stream, evaluations and weights (from its checkpoint when
 /// it resumes), its `config.yaml`, and its `metrics.csv` cut back to the start step.
-fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -> Result<(Vec<Member<'m>>, u64)> {
+fn open_members<'m>(
+    runs: &'m [MemberRun],
+    sh: &Shared,
+    agent: &mut dyn Agent,
+    device: Device,
+) -> Result<(Vec<Member<'m>>, u64)> {
     let starts: Vec<u64> = runs.iter().map(|m| m.plan.checkpoint.as_ref().map_or(0, |c| c.0)).collect();
     let start = starts[0];
     if starts.iter().any(|s| *s != start) {
@@ -286,13 +294,15 @@ fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -
         let mut wall_before = (0.0, 0);
         if let Some((_, dir)) = &m.plan.checkpoint {
             let st = load_checkpoint_state(dir)?;
-            if st.config_sha256 != cfg_sha && !m.plan.config_changed {
+            let changed =
+                st.config_sha256 != cfg_sha && !crate::config::differing_keys(&st.config_yaml, &cfg_yaml).is_empty();
+            if changed && !m.plan.config_changed {
                 return Err(TrainError::ConfigChanged {
                     run_dir: run_dir.to_path_buf(),
                     keys: crate::config::differing_keys(&st.config_yaml, &cfg_yaml).join(", "),
                 });
             }
-            if st.config_sha256 != cfg_sha {
+            if changed {
                 eprintln!(
                     "darl: --force: resuming {} under a config that differs from its checkpoint's ({})",
                     run_dir.display(),
@@ -327,7 +337,11 @@ fn open_members<'m>(runs: &'m [MemberRun], sh: &Shared, agent: &mut dyn Agent) -
         let metrics = std::fs::OpenOptions::new().append(true).open(&metrics_path).map_err(|e| {
             TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: format!("metrics.csv: {e}") }
         })?;
-        members.push(Member { cfg, run_dir, rng, evals, metrics, cfg_yaml, cfg_sha, wall_before });
+        let tb = match cfg.train.tensorboard {
+            true => Some(tensorboard::open(run_dir, &cfg_yaml, &metrics_path, device, cfg.train.precision)?),
+            false => None,
+        };
+        members.push(Member { cfg, run_dir, rng, evals, metrics, cfg_yaml, cfg_sha, wall_before, tb });
     }
     let steps = runs[0].cfg.train.steps;
     if start > steps {
@@ -377,9 +391,14 @@ fn evaluate_members(
 /// torn last line, cut on resume.
 fn write_metrics(members: &mut [Member], step: u64, stats: &[UpdateStats], evals: &[Option<EvalRecord>]) -> Result<()> {
     for ((m, s), e) in members.iter_mut().zip(stats).zip(evals) {
-        m.metrics.write_all(metrics_line(step, s, e.as_ref()).as_bytes()).and_then(|()| m.metrics.flush()).map_err(
-            |e| TrainError::NotWritable { run_dir: m.run_dir.to_path_buf(), message: format!("metrics.csv: {e}") },
-        )?;
+        let line = metrics_line(step, s, e.as_ref());
+        m.metrics.write_all(line.as_bytes()).and_then(|()| m.metrics.flush()).map_err(|e| TrainError::NotWritable {
+            run_dir: m.run_dir.to_path_buf(),
+            message: format!("metrics.csv: {e}"),
+        })?;
+        if let Some(tb) = m.tb.as_mut() {
+            tensorboard::mirror_line(tb, &line).map_err(|e| tensorboard::err(m.run_dir, e))?;
+        }
     }
     Ok(())
 }

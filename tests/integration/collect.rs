@@ -64,6 +64,21 @@ fn sac_run_resumes_where_it_stopped() {
     let curve = std::fs::read_to_string(format!("{data}/policies/darl_pointmass-v0-sac-s0/curve.csv")).unwrap();
     assert_eq!(curve.lines().count(), 1 + 5, "{curve}");
     assert!(std::path::Path::new(&format!("{data}/policies/darl_pointmass-v0-expert/actor.pt")).exists());
+    // The SAC run's TensorBoard stream, rewritten at the resume, is its curve.csv: the five
+    // evaluations and SAC's losses, each step once.
+    let tb = super::reliability::read_tensorboard_csv(
+        std::path::Path::new(&format!("{data}/policies/darl_pointmass-v0-sac-s0")),
+        "curve.csv",
+    );
+    let none = (serde_json::json!([]), serde_json::json!([]), serde_json::json!({}), serde_json::json!([]));
+    assert_eq!((tb["missing"].clone(), tb["extra"].clone(), tb["dups"].clone(), tb["mismatch"].clone()), none, "{tb}");
+    let header: Vec<&str> = curve.lines().next().unwrap().split(',').collect();
+    let last: Vec<&str> = curve.lines().last().unwrap().split(',').collect();
+    for col in ["eval_return_sampled", "critic_loss", "alpha", "entropy"] {
+        let i = header.iter().position(|h| *h == col).unwrap_or_else(|| panic!("{col} not in curve.csv: {curve}"));
+        assert!(last[i].parse::<f64>().is_ok(), "{col} has no value in the last evaluation: {curve}");
+    }
+    assert!(tb["points"].as_u64().unwrap() >= 5 * 4, "{tb}");
     // The SAC run continues only under the settings it was started with.
     let mut c = vec!["collect", "--steps", "600", "--force", "--critic-lr", "0.01"];
     c.extend_from_slice(&common);

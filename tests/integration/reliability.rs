@@ -59,15 +59,15 @@ fn clock_rand(lo: usize, hi: usize) -> usize {
 /// Starts a run, waits until it has written `rows` metrics rows, sends `signal`, returns the
 /// exit status and stderr.
 fn interrupt(name: &str, signal: &str, rows: usize) -> (PathBuf, Option<i32>, String) {
-    interrupt_n(name, signal, rows, 1)
+    interrupt_n(name, signal, rows, 1, &[])
 }
 
-/// [`interrupt`] with `times` signals 5 ms apart.
-fn interrupt_n(name: &str, signal: &str, rows: usize, times: usize) -> (PathBuf, Option<i32>, String) {
+/// [`interrupt`] with `times` signals 5 ms apart, and `extra` arguments to `darl train`.
+fn interrupt_n(name: &str, signal: &str, rows: usize, times: usize, extra: &[&str]) -> (PathBuf, Option<i32>, String) {
     let out = scratch("rel").join(name);
     let cfg = write_config("ref.yaml", &config_text(""));
     let mut c = Command::new(bin());
-    c.args(train_args(&cfg, out.to_str().unwrap())).stdout(Stdio::null()).stderr(Stdio::piped());
+    c.args(train_args(&cfg, out.to_str().unwrap())).args(extra).stdout(Stdio::null()).stderr(Stdio::piped());
     c.env("PATH", "/usr/bin:/bin").env_remove("PYTHONPATH").env_remove("LD_LIBRARY_PATH");
     let mut child = c.spawn().expect("spawn darl train");
     let t0 = Instant::now();
@@ -122,6 +122,56 @@ fn sigkill_at_a_random_step_then_resume_is_byte_identical() {
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("no 'resuming from step': {}", r.stderr));
     assert!(from >= 100 && from.is_multiple_of(100), "resumed from step {from}: {}", r.stderr);
+    // TensorBoard's view of the killed-and-resumed run (read by the real `tensorboard`
+    // package) is its metrics.csv: every column with values, at the same steps, each the
+    // float32 of the file's value, no step twice, and the config and provenance as text.
+    let tb = read_tensorboard(&out);
+    assert_eq!(tb["missing"], serde_json::json!([]), "{tb}");
+    assert_eq!(tb["extra"], serde_json::json!([]), "{tb}");
+    assert_eq!(tb["dups"], serde_json::json!({}), "a step twice after the kill: {tb}");
+    assert_eq!(tb["mismatch"], serde_json::json!([]), "{tb}");
+    let rows = metrics_rows(&out) as u64;
+    assert!(tb["points"].as_u64().unwrap() > rows * 10, "{rows} rows: {tb}");
+    assert!(tb["texts"]["config"].as_str().unwrap().contains("algo: darl"), "{tb}");
+    assert!(tb["texts"]["provenance"].as_str().unwrap().contains("git_commit"), "{tb}");
+    let metrics = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let header: Vec<&str> = metrics.lines().next().unwrap().split(',').collect();
+    assert!(header.contains(&"eval_score") && header.contains(&"critic_loss") && header.contains(&"drop_mean"));
+}
+
+/// `tests/fixtures/read_tb.py` on a run dir: its TensorBoard events against its metrics.csv.
+pub fn read_tensorboard(run: &Path) -> serde_json::Value {
+    read_tensorboard_csv(run, "metrics.csv")
+}
+
+/// [`read_tensorboard`] against `DIR/csv`.
+pub fn read_tensorboard_csv(dir: &Path, csv: &str) -> serde_json::Value {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/read_tb.py");
+    let o = Command::new(PYTHON).arg(&script).arg(dir).arg(csv).output().expect("run read_tb.py");
+    assert!(o.status.success(), "read_tb.py: {}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_str(&String::from_utf8_lossy(&o.stdout)).expect("read_tb.py prints JSON")
+}
+
+/// `--no-tensorboard` writes no event files, and a resume with TensorBoard on
+/// (`--set train.tensorboard=true`, a key no config comparison counts) builds the whole stream
+/// from metrics.csv; neither changes a number the run computes.
+#[test]
+fn tensorboard_can_be_turned_off_and_on_at_resume() {
+    reference();
+    let (out, code, stderr) = interrupt_n("no-tb", "TERM", clock_rand(11, 150), 1, &["--no-tensorboard"]);
+    assert_eq!(code, Some(130), "{stderr}");
+    assert!(!out.join("tb").exists(), "--no-tensorboard wrote tb/");
+    let r = darl(&["train", "--resume", out.to_str().unwrap(), "--set", "train.tensorboard=true"]);
+    assert_eq!(r.code, 0, "resume with TensorBoard on: {}", r.stderr);
+    assert_eq!(
+        std::fs::read(out.join("metrics.csv")).unwrap(),
+        std::fs::read(reference().join("metrics.csv")).unwrap(),
+        "metrics differ from the uninterrupted run"
+    );
+    let tb = read_tensorboard(&out);
+    let none = (serde_json::json!([]), serde_json::json!({}), serde_json::json!([]));
+    assert_eq!((tb["missing"].clone(), tb["dups"].clone(), tb["mismatch"].clone()), none, "{tb}");
+    assert!(tb["points"].as_u64().unwrap() > 0, "{tb}");
 }
 
 #[test]
@@ -161,7 +211,7 @@ fn sigterm_writes_a_checkpoint_and_says_how_to_resume() {
 fn two_signals_in_quick_succession_still_checkpoint() {
     reference();
     let rows = clock_rand(5, 200);
-    let (out, code, stderr) = interrupt_n("term2", "TERM", rows, 2);
+    let (out, code, stderr) = interrupt_n("term2", "TERM", rows, 2, &[]);
     assert_eq!(code, Some(130), "{stderr}");
     let stopped: u64 = stderr
         .split("after step ")

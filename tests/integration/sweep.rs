@@ -58,6 +58,13 @@ fn local_sweep_survives_a_kill_and_aggregates() {
     let v = st.json();
     assert_eq!(v.as_array().unwrap().len(), 3);
     assert!(v.as_array().unwrap().iter().all(|r| r["status"] == "done"), "{v}");
+    // One TensorBoard logdir: OUT/runs holds each run's stream under its stable name, and the
+    // killed-and-resumed run's stream is its metrics.csv, each step once.
+    for name in ["darl-darl_PointMass-v0-s0", "bc-darl_PointMass-v0-s0"] {
+        let tb = super::reliability::read_tensorboard(&out.join("runs").join(name));
+        let none = (serde_json::json!([]), serde_json::json!({}), serde_json::json!([]));
+        assert_eq!((tb["missing"].clone(), tb["dups"].clone(), tb["mismatch"].clone()), none, "{name}: {tb}");
+    }
 
     // Idempotent: a third call starts nothing.
     let again = darl(&["sweep", &smoke(), "--out", &outs]);

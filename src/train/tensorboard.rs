@@ -1,0 +1,54 @@
+//! A run's TensorBoard stream (`RUN_DIR/tb/`) as a mirror of its `metrics.csv`: every column
+//! of every line, at the line's step, as the line's own decimal read back (so the points equal
+//! the file's, to float32). On open the directory is rewritten from the metrics file, which a
+//! resume has already cut back to its checkpoint's step: points a killed process logged after
+//! that checkpoint are dropped with the file's lines, and no step appears twice.
+use std::path::Path;
+
+use tch::Device;
+
+use super::{TrainError, METRICS_HEADER};
+use crate::config::Precision;
+use crate::tensorboard::EventWriter;
+
+pub(super) fn err(run_dir: &Path, e: std::io::Error) -> TrainError {
+    TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: format!("tb/: {e}") }
+}
+
+/// A fresh `RUN_DIR/tb/` holding the resolved config and the provenance as text (step 0) and
+/// every line of `metrics` (already cut back to the start step).
+pub(super) fn open(
+    run_dir: &Path,
+    cfg_yaml: &str,
+    metrics: &Path,
+    device: Device,
+    precision: Precision,
+) -> Result<EventWriter, TrainError> {
+    let dir = run_dir.join("tb");
+    match std::fs::remove_dir_all(&dir) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(err(run_dir, e)),
+        _ => {}
+    }
+    let mut tb = EventWriter::create(&dir).map_err(|e| err(run_dir, e))?;
+    let prov = crate::provenance::Provenance::here(device, precision).with_config(cfg_yaml);
+    let prov = serde_json::to_string_pretty(&prov).unwrap_or_default();
+    let text = std::fs::read_to_string(metrics).map_err(|e| TrainError::NotWritable {
+        run_dir: run_dir.to_path_buf(),
+        message: format!("metrics.csv: {e}"),
+    })?;
+    (|| {
+        tb.text("config", 0, &format!("```yaml\n{cfg_yaml}```"))?;
+        tb.text("provenance", 0, &format!("```json\n{prov}\n```"))?;
+        for line in text.lines().skip(1) {
+            mirror_line(&mut tb, line)?;
+        }
+        tb.flush()
+    })()
+    .map_err(|e| err(run_dir, e))?;
+    Ok(tb)
+}
+
+/// The scalars of one `metrics.csv` line (columns of [`METRICS_HEADER`]), then a flush.
+pub(super) fn mirror_line(tb: &mut EventWriter, line: &str) -> std::io::Result<()> {
+    crate::tensorboard::mirror_csv_line(tb, METRICS_HEADER, line)
+}
