@@ -16,31 +16,57 @@ use crate::config::{Algo, Config};
 use crate::nets::{self, Mlp, StateError};
 use crate::uncertainty::DistanceUncertainty;
 
-pub use crate::data::Batch;
+use crate::data::Batch;
 
-/// What an update reports on logged steps.
-#[derive(Debug, Clone, Default)]
-pub struct UpdateStats {
-    pub critic_loss: f64,
-    pub actor_loss: f64,
-    pub q_mean: f64,
-    pub lambda: f64,
+/// Defines [`UpdateStats`] from one list: the fields (each a `metrics.csv` column of the same
+/// name, in this order), [`UpdateStats::COLUMNS`], [`UpdateStats::values`] and
+/// [`UpdateStats::nan`]; adding a column is one line here.
+macro_rules! update_stats {
+    ($( $(#[$doc:meta])* $name:ident ),* $(,)?) => {
+        /// What an update reports on logged steps.
+        #[derive(Debug, Clone, Default)]
+        pub struct UpdateStats {
+            $( $(#[$doc])* pub $name: f64, )*
+        }
+
+        impl UpdateStats {
+            /// The fields' names in order: `metrics.csv`'s columns after `step`.
+            pub const COLUMNS: &'static [&'static str] = &[$(stringify!($name)),*];
+
+            /// The fields' values in [`Self::COLUMNS`]' order.
+            pub fn values(&self) -> Vec<f64> {
+                vec![$(self.$name),*]
+            }
+
+            /// All fields NaN (not applicable), to be filled by each agent.
+            pub fn nan() -> Self {
+                UpdateStats { $($name: f64::NAN),* }
+            }
+        }
+    };
+}
+
+update_stats! {
+    critic_loss,
+    actor_loss,
+    q_mean,
+    lambda,
     /// Calibrated uncertainty U_c of the target pairs (mean, median, 95th/99th percentile).
-    pub u_mean: f64,
-    pub u_p50: f64,
-    pub u_p95: f64,
-    pub u_p99: f64,
+    u_mean,
+    u_p50,
+    u_p95,
+    u_p99,
     /// Eq. 3's raw U = l_H log R_k, mean over the batch.
-    pub u_raw_mean: f64,
+    u_raw_mean,
     /// Atoms dropped per target f(U): mean, 5th/50th/95th percentile and maximum over the batch.
-    pub drop_mean: f64,
-    pub drop_p05: f64,
-    pub drop_p50: f64,
-    pub drop_p95: f64,
-    pub drop_max: f64,
+    drop_mean,
+    drop_p05,
+    drop_p50,
+    drop_p95,
+    drop_max,
     /// Shares (0–1) of the batch's targets at C_min and at C_max.
-    pub drop_at_min: f64,
-    pub drop_at_max: f64,
+    drop_at_min,
+    drop_at_max,
 }
 
 /// A trainer of one run or of S packed runs ("members"). Batches are member-major: member s
@@ -289,31 +315,6 @@ impl ActorCritic {
         let (actor_slots, critic_slots) = (self.actor.slots(), self.critic_slots());
         self.actor_opt.load_member_state("actor_opt", &actor_slots, s, t)?;
         self.critic_opt.load_member_state("critic_opt", &critic_slots, s, t)
-    }
-}
-
-impl UpdateStats {
-    /// All fields NaN (not applicable), to be filled by each agent.
-    pub fn nan() -> Self {
-        let n = f64::NAN;
-        UpdateStats {
-            critic_loss: n,
-            actor_loss: n,
-            q_mean: n,
-            lambda: n,
-            u_mean: n,
-            u_p50: n,
-            u_p95: n,
-            u_p99: n,
-            u_raw_mean: n,
-            drop_mean: n,
-            drop_p05: n,
-            drop_p50: n,
-            drop_p95: n,
-            drop_max: n,
-            drop_at_min: n,
-            drop_at_max: n,
-        }
     }
 }
 

@@ -19,17 +19,18 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Tensor};
 
-use crate::agents::{self, Agent, Batch, UpdateStats};
+use crate::agents::{self, Agent, UpdateStats};
 use crate::checkpoint;
 use crate::config::{Config, DeviceChoice};
+use crate::data::Batch;
 use crate::data::Dataset;
 use crate::data::{DeviceData, StateNorm};
 use crate::env::VecEnv;
 use crate::eval::{evaluate_blocks, ActorPolicy};
-pub use crate::eval::{EvalRecord, EvalSummary};
+use crate::eval::{EvalRecord, EvalSummary};
 use crate::scores::{self, Family};
 use progress::{eval_message, metrics_line, progress_bar, run_name};
-pub use progress::{PlainProgress, METRICS_HEADER};
+pub use progress::{metrics_header, PlainProgress};
 pub use run_dir::{
     checkpoint_dir, default_run_dir, load_actor, load_checkpoint_state, load_checkpoint_tensors, lock_held, lock_run,
     prepare, CheckpointState, RunLock, RunPlan,
@@ -333,7 +334,7 @@ fn open_members<'m>(
         }
         checkpoint::write_atomic(&run_dir.join("config.yaml"), cfg_yaml.as_bytes())?;
         let metrics_path = run_dir.join("metrics.csv");
-        checkpoint::truncate_metrics(&metrics_path, METRICS_HEADER, start)?;
+        checkpoint::truncate_metrics(&metrics_path, &metrics_header(), start)?;
         let metrics = std::fs::OpenOptions::new().append(true).open(&metrics_path).map_err(|e| {
             TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: format!("metrics.csv: {e}") }
         })?;

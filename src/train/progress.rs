@@ -8,9 +8,11 @@ use super::Member;
 use crate::agents::UpdateStats;
 use crate::eval::EvalRecord;
 
-pub const METRICS_HEADER: &str =
-    "step,critic_loss,actor_loss,q_mean,lambda,u_mean,u_p50,u_p95,u_p99,u_raw_mean,drop_mean,drop_p05,drop_p50,\
-drop_p95,drop_max,drop_at_min,drop_at_max,eval_return,eval_score";
+/// `metrics.csv`'s header: `step`, [`UpdateStats::COLUMNS`], then the evaluation's return and
+/// score (empty on rows without an evaluation).
+pub fn metrics_header() -> String {
+    format!("step,{},eval_return,eval_score", UpdateStats::COLUMNS.join(","))
+}
 
 /// Progress as plain lines (one every 30 s and at each evaluation) for logs that are not a
 /// terminal: step, steps/s since the start of this process, ETA and the latest score.
@@ -64,29 +66,8 @@ pub(super) fn metrics_line(step: u64, s: &UpdateStats, eval: Option<&EvalRecord>
         Some(e) => (fmt(e.return_mean), e.score_mean.map(fmt).unwrap_or_default()),
         None => (String::new(), String::new()),
     };
-    format!(
-        "{step},{},{er},{es}\n",
-        [
-            s.critic_loss,
-            s.actor_loss,
-            s.q_mean,
-            s.lambda,
-            s.u_mean,
-            s.u_p50,
-            s.u_p95,
-            s.u_p99,
-            s.u_raw_mean,
-            s.drop_mean,
-            s.drop_p05,
-            s.drop_p50,
-            s.drop_p95,
-            s.drop_max,
-            s.drop_at_min,
-            s.drop_at_max
-        ]
-        .map(fmt)
-        .join(",")
-    )
+    let stats: Vec<String> = s.values().into_iter().map(fmt).collect();
+    format!("{step},{},{er},{es}\n", stats.join(","))
 }
 
 /// `darl,tqc hopper-… s0,1`: the labels (consecutive repeats once), the task and the seeds.
@@ -118,4 +99,26 @@ pub(super) fn eval_message(evals: &[Option<EvalRecord>]) -> String {
         })
         .collect();
     parts.join(" / ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The header is the one every committed run's metrics.csv has (a resume checks it), and
+    /// a line has one field per column.
+    #[test]
+    fn the_metrics_header_is_unchanged_and_lines_match_it() {
+        assert_eq!(
+            metrics_header(),
+            "step,critic_loss,actor_loss,q_mean,lambda,u_mean,u_p50,u_p95,u_p99,u_raw_mean,drop_mean,drop_p05,\
+drop_p50,drop_p95,drop_max,drop_at_min,drop_at_max,eval_return,eval_score"
+        );
+        let mut s = UpdateStats::nan();
+        s.critic_loss = 1.5;
+        s.drop_at_max = 0.25;
+        let line = metrics_line(7, &s, None);
+        assert_eq!(line.trim_end().split(',').count(), metrics_header().split(',').count(), "{line}");
+        assert!(line.starts_with("7,1.5,") && line.ends_with(",0.25,,\n"), "{line}");
+    }
 }

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use tch::Device;
 
-use super::{TrainError, METRICS_HEADER};
+use super::{metrics_header, TrainError};
 use crate::config::Precision;
 use crate::tensorboard::EventWriter;
 
@@ -48,7 +48,7 @@ pub(super) fn open(
     Ok(tb)
 }
 
-/// The scalars of one `metrics.csv` line (columns of [`METRICS_HEADER`]), then a flush.
+/// The scalars of one `metrics.csv` line (columns of [`metrics_header`]), then a flush.
 pub(super) fn mirror_line(tb: &mut EventWriter, line: &str) -> std::io::Result<()> {
-    crate::tensorboard::mirror_csv_line(tb, METRICS_HEADER, line)
+    crate::tensorboard::mirror_csv_line(tb, &metrics_header(), line)
 }
