@@ -1,9 +1,19 @@
 //! darl: DARL ("Distance-Aware Uncertainty Estimation for Offline RL") and its baselines, end
 //! to end — datasets, environments, training, evaluation and the paper's tables.
 //!
-//! Modules in dependency order: `fsx` (path-naming file calls), `python` (embedded interpreter), `config`, `scores`, `data`,
-//! `env`, `nets`, `uncertainty`, `agents`, `eval`, `checkpoint`, `train`, `collect`, `report`,
-//! `sweep`, `cli`.
+//! Modules in dependency order (each uses only those before it):
+//! - foundations: `fsx` (path-naming file calls), `python` (embedded interpreter), `config`
+//!   (the typed, validated config), `scores` (D4RL normalisation), `provenance`, `checkpoint`
+//!   (sealed run state), `tensorboard` (event files);
+//! - data and worlds: `data` (D4RL / Minari files, transitions, minibatches), `env` (gymnasium
+//!   through pyo3, and a pure-Rust point mass);
+//! - learning: `nets` (packed MLPs, ensembles, fused Adam), `uncertainty` (DARL's distance-aware
+//!   estimator: feature net, k-d tree), `agents` (DARL and its baselines, the truncation rule,
+//!   the losses, SAC), `eval` (rollouts and the run record);
+//! - runs: `train` (the loop, run dirs, resume), `collect` (D4RL-recipe datasets);
+//! - results: `report` (tables, comparisons, plots, README blocks), `experiments` (the paper's
+//!   uncertainty experiments), `sweep` (grids, local and Slurm), `bench`;
+//! - `cli` (parses and dispatches).
 // `!(x > 0.0)` is how the validators reject NaN along with the out-of-range values; rewriting it
 // as `x <= 0.0` would let NaN through.
 #![allow(clippy::neg_cmp_op_on_partial_ord, reason = "negated comparisons reject NaN on purpose")]

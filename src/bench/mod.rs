@@ -77,7 +77,7 @@ fn transitions(s: &Sizes, m: usize) -> Result<Transitions> {
     match &s.dataset {
         Some(p) => {
             let d = crate::data::load(&crate::data::resolve_path(&p.display().to_string())?)?;
-            Ok(d.transitions(crate::data::TimeLimits::Drop, 1000)?)
+            Ok(d.transitions(crate::config::TimeLimits::Drop, 1000)?)
         }
         None => Ok(synthetic(m, s.obs_dim as usize, s.act_dim as usize, 0)),
     }
@@ -192,8 +192,7 @@ pub fn update_case(
     };
     let fit_s = tf.elapsed().as_secs_f64();
     let mut rngs: Vec<ChaCha8Rng> = (0..cfgs.len() as u64).map(ChaCha8Rng::seed_from_u64).collect();
-    let mut sample =
-        || crate::agents::Batch::concat(rngs.iter_mut().map(|r| data.sample(r, sizes.batch, ad)).collect());
+    let mut sample = || crate::data::Batch::concat(rngs.iter_mut().map(|r| data.sample(r, sizes.batch, ad)).collect());
     let mut step = 0u64;
     let warm = Instant::now();
     while warm.elapsed().as_secs_f64() < (seconds * 0.1).max(0.5) || step < 10 {
@@ -356,7 +355,8 @@ pub fn train_path_row(r: &BenchResult) -> Option<BenchResult> {
 
 /// KD-tree construction over `m` random 8-D feature points.
 pub fn kd_build_case(m: usize) -> Result<BenchResult> {
-    use crate::uncertainty::{KnnIndex, Point, FEATURE_DIM};
+    use crate::config::FEATURE_DIM;
+    use crate::uncertainty::{KnnIndex, Point};
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let pts: Vec<Point> =
         (0..m).map(|_| std::array::from_fn(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))).collect();
@@ -573,7 +573,7 @@ pub fn memory_case(m: usize, steps: u64, members: usize) -> Result<BenchResult> 
     let mut agent = crate::agents::build(&cfgs, 11, 3, 1.0, &data.obs, &data.actions, Device::Cpu)?;
     let mut rngs: Vec<ChaCha8Rng> = (0..cfgs.len() as u64).map(ChaCha8Rng::seed_from_u64).collect();
     for step in 1..=steps {
-        let b = crate::agents::Batch::concat(rngs.iter_mut().map(|r| data.sample(r, 256, 3)).collect());
+        let b = crate::data::Batch::concat(rngs.iter_mut().map(|r| data.sample(r, 256, 3)).collect());
         agent.update(&b, step, step % 100 == 0);
     }
     let mut extra = serde_json::Map::new();

@@ -523,7 +523,7 @@ fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
         let wall = t0.elapsed().as_secs_f64();
         let ds = data::load(&out)?;
         let spec = crate::env::make_vec(&o.task, 1)?.spec().clone();
-        let tr = ds.transitions(crate::data::TimeLimits::Drop, spec.max_episode_steps)?;
+        let tr = ds.transitions(crate::config::TimeLimits::Drop, spec.max_episode_steps)?;
         let rets: Vec<f64> = ds.episodes().iter().map(|e| e.ret).collect();
         let s = summarize(&rets, o.task.family);
         let sac_env_steps = ds.metadata.get("training_steps").and_then(|v| v.trim().parse().ok()).unwrap_or(0);

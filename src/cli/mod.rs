@@ -6,7 +6,8 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
-use crate::data::{self, TimeLimits};
+use crate::config::TimeLimits;
+use crate::data;
 use crate::env::{gym::resolve_task, GymVecEnv, VecEnv};
 use crate::eval::{evaluate, EvalReport, Policy, RandomPolicy, ZeroPolicy};
 use crate::scores::summarize;
@@ -15,7 +16,6 @@ mod bench;
 mod commands;
 mod experiments;
 mod sweep;
-pub use crate::train::checkpoint_dir;
 pub use bench::BenchArgs;
 use commands::{collect_cmd, context_cmd, eval_checkpoint, rollout_cmd, table_cmd, train_cmd};
 pub use sweep::{Launcher, SweepAction, SweepArgs, SweepCommon};

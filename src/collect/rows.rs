@@ -173,11 +173,13 @@ pub struct SacBehaviour<'a> {
 impl Behaviour for SacBehaviour<'_> {
     fn act(&mut self, obs: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
         let eps: Vec<f32> = (0..n * self.act_dim).map(|_| self.rng.sample(StandardNormal)).collect();
-        let x = crate::nets::tensor2(obs, n, self.obs_dim, self.device);
-        let e = crate::nets::tensor2(&eps, n, self.act_dim, self.device);
+        let x = crate::data::batches::tensor2(obs, n, self.obs_dim, self.device);
+        let e = crate::data::batches::tensor2(&eps, n, self.act_dim, self.device);
         let (a, lp) = tch::no_grad(|| self.actor.sample(&x, &e));
-        let a = Vec::<f32>::try_from((a * self.scale as f64).to_device(Device::Cpu).flatten(0, 1)).unwrap_or_default();
-        let lp = Vec::<f32>::try_from(lp.to_device(Device::Cpu)).unwrap_or_default();
+        // CPU Float tensors convert; an empty Vec would silently record no actions.
+        let a = Vec::<f32>::try_from((a * self.scale as f64).to_device(Device::Cpu).flatten(0, 1))
+            .expect("SAC actions are a Float tensor [n, act_dim]");
+        let lp = Vec::<f32>::try_from(lp.to_device(Device::Cpu)).expect("SAC log-probs are a Float tensor [n]");
         (a, lp)
     }
 }
@@ -249,7 +251,7 @@ pub fn deterministic_eval(
             "sac-mean".into()
         }
         fn act(&mut self, obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>, crate::eval::EvalError> {
-            let x = crate::nets::tensor2(obs, episodes.len(), self.2, self.3);
+            let x = crate::data::batches::tensor2(obs, episodes.len(), self.2, self.3);
             let a = tch::no_grad(|| self.0.mean_action(&x)) * self.1 as f64;
             Vec::<f32>::try_from(a.to_device(Device::Cpu).flatten(0, 1))
                 .map_err(|e| crate::eval::EvalError::policy("sac-mean", e))

@@ -462,13 +462,13 @@ impl SacRun {
         let eps: Vec<f32> = (0..2 * b * ad).map(|_| self.rng.sample(StandardNormal)).collect();
         let d = self.device;
         SacBatch {
-            obs: crate::nets::tensor2(&obs, b, od, d),
-            actions: crate::nets::tensor2(&act, b, ad, d),
+            obs: crate::data::batches::tensor2(&obs, b, od, d),
+            actions: crate::data::batches::tensor2(&act, b, ad, d),
             reward: Tensor::from_slice(&rew).to_device(d),
-            next_obs: crate::nets::tensor2(&next, b, od, d),
+            next_obs: crate::data::batches::tensor2(&next, b, od, d),
             terminal: Tensor::from_slice(&term).to_device(d),
-            eps_next: crate::nets::tensor2(&eps[..b * ad], b, ad, d),
-            eps: crate::nets::tensor2(&eps[b * ad..], b, ad, d),
+            eps_next: crate::data::batches::tensor2(&eps[..b * ad], b, ad, d),
+            eps: crate::data::batches::tensor2(&eps[b * ad..], b, ad, d),
         }
     }
 }

@@ -67,7 +67,7 @@ pub struct Dataset {
     pub metadata: BTreeMap<String, String>,
 }
 
-pub use crate::config::TimeLimits;
+use crate::config::TimeLimits;
 pub use batches::{Batch, DeviceData, StateNorm};
 
 /// (s, a, r, s', terminal) rows; the bootstrap mask is `1 - terminal`.

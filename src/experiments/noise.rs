@@ -103,11 +103,8 @@ pub fn run(ds: &Dataset, opt: &NoiseOptions, out: &Path) -> Result<NoiseReport> 
             if b == SCALES[0] {
                 base = med;
             }
-            let rescaled = if e.name() == "darl" {
-                ((med - base) / crate::uncertainty::FEATURE_DIM as f64).exp()
-            } else {
-                med / base
-            };
+            let rescaled =
+                if e.name() == "darl" { ((med - base) / crate::config::FEATURE_DIM as f64).exp() } else { med / base };
             rows.push(NoiseRow { estimator: e.name().into(), b, median: med, rescaled });
         }
     }

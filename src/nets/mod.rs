@@ -361,8 +361,6 @@ pub fn load_named(vs: &nn::VarStore, prefix: &str, t: &BTreeMap<String, Tensor>)
     })
 }
 
-pub use crate::data::batches::tensor2;
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -434,10 +434,13 @@ pub fn reuse_finished(
             let p = dst.join(name);
             crate::checkpoint::write_atomic(&p, bytes.as_bytes()).map_err(|e| spec_err(&p, e.to_string()))
         };
-        write(REUSED_FILE, serde_json::to_string_pretty(&note).unwrap_or_default() + "\n")?;
+        let json = |r: serde_json::Result<String>, name: &str| -> Result<String, SweepError> {
+            r.map(|t| t + "\n").map_err(|e| spec_err(&dst.join(name), format!("cannot serialise: {e}")))
+        };
+        write(REUSED_FILE, json(serde_json::to_string_pretty(&note), REUSED_FILE)?)?;
         write("config.yaml", r.config.to_yaml())?;
-        // eval.json last: it is what marks the run done.
-        write("eval.json", serde_json::to_string_pretty(&eval).unwrap_or_default() + "\n")?;
+        // eval.json last: it is what marks the run done (never written empty).
+        write("eval.json", json(serde_json::to_string_pretty(&eval), "eval.json")?)?;
         taken.push((r.name.clone(), src));
     }
     Ok(taken)

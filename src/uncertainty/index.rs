@@ -10,7 +10,7 @@ use kiddo::batch::Executor;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
 /// l_H: the feature dimension the KD-tree is compiled for (a config constant).
-pub use crate::config::FEATURE_DIM;
+use crate::config::FEATURE_DIM;
 
 pub type Point = [f32; FEATURE_DIM];
 

@@ -12,7 +12,9 @@ use rand_distr::StandardNormal;
 use tch::{Device, Kind, Tensor};
 
 pub use features::FeatureNet;
-pub use index::{KnnIndex, Point, FEATURE_DIM};
+pub use index::{KnnIndex, Point};
+
+use crate::config::FEATURE_DIM;
 
 use crate::config::{Calibration, UncertaintyConfig};
 
@@ -58,7 +60,8 @@ pub struct CalibrationStats {
 
 fn to_points(f: &Tensor) -> Vec<Point> {
     let f = f.to_device(Device::Cpu).to_kind(Kind::Float).contiguous();
-    let flat = Vec::<f32>::try_from(f.flatten(0, 1)).unwrap_or_default();
+    // A CPU, contiguous Float tensor converts; an empty Vec here would silently mean "no points".
+    let flat = Vec::<f32>::try_from(f.flatten(0, 1)).expect("features are a CPU Float tensor [n, FEATURE_DIM]");
     flat.chunks_exact(FEATURE_DIM).map(|c| std::array::from_fn(|j| c[j])).collect()
 }
 

@@ -75,7 +75,7 @@ fn corrupted_hdf5_files_load_or_fail_cleanly() {
             match darl::data::load(&p) {
                 Ok(d) => {
                     // A file that still parses must still be internally consistent.
-                    let _ = d.transitions(darl::data::TimeLimits::Drop, 1000);
+                    let _ = d.transitions(darl::config::TimeLimits::Drop, 1000);
                     ok += 1
                 }
                 Err(e) => {
