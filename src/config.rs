@@ -90,6 +90,8 @@ pub enum DeviceChoice {
     Auto,
 }
 
+/// `train:` — the training loop: budget, minibatch size, when to log, evaluate and checkpoint,
+/// the state normalisation, threads, matmul precision and TensorBoard.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
@@ -148,6 +150,8 @@ impl Default for TrainConfig {
     }
 }
 
+/// `actor:` — the TD3+BC actor (Eq. 1): widths, learning rate, α, the policy delay and the
+/// target-action smoothing noise.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ActorConfig {
@@ -174,6 +178,8 @@ impl Default for ActorConfig {
     }
 }
 
+/// `critic:` — the quantile critic ensemble (Eq. 4): N_C critics of N_A quantiles, widths,
+/// learning rate, γ, the Polyak τ, the Huber κ and the loss normalisation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CriticConfig {
@@ -265,6 +271,9 @@ impl LossNorm {
     }
 }
 
+/// `uncertainty:` — DARL's distance-aware estimator (Eq. 3): the random feature network
+/// (depth, spectral bound, power iterations), k of the k-NN distance, the calibration of U and
+/// the point (s', π(s') or s', a') it is queried at.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct UncertaintyConfig {
@@ -328,6 +337,10 @@ impl Default for UncertaintyConfig {
     }
 }
 
+/// One run's whole, validated configuration (a YAML file, `darl train --set`, or an
+/// algorithm's defaults): algorithm, task, dataset, seed, device and the sections above. Every
+/// hyperparameter a run uses is here; its resolved form is written to `RUN_DIR/config.yaml`.
+/// Unknown keys are errors (`deny_unknown_fields`); [`Config::validate`] checks the ranges.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {

@@ -87,6 +87,10 @@ pub struct VecStep {
     pub truncated: Vec<bool>,
 }
 
+/// n environments stepped together (gymnasium's MuJoCo envs through pyo3, or the pure-Rust
+/// point mass): reset each env with its own seed, step the active ones with one
+/// `[n, act_dim]` action block, and read back observations, rewards and terminal / truncation
+/// flags.
 pub trait VecEnv {
     fn spec(&self) -> &EnvSpec;
     fn num_envs(&self) -> usize;

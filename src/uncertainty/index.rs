@@ -14,6 +14,9 @@ use crate::config::FEATURE_DIM;
 
 pub type Point = [f32; FEATURE_DIM];
 
+/// An exact k-nearest-neighbour index over feature points (kiddo's `ImmutableKdTree`, squared
+/// Euclidean distances), with the clamped queries that let an unlogged training step stop once
+/// a target's drop count is settled. Tested against brute force.
 pub struct KnnIndex {
     tree: ImmutableKdTree<f32, FEATURE_DIM>,
     /// Multiplicity of each distinct point (indexed by the tree's item).

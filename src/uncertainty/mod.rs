@@ -34,6 +34,10 @@ pub enum UncertaintyError {
     Baseline { model: &'static str, message: String },
 }
 
+/// DARL's distance-aware uncertainty (Eq. 3) for one dataset and seed: a fixed random
+/// distance-preserving feature network h, a k-d tree over h(s, a) of every dataset pair, and the
+/// calibration that maps U = l_H·log R_k (R_k: the k-th-neighbour feature distance) to U_c, on
+/// which the drop rule acts. Deterministic in (dataset, config, seed), so it is rebuilt on resume.
 pub struct DistanceUncertainty {
     pub net: FeatureNet,
     pub index: KnnIndex,
