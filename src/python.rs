@@ -17,8 +17,27 @@ pub enum PyEnvError {
     MissingModule { module: String, interpreter: String, detail: String, root: String },
     #[error("embedded Python is {runtime} but {interpreter} is Python {built}; run `make setup` in {root}")]
     VersionMismatch { runtime: String, built: String, interpreter: String, root: String },
+    #[error("the Python standard library {stdlib} cannot be read by this user ({detail}): darl embeds the interpreter its venv was made from; give this user read access to {home} (chmod -R a+rX), or run `make clean-venv setup PYTHON=<a python3 this user can read>` in {root}")]
+    Unreadable { stdlib: String, detail: String, home: String, root: String },
     #[error("{0}")]
     Python(String),
+}
+
+/// Whether the standard library under `home` (CPython `version`, e.g. "3.11") can be read:
+/// an interpreter that cannot read its `encodings` package aborts the process with a
+/// multi-line path dump, so this is checked before it starts.
+pub fn check_stdlib(home: &std::path::Path, version: &str, root: &str) -> Result<(), PyEnvError> {
+    let stdlib = home.join("lib").join(format!("python{version}"));
+    let probe = stdlib.join("encodings").join("__init__.py");
+    match std::fs::File::open(&probe) {
+        Ok(_) => Ok(()),
+        Err(e) => Err(PyEnvError::Unreadable {
+            stdlib: stdlib.display().to_string(),
+            detail: format!("{}: {e}", probe.display()),
+            home: home.display().to_string(),
+            root: root.to_string(),
+        }),
+    }
 }
 
 /// Where the interpreter pieces live. Baked in at build time; `DARL_VENV` overrides the venv.
@@ -89,6 +108,7 @@ fn init() -> Result<(), PyEnvError> {
     // user site-packages out. Set once, before the interpreter starts.
     let home = env!("DARL_BUILD_PYHOME");
     if !home.is_empty() {
+        check_stdlib(std::path::Path::new(home), env!("DARL_BUILD_PYVERSION"), &root)?;
         std::env::set_var("PYTHONHOME", home);
     }
     std::env::set_var("PYTHONNOUSERSITE", "1");
@@ -189,4 +209,20 @@ pub fn format_err(py: Python<'_>, e: &PyErr) -> String {
         }
     }
     out.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    /// A standard library that cannot be read (here: missing) is one line naming it and the fix.
+    #[test]
+    fn an_unreadable_standard_library_is_one_line_naming_it() {
+        let home = std::env::temp_dir().join(format!("darl-no-python-home-{}", std::process::id()));
+        let e = super::check_stdlib(&home, "3.11", "/proj").unwrap_err().to_string();
+        let stdlib = home.join("lib/python3.11").display().to_string();
+        assert!(!e.contains('\n'), "{e}");
+        assert!(e.contains(&stdlib) && e.contains("cannot be read") && e.contains("make clean-venv setup"), "{e}");
+        // The interpreter this build embeds passes.
+        let built = std::path::Path::new(env!("DARL_BUILD_PYHOME"));
+        super::check_stdlib(built, env!("DARL_BUILD_PYVERSION"), "/proj").unwrap();
+    }
 }

@@ -1,6 +1,7 @@
 //! The set-up contract: the binary starts anywhere with nothing exported, and a missing
 //! venv or package gives one clear line naming the interpreter, the module and the fix.
 use super::common::*;
+use std::process::Command;
 
 #[test]
 fn info_runs_from_another_directory_with_nothing_exported() {
@@ -57,4 +58,44 @@ fn missing_package_names_module_interpreter_and_fix() {
 fn readme_tables_match_results() {
     let r = darl(&["readme", "--check"]);
     assert_eq!(r.code, 0, "{}{}", r.stdout, r.stderr);
+}
+
+/// A user who cannot read the embedded interpreter's standard library gets one line naming it
+/// and the fix, not CPython's path dump (measured before the check: 29 lines and an abort).
+/// The case needs a standard library this user cannot read: run as root, the command drops to
+/// `nobody` with `setpriv`, and libpython itself is copied where `nobody` can load it.
+#[test]
+fn an_unreadable_interpreter_prefix_is_one_line() {
+    let home = std::path::Path::new(env!("DARL_BUILD_PYHOME"));
+    let ver = env!("DARL_BUILD_PYVERSION");
+    let as_nobody = |prog: &str| {
+        let mut c = Command::new("setpriv");
+        c.args(["--reuid=65534", "--regid=65534", "--clear-groups", "env", "-i", "HOME=/tmp", "PATH=/usr/bin:/bin"]);
+        c.arg(prog);
+        c
+    };
+    let stdlib_probe = home.join(format!("lib/python{ver}/encodings/__init__.py"));
+    let hidden = as_nobody("test").arg("-r").arg(&stdlib_probe).status().map(|s| !s.success());
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 || hidden.is_err() || !hidden.unwrap() {
+        eprintln!("not run: needs root, setpriv and a standard library ({}) that nobody cannot read", home.display());
+        return;
+    }
+    let lib = scratch("nobody-lib");
+    let so = format!("libpython{ver}.so.1.0");
+    std::fs::copy(home.join("lib").join(&so), lib.join(&so)).expect("copy libpython");
+    let o = as_nobody("/usr/bin/env")
+        .arg(format!("LD_LIBRARY_PATH={}", lib.display()))
+        .arg(bin())
+        .args(["eval", "--policy", "random", "--task", "hopper", "--episodes", "1"])
+        .current_dir(&lib)
+        .output()
+        .expect("spawn darl as nobody");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "{stderr}");
+    let stdlib = home.join(format!("lib/python{ver}")).display().to_string();
+    assert!(lines[0].contains(&stdlib) && lines[0].contains("cannot be read"), "{stderr}");
+    assert!(lines[0].contains("make clean-venv setup") && lines[0].contains("a+rX"), "{stderr}");
 }
