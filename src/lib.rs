@@ -6,11 +6,13 @@
 //!   (the typed, validated config), `scores` (D4RL normalisation), `provenance`, `checkpoint`
 //!   (sealed run state), `tensorboard` (event files);
 //! - data and worlds: `data` (D4RL / Minari files, transitions, minibatches), `env` (gymnasium
-//!   through pyo3, and a pure-Rust point mass);
+//!   through pyo3, and a pure-Rust point mass), `eval` (rollouts of any batched policy, the
+//!   evaluation report);
 //! - learning: `nets` (packed MLPs, ensembles, fused Adam), `uncertainty` (DARL's distance-aware
 //!   estimator: feature net, k-d tree), `agents` (DARL and its baselines, the truncation rule,
-//!   the losses, SAC), `eval` (rollouts and the run record);
-//! - runs: `train` (the loop, run dirs, resume), `collect` (D4RL-recipe datasets);
+//!   the losses, SAC, the actor as an evaluation policy), `runs` (the run record: `eval.json`,
+//!   `metrics.csv` and checkpoint-state schemas);
+//! - training: `train` (the loop, run dirs, resume), `collect` (D4RL-recipe datasets);
 //! - results: `report` (tables, comparisons, plots, README blocks), `experiments` (the paper's
 //!   uncertainty experiments), `sweep` (grids, local and Slurm), `bench`;
 //! - `cli` (parses and dispatches).
@@ -32,6 +34,7 @@ pub mod nets;
 pub mod provenance;
 pub mod python;
 pub mod report;
+pub mod runs;
 pub mod scores;
 pub mod sweep;
 pub mod tensorboard;

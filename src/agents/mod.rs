@@ -3,6 +3,7 @@
 pub mod bc;
 pub mod darl;
 pub mod losses;
+pub mod policy;
 pub mod sac;
 pub mod td3bc;
 pub mod truncation;

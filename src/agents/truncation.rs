@@ -69,16 +69,15 @@ impl Truncation {
         let fixed = || Tensor::full([b], c_min, (Kind::Int64, device));
         match (*self, u, r) {
             (Truncation::Adaptive { rule, eta, c_min, c_max }, Some(u), Some(r)) => {
-                let raw = u.raw_from_distances(r, device);
+                // `[b]` distances, converted once: Eq. 3 reads them, and the linear rule too.
+                let d = Tensor::from_slice(r).to_device(device);
+                let raw = u.raw_from_distance_tensor(&d);
                 let (drop, seen) = match rule {
                     DropRule::LogDistance => {
                         let cal = u.calibrate(&raw);
                         (drop_counts(&cal, eta, c_min, c_max), cal)
                     }
-                    DropRule::LinearDistance => {
-                        let d = Tensor::from_slice(r).to_device(device);
-                        (linear_drop_counts(&d, eta, c_min, c_max, total), d)
-                    }
+                    DropRule::LinearDistance => (linear_drop_counts(&d, eta, c_min, c_max, total), d),
                 };
                 (drop, Some((raw, seen)))
             }

@@ -4,9 +4,11 @@
 
 mod markdown;
 mod packing;
+mod suite;
 
 pub use markdown::{bound_markdown, compare_markdown};
 pub use packing::{cpu_has_amx_bf16, packing_table};
+pub use suite::{cpu_line, human, machine_header, suite};
 
 use std::time::Instant;
 
@@ -45,6 +47,8 @@ pub enum BenchError {
         "unknown bench case '{0}': darl, n-darl, tqc, td3bc, bc, uncertainty, gemm, kd-build, env, eval, train-memory"
     )]
     UnknownCase(String),
+    #[error("darl's and the peer's losses differ: {0}")]
+    LossMismatch(String),
 }
 
 type Result<T, E = BenchError> = std::result::Result<T, E>;
@@ -417,11 +421,11 @@ pub fn eval_case(task: &str, episodes: usize, members: usize) -> Result<BenchRes
         })
         .collect();
     let norm = StateNorm { mean: vec![0.0; spec.obs_dim], std: vec![1.0; spec.obs_dim] };
-    let mut policies: Vec<crate::eval::ActorPolicy> = actors
+    let mut policies: Vec<crate::agents::policy::ActorPolicy> = actors
         .iter()
         .map(|actor| {
             let (mean, std) = norm.tensors(Device::Cpu);
-            crate::eval::ActorPolicy { actor, mean, std, obs_dim: spec.obs_dim, label: "bench".into() }
+            crate::agents::policy::ActorPolicy { actor, mean, std, obs_dim: spec.obs_dim, label: "bench".into() }
         })
         .collect();
     let mut refs: Vec<&mut dyn crate::eval::Policy> =

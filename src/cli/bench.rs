@@ -4,7 +4,7 @@ use anyhow::Result;
 
 use std::path::PathBuf;
 
-use crate::bench::{self, BenchResult, Sizes};
+use crate::bench::{self, cpu_line, human, machine_header, BenchResult, Sizes};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -132,77 +132,6 @@ fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
     }
 }
 
-/// The suite; the memory case runs in a child process so that its peak RSS is its own.
-fn suite(a: &BenchArgs) -> Result<Vec<BenchResult>> {
-    let mut out = Vec::new();
-    let check = bench::loss_check_case()?;
-    anyhow::ensure!(
-        check.extra.get("match").and_then(|v| v.as_bool()) == Some(true),
-        "darl's and the peer's losses differ: {}",
-        serde_json::to_string(&check.extra)?
-    );
-    let mut push = |r: BenchResult| {
-        eprintln!("{}", serde_json::to_string(&r).unwrap_or_default());
-        out.push(r);
-    };
-    for (env, od, ad) in [("hopper", 11, 3), ("halfcheetah", 17, 6)] {
-        for algo in ["darl", "n-darl", "tqc", "td3bc"] {
-            let s = sizes(a, od, ad);
-            push(bench::update_case(&format!("{algo}-{env}"), bench::algo_of(algo)?, &s, a.seconds, a.repeats, 1)?);
-        }
-    }
-    push(check);
-    let mut unc = vec![bench::uncertainty_case("uncertainty-hopper", &sizes(a, 11, 3), 1_000_000, 20)?];
-    // The same on real states: the default dataset of `make run` (hopper random, 1M).
-    let real = std::path::PathBuf::from(env!("DARL_BUILD_ROOT")).join("data/hopper-random-gen-v2.hdf5");
-    if real.exists() {
-        let s = Sizes { dataset: Some(real), ..sizes(a, 11, 3) };
-        unc.push(bench::uncertainty_case("uncertainty-hopper-random-gen", &s, 1_000_000, 20)?);
-    }
-    for r in unc {
-        let train = bench::train_path_row(&r);
-        push(r);
-        train.into_iter().for_each(&mut push);
-    }
-    push(bench::gemm_case()?);
-    push(bench::kd_build_case(1_000_000)?);
-    push(bench::env_case("hopper", 1, 5_000)?);
-    push(bench::env_case("hopper", 10, 20_000)?);
-    push(bench::eval_case("hopper", 10, 1)?);
-    push(bench::eval_case("hopper", 10, 4)?);
-    let exe = std::env::current_exe()?;
-    let o = std::process::Command::new(exe)
-        .args(["bench", "--case", "train-memory", "--dataset-size", "2000000", "--json"])
-        .output()?;
-    if o.status.success() {
-        let mut r: BenchResult = serde_json::from_slice(&o.stdout)?;
-        r.case = "train-memory-2M".into();
-        push(r);
-    } else {
-        eprintln!("train-memory case failed: {}", String::from_utf8_lossy(&o.stderr));
-    }
-    Ok(out)
-}
-
-/// One case's record as a line per number: `case: steps/s …, ms/batch …`, then the extras.
-fn human(r: &BenchResult) -> String {
-    let mut head = Vec::new();
-    for (name, v) in [("steps/s", r.steps_per_s), ("ms/batch", r.ms_per_batch), ("wall s", r.wall_s)] {
-        if let Some(v) = v {
-            head.push(format!("{name} {v:.2}"));
-        }
-    }
-    let mut out = format!("{}: {}\n", r.case, if head.is_empty() { "-".to_string() } else { head.join(", ") });
-    for (k, v) in &r.extra {
-        let v = match v.as_f64() {
-            Some(x) if v.is_f64() => format!("{x:.3}"),
-            _ => v.to_string(),
-        };
-        out.push_str(&format!("  {k}: {v}\n"));
-    }
-    out.trim_end().to_string()
-}
-
 /// The command line that wrote a table, as typed (program name as given, arguments verbatim).
 fn invocation() -> String {
     std::env::args().collect::<Vec<_>>().join(" ")
@@ -231,7 +160,10 @@ pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
         }
         return Ok(());
     }
-    let results: Vec<BenchResult> = suite(&a)?.into_iter().map(|r| stamped(r, &a)).collect();
+    let results: Vec<BenchResult> = bench::suite(&sizes(&a, a.obs_dim, a.act_dim), a.seconds, a.repeats)?
+        .into_iter()
+        .map(|r| stamped(r, &a))
+        .collect();
     if a.json {
         println!("{}", serde_json::to_string_pretty(&results)?);
     }
@@ -246,40 +178,4 @@ pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
         crate::fsx::write(p, &table)?;
     }
     Ok(())
-}
-
-/// CPU model, cores, libtorch and its intra-op threads.
-fn cpu_line() -> String {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|c| {
-            c.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into());
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    format!(
-        "{cpu}, {cores} cores; libtorch {} (CPU), {} intra-op threads",
-        env!("DARL_BUILD_TORCH_VERSION"),
-        tch::get_num_threads()
-    )
-}
-
-/// Where the numbers come from: CPU, cores, libtorch, threads, and the commands.
-fn machine_header() -> String {
-    format!(
-        "# darl bench\n\nMachine: {}. Written by `make bench` \
-         (`.venv/bin/python bench/peer_pytorch.py --json > results/bench-peer.json`, the same with `--compile` \
-         > results/bench-peer-compiled.json, then `target/release/darl bench --json --peer results/bench-peer.json \
-         --peer-compiled results/bench-peer-compiled.json --out results/bench.md`). Update cases: \
-         batch 256, dataset 200,000 synthetic transitions, the shipped configs' networks, median of 5 windows \
-         after warm-up; for steps/s higher is better, for ms and s lower is better (the ratio is always \
-         darl's speed-up). `uncertainty-*`: features + exact R_k for 256 targets against 1M pairs; \
-         `*-train-path`: what DARL's unlogged update computes instead, clamp(R_k, floor, ceiling) with the floor at the \
-         largest R_k whose drop count is still C_min and the ceiling at the smallest whose count is C_max (radius \
-         searches settle the queries outside that band, the full k-NN search runs only for the rest), which gives the \
-         same drop counts (tested bit-identical).\n",
-        cpu_line()
-    )
 }

@@ -5,66 +5,6 @@ use anyhow::{bail, Context, Result};
 
 use super::*;
 
-/// A config (file, or the algorithm's defaults when `path` is None) with the command line's
-/// `--set` and flag overrides applied, validated.
-fn train_config(path: Option<&Path>, a: &TrainArgs) -> Result<crate::config::Config> {
-    use crate::config::{Config, ConfigError, DeviceChoice};
-    let (text, label) = match path {
-        Some(p) => (
-            std::fs::read_to_string(p)
-                .map_err(|e| ConfigError::Io { path: p.to_path_buf(), message: e.to_string() })?,
-            p.to_path_buf(),
-        ),
-        None => {
-            let (Some(algo), Some(task)) = (&a.algo, &a.task) else {
-                bail!("darl train needs --config FILE, or --algo A with --task T (or --resume RUN_DIR)")
-            };
-            (Config::defaults_yaml(algo, task)?, PathBuf::from(format!("--algo {algo} --task {task}")))
-        }
-    };
-    let text = Config::apply_sets(&text, &a.set, &label)?;
-    let path = label.as_path();
-    let mut cfg = Config::from_yaml(&text, path).map_err(|e| set_error(e, &a.set))?;
-    if let Some(s) = a.seed {
-        cfg.seed = s;
-    }
-    if let Some(d) = &a.dataset {
-        // A file path is kept absolute, so that `--resume` works from any directory.
-        let p = Path::new(d);
-        cfg.dataset = Some(match p.is_file() {
-            true => std::fs::canonicalize(p).map(|p| p.display().to_string()).unwrap_or_else(|_| d.clone()),
-            false => d.clone(),
-        });
-    }
-    if let Some(v) = a.steps {
-        cfg.train.steps = v;
-    }
-    if let Some(v) = a.eval_every {
-        cfg.train.eval_every = v;
-    }
-    if let Some(v) = a.eval_episodes {
-        cfg.train.eval_episodes = v;
-    }
-    if let Some(v) = a.log_every {
-        cfg.train.log_every = v;
-    }
-    if let Some(v) = a.checkpoint_every {
-        cfg.train.checkpoint_every = v;
-    }
-    if a.no_tensorboard {
-        cfg.train.tensorboard = false;
-    }
-    if let Some(d) = a.device {
-        cfg.device = match d {
-            DeviceArg::Cpu => DeviceChoice::Cpu,
-            DeviceArg::Cuda => DeviceChoice::Cuda,
-            DeviceArg::Auto => DeviceChoice::Auto,
-        };
-    }
-    cfg.validate(path)?;
-    Ok(cfg)
-}
-
 /// `--seeds 0,1,2` or `--seeds 0-5` (or a mix: `0-2,7`).
 pub(super) fn parse_seeds(s: &str) -> Result<Vec<u64>> {
     let mut out = Vec::new();
@@ -92,7 +32,6 @@ pub(super) fn parse_seeds(s: &str) -> Result<Vec<u64>> {
 }
 
 pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
-    use crate::train::{MemberRun, RunPlan};
     for (flag, v) in [
         ("--steps", a.steps),
         ("--eval-every", a.eval_every),
@@ -104,68 +43,34 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
             bail!("{flag} must be ≥ 1 (got 0 on the command line)");
         }
     }
-    if let (Some(r), Some(o)) = (&a.resume, &a.out) {
-        if r != o {
-            bail!("--resume {} and --out {} name different run directories", r.display(), o.display());
+    let plan = crate::train::plan(&train_request(&a)?)?;
+    if plan.default_dirs {
+        // The default lies under the project, not the current directory: say where.
+        for m in &plan.members {
+            eprintln!(
+                "darl train: run dir {} (the project's results/runs; --out DIR puts it elsewhere)",
+                m.run_dir.display()
+            );
         }
     }
-    if a.seeds.is_some() && (a.seed.is_some() || a.resume.is_some()) {
-        bail!("--seeds trains several runs: use it without --seed and --resume (--continue resumes each run)");
-    }
-    // (config, run dir, resume?) of every run this process trains.
-    let mut runs: Vec<(crate::config::Config, PathBuf, bool)> = Vec::new();
-    match (&a.config, &a.resume) {
-        (Some(c), _) | (None, Some(c)) if a.config.is_some() || a.resume.is_some() => {
-            let path = if a.config.is_some() { c.clone() } else { c.join("config.yaml") };
-            let cfg = train_config(Some(&path), &a)?;
-            match &a.seeds {
-                Some(list) => {
-                    for seed in parse_seeds(list)? {
-                        let mut m = cfg.clone();
-                        m.seed = seed;
-                        let name =
-                            crate::train::default_run_dir(&m).file_name().map(|n| n.to_owned()).unwrap_or_default();
-                        let dir = match &a.out {
-                            Some(parent) => parent.join(name),
-                            None => crate::train::default_run_dir(&m),
-                        };
-                        runs.push((m, dir, a.continue_runs));
-                    }
-                }
-                None => {
-                    let dir = a
-                        .resume
-                        .clone()
-                        .or_else(|| a.out.clone())
-                        .unwrap_or_else(|| crate::train::default_run_dir(&cfg));
-                    runs.push((cfg, dir, a.resume.is_some() || a.continue_runs));
-                }
-            }
+    warn_busy_threads(&plan.members[0].cfg, plan.device);
+    for m in &plan.members {
+        for w in &m.plan.warnings {
+            eprintln!("darl: warning: {}: {w}", m.run_dir.display());
         }
-        _ if !a.member.is_empty() => {}
-        _ if a.algo.is_some() => {
-            let cfg = train_config(None, &a)?;
-            let seeds = match &a.seeds {
-                Some(list) => parse_seeds(list)?,
-                None => vec![cfg.seed],
-            };
-            for seed in seeds {
-                let mut m = cfg.clone();
-                m.seed = seed;
-                let dir = match (&a.out, a.seeds.is_some()) {
-                    (Some(parent), true) => {
-                        parent.join(crate::train::default_run_dir(&m).file_name().unwrap_or_default())
-                    }
-                    (Some(d), false) => d.clone(),
-                    (None, _) => crate::train::default_run_dir(&m),
-                };
-                runs.push((m, dir, a.continue_runs));
-            }
+        if let Some(c) = &m.plan.checkpoint {
+            eprintln!("darl: resuming from step {} ({})", c.step, c.dir.display());
         }
-        _ => bail!(
-            "darl train needs --config FILE, or --algo A --task T (or --resume RUN_DIR, or --member CONFIG=RUN_DIR)"
-        ),
     }
+    let dirs: Vec<PathBuf> = plan.members.iter().map(|m| m.run_dir.clone()).collect();
+    let summaries = plan.train(Some(stop_on_signals()?))?;
+    print_summaries(&summaries, &dirs, a.json)
+}
+
+/// The library's request from the flags (`--member C=D` and `--seeds` parsed here).
+fn train_request(a: &TrainArgs) -> Result<crate::train::TrainRequest> {
+    use crate::config::DeviceChoice;
+    let mut members = Vec::new();
     for m in &a.member {
         let (c, d) = m.split_once('=').with_context(|| format!("--member {m}: expected CONFIG=RUN_DIR"))?;
         if c.trim().is_empty() || d.trim().is_empty() {
@@ -174,100 +79,37 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
                 if c.trim().is_empty() { "CONFIG" } else { "RUN_DIR" }
             );
         }
-        runs.push((train_config(Some(Path::new(c)), &a)?, PathBuf::from(d), true));
+        members.push((PathBuf::from(c), PathBuf::from(d)));
     }
-    // One (config, seed) trains once, as `--seeds 0,0` is refused.
-    for (i, (cfg, dir, _)) in runs.iter().enumerate() {
-        if let Some((_, other, _)) = runs[..i].iter().find(|r| r.0.to_yaml() == cfg.to_yaml()) {
-            bail!(
-                "{} and {} would train the same config with the same seed ({} s{}): each (config, seed) trains once",
-                other.display(),
-                dir.display(),
-                cfg.label(),
-                cfg.seed
-            );
-        }
-    }
-    if a.out.is_none() && a.resume.is_none() && a.member.is_empty() {
-        // The default lies under the project, not the current directory: say where.
-        for (_, dir, _) in &runs {
-            eprintln!(
-                "darl train: run dir {} (the project's results/runs; --out DIR puts it elsewhere)",
-                dir.display()
-            );
-        }
-    }
-    let first = runs[0].0.clone();
-    let device = crate::train::pick_device(first.device)?;
-    warn_busy_threads(&first, device);
-    let allow_bf16 = a.allow_slow_bf16 || std::env::var_os(crate::nets::ALLOW_SLOW_BF16_ENV).is_some();
-    if device == tch::Device::Cpu
-        && runs.iter().any(|r| r.0.train.precision == crate::config::Precision::Bf16)
-        && !crate::nets::cpu_has_native_bf16()
-        && !allow_bf16
-    {
-        bail!(
-            "train.precision: bf16, but this CPU has no native bf16 matmuls (no AMX-BF16 or AVX512-BF16): they would be emulated, ~19x slower than fp32; use --set train.precision=fp32, or pass --allow-slow-bf16"
-        );
-    }
-    // Everything about the run dirs is settled before the (slow) loads, and nothing is written
-    // to them until the inputs are known to be good.
-    let mut members = Vec::new();
-    let mut locks = Vec::new();
-    let mut created = Vec::new();
-    for (i, (cfg, dir, _)) in runs.iter().enumerate() {
-        let conflicts = first.pack_conflicts(cfg);
-        if !conflicts.is_empty() {
-            bail!(
-                "{} and {} cannot train in one process: their configs differ in {} (packing allows seed, label, truncation.eta/c_min/c_max, the uncertainty settings and darl/tqc/n-darl)",
-                runs[0].1.display(),
-                dir.display(),
-                conflicts.join(", ")
-            );
-        }
-        if runs[..i].iter().any(|r| r.1 == *dir) {
-            bail!("{}: named twice (each packed run needs its own directory)", dir.display());
-        }
-    }
-    let setup = || -> Result<()> {
-        for (cfg, dir, resume) in runs {
-            // The dir and each missing ancestor (a --seeds parent), innermost first.
-            let mut d = Some(dir.as_path());
-            while let Some(p) = d.filter(|p| !p.as_os_str().is_empty() && !p.exists()) {
-                if !created.iter().any(|c| c == p) {
-                    created.push(p.to_path_buf());
-                }
-                d = p.parent();
-            }
-            let plan: RunPlan = crate::train::prepare(&cfg, &dir, resume, a.force).map_err(|e| match e {
-                // `--seeds` forbids --resume: its way to continue is --continue.
-                crate::train::TrainError::Exists { run_dir, detail } if a.seeds.is_some() => anyhow::anyhow!(
-                    "{}: already holds a run ({detail}); pass --continue to continue the --seeds runs, or --force to start them over",
-                    run_dir.display()
-                ),
-                e => e.into(),
-            })?;
-            locks.push(crate::train::lock_run(&dir)?);
-            members.push(MemberRun { cfg, run_dir: dir, plan });
-        }
-        Ok(())
+    let overrides = crate::train::Overrides {
+        sets: a.set.clone(),
+        seed: a.seed,
+        dataset: a.dataset.clone(),
+        steps: a.steps,
+        eval_every: a.eval_every,
+        eval_episodes: a.eval_episodes,
+        log_every: a.log_every,
+        checkpoint_every: a.checkpoint_every,
+        no_tensorboard: a.no_tensorboard,
+        device: a.device.map(|d| match d {
+            DeviceArg::Cpu => DeviceChoice::Cpu,
+            DeviceArg::Cuda => DeviceChoice::Cuda,
+            DeviceArg::Auto => DeviceChoice::Auto,
+        }),
     };
-    let result = setup().and_then(|_| train_members(std::mem::take(&mut members), &a));
-    if result.is_err() {
-        // A run that failed before writing anything leaves no empty directory behind.
-        drop(locks);
-        // Innermost first (each ancestor after its children), so emptied parents go too.
-        created.sort_by_key(|d| std::cmp::Reverse(d.components().count()));
-        for d in created {
-            let only_lock =
-                std::fs::read_dir(&d).map(|rd| rd.flatten().all(|e| e.file_name() == ".lock")).unwrap_or(false);
-            if only_lock {
-                let _ = std::fs::remove_file(d.join(".lock"));
-                let _ = std::fs::remove_dir(&d);
-            }
-        }
-    }
-    result
+    Ok(crate::train::TrainRequest {
+        config: a.config.clone(),
+        resume: a.resume.clone(),
+        algo: a.algo.clone(),
+        task: a.task.clone(),
+        seeds: a.seeds.as_deref().map(parse_seeds).transpose()?,
+        out: a.out.clone(),
+        continue_runs: a.continue_runs,
+        members,
+        force: a.force,
+        allow_slow_bf16: a.allow_slow_bf16 || std::env::var_os(crate::nets::ALLOW_SLOW_BF16_ENV).is_some(),
+        overrides,
+    })
 }
 
 /// SIGINT/SIGTERM set the returned flag: the run finishes its step, checkpoints and exits.
@@ -303,26 +145,15 @@ fn stop_on_signals() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
     Ok(stop)
 }
 
-/// Loads the data and env of `members` (one run or a pack) and trains them.
-fn train_members(members: Vec<crate::train::MemberRun>, a: &TrainArgs) -> Result<()> {
-    for m in &members {
-        for w in &m.plan.warnings {
-            eprintln!("darl: warning: {}: {w}", m.run_dir.display());
-        }
-        if let Some((step, dir)) = &m.plan.checkpoint {
-            eprintln!("darl: resuming from step {step} ({})", dir.display());
-        }
-    }
-    let stop = stop_on_signals()?;
-    let dirs: Vec<PathBuf> = members.iter().map(|m| m.run_dir.clone()).collect();
-    let summaries = crate::train::load_and_train(members, Some(stop))?;
-    if a.json {
+/// One line per trained run (or their summaries as JSON).
+fn print_summaries(summaries: &[crate::runs::EvalSummary], dirs: &[PathBuf], json: bool) -> Result<()> {
+    if json {
         let v =
-            if summaries.len() == 1 { serde_json::to_value(&summaries[0])? } else { serde_json::to_value(&summaries)? };
+            if summaries.len() == 1 { serde_json::to_value(&summaries[0])? } else { serde_json::to_value(summaries)? };
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         let sc = |v: Option<f64>| v.map(|x| format!("{x:.1}")).unwrap_or_else(|| "n/a".into());
-        for (summary, run_dir) in summaries.iter().zip(&dirs) {
+        for (summary, run_dir) in summaries.iter().zip(dirs) {
             println!(
                 "{} on {} (seed {}): {} steps in {:.0} s{} ({:.0} steps/s); score final {} last10 {} best {}; return final {:.1}; run dir {}",
                 summary.algo,
@@ -363,8 +194,13 @@ pub(super) fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&
     let task = resolve_task(&cfg.task)?;
     let mut env = GymVecEnv::with_render(&task, 1, video.map(|_| "rgb_array"))?;
     let (mean, std) = st.norm.tensors(device);
-    let mut policy =
-        crate::eval::ActorPolicy { actor: &actor, mean, std, obs_dim: st.obs_dim, label: cfg.algo.name().into() };
+    let mut policy = crate::agents::policy::ActorPolicy {
+        actor: &actor,
+        mean,
+        std,
+        obs_dim: st.obs_dim,
+        label: cfg.algo.name().into(),
+    };
     let r = crate::eval::rollout(&mut env, &mut policy, episodes, seed, video.is_some())?;
     for (ep, (ret, len)) in r.returns.iter().zip(&r.lengths).enumerate() {
         let score = task.family.map(|f| format!(", score {:.1}", f.normalize(*ret))).unwrap_or_default();
@@ -379,7 +215,7 @@ pub(super) fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&
 }
 
 pub(super) fn eval_checkpoint(a: EvalArgs) -> Result<()> {
-    use crate::eval::ActorPolicy;
+    use crate::agents::policy::ActorPolicy;
     let Some(ck) = &a.checkpoint else { bail!("--checkpoint is required") };
     let dir = crate::train::checkpoint_dir(ck)?;
     let (cfg, st, actor, device) = crate::train::load_actor(&dir)?;
@@ -436,140 +272,61 @@ pub(super) fn collect_cmd(a: CollectArgs) -> Result<()> {
     Ok(())
 }
 
-/// The library's options from the command line (`task` / `level` given separately, as the
-/// recipe supplies them too).
+/// The library's options from the command line: the flags as a one-off recipe set (so both
+/// ways of collecting build their options in [`crate::collect::recipe::SetRecipe::options`]),
+/// written to `--out` when given.
 fn collect_options(
     a: &CollectArgs,
     task: &str,
     level: crate::collect::Level,
 ) -> Result<crate::collect::CollectOptions> {
-    let task = resolve_task(task)?;
     if a.size == 0 || a.eval_every == 0 || a.checkpoint_every == 0 || a.eval_episodes == 0 {
         bail!("--size, --eval-every, --checkpoint-every and --eval-episodes must be ≥ 1");
     }
-    let sac = crate::agents::sac::SacConfig {
-        warmup_steps: a.warmup,
-        buffer_size: a.steps as usize,
-        critic_lr: a.critic_lr,
-        init_alpha: a.init_alpha,
-        ..Default::default()
-    };
-    Ok(crate::collect::CollectOptions {
-        task,
+    let set = crate::collect::recipe::SetRecipe {
+        name: String::new(),
+        task: task.to_string(),
         level,
         size: a.size,
         seed: a.seed,
         steps: a.steps,
+        warmup: a.warmup,
+        critic_lr: a.critic_lr,
+        init_alpha: a.init_alpha,
         eval_every: a.eval_every,
         eval_episodes: a.eval_episodes,
-        checkpoint_every: a.checkpoint_every,
-        out: a.out.clone(),
-        force: a.force,
-        sac,
-        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
-        data_dir: a.data_dir.clone().unwrap_or_else(|| PathBuf::from(env!("DARL_BUILD_ROOT")).join("data")),
-        threads: a.threads,
-    })
+    };
+    let data_dir = a.data_dir.clone().unwrap_or_else(|| PathBuf::from(env!("DARL_BUILD_ROOT")).join("data"));
+    let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut o = set.options(&data_dir, a.checkpoint_every, a.threads, progress)?;
+    (o.out, o.force) = (a.out.clone(), a.force);
+    Ok(o)
 }
 
 /// `darl collect --recipe FILE [--only NAME…]`: each selected set in order, made when missing
 /// (with the recipe's settings in place of the command line's), then recorded.
 fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
-    use crate::collect::recipe::{self, DatasetRecord, Recipe};
-    let r = Recipe::from_file(path)?;
-    let results = a.records_dir.clone().unwrap_or_else(|| PathBuf::from(env!("DARL_BUILD_ROOT")).join("results"));
-    std::fs::create_dir_all(&results).with_context(|| format!("cannot create {}", results.display()))?;
-    let (json_path, md_path) = (results.join("datasets.json"), results.join("datasets.md"));
-    let mut recs = recipe::read_records(&json_path)?;
-    for set in r.select(&a.only)? {
-        let args = CollectArgs {
-            task: None,
-            level: None,
-            recipe: None,
-            only: vec![],
-            records_dir: None,
-            size: set.size,
-            seed: set.seed,
-            steps: set.steps,
-            eval_every: set.eval_every,
-            eval_episodes: set.eval_episodes,
-            checkpoint_every: a.checkpoint_every,
-            warmup: set.warmup,
-            init_alpha: set.init_alpha,
-            critic_lr: set.critic_lr,
-            out: None,
-            force: false,
-            data_dir: a.data_dir.clone(),
-            threads: a.threads,
-        };
-        let mut o = collect_options(&args, &set.task, set.level)?;
-        let out = recipe::set_path(&o.data_dir, set);
-        if crate::collect::default_out(&o, set.level) != out {
-            bail!(
-                "{}: set {}: the file would be {}, but collect names a {} {} set {}",
-                path.display(),
-                set.name,
-                out.display(),
-                set.task,
-                set.level.name(),
-                crate::collect::default_out(&o, set.level).display()
-            );
-        }
-        let existed = out.exists();
-        eprintln!("darl collect: set {} ({})", set.name, if existed { "exists" } else { "making it" });
-        let t0 = std::time::Instant::now();
-        o.out = Some(out.clone());
-        crate::collect::collect(&o)?;
-        let wall = t0.elapsed().as_secs_f64();
-        let ds = data::load(&out)?;
-        let spec = crate::env::make_vec(&o.task, 1)?.spec().clone();
-        let tr = ds.transitions(crate::config::TimeLimits::Drop, spec.max_episode_steps)?;
-        let rets: Vec<f64> = ds.episodes().iter().map(|e| e.ret).collect();
-        let s = summarize(&rets, o.task.family);
-        let sac_env_steps = ds.metadata.get("training_steps").and_then(|v| v.trim().parse().ok()).unwrap_or(0);
-        let previous = recs.get(&set.name).filter(|p| p.recipe == *set);
-        let sha = crate::provenance::file_sha256(&out).with_context(|| format!("cannot read {}", out.display()))?;
-        // Provenance of the binary that made the file: this one when it made it now; the
-        // recorded one when the file is the one recorded (same hash); else unknown.
-        let provenance = if existed {
-            previous.filter(|p| p.dataset_sha256.as_deref() == Some(sha.as_str())).and_then(|p| p.provenance.clone())
-        } else {
-            let mut p = crate::provenance::Provenance::here(tch::Device::Cpu, crate::config::Precision::Fp32);
-            p.dataset_sha256 = Some(sha.clone());
-            Some(p)
-        };
-        let recorded = previous.cloned();
-        let previous = previous.and_then(|p| p.wall_s);
-        let rec = DatasetRecord {
-            name: set.name.clone(),
-            transitions: tr.len(),
-            rows: ds.rows(),
-            episodes: rets.len(),
-            return_mean: s.return_mean,
-            score_mean: s.score_mean,
-            sac_env_steps,
-            wall_s: if existed { previous } else { Some(wall) },
-            recipe: set.clone(),
-            dataset_sha256: Some(sha),
-            provenance,
-            content_sha256: Some(ds.content_sha256()),
-            recipe_file: Some(path.display().to_string()),
-        };
-        if let Some(w) = recorded.as_ref().and_then(|p| recipe::differs_from_record(p, &rec)) {
-            eprintln!("darl: warning: {w}");
-        }
+    let root = PathBuf::from(env!("DARL_BUILD_ROOT"));
+    let run = crate::collect::recipe::RecipeRun {
+        recipe: path.to_path_buf(),
+        only: a.only.clone(),
+        data_dir: a.data_dir.clone().unwrap_or_else(|| root.join("data")),
+        records_dir: a.records_dir.clone().unwrap_or_else(|| root.join("results")),
+        checkpoint_every: a.checkpoint_every,
+        threads: a.threads,
+        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+    };
+    let (json, md) = crate::collect::recipe::make_sets(&run, |rec| {
         println!(
             "{}: {} transitions, {} episodes, score {} (SAC env steps {})",
-            set.name,
+            rec.name,
             rec.transitions,
             rec.episodes,
             rec.score_mean.map_or("n/a".into(), |m| format!("{m:.1}")),
-            sac_env_steps
-        );
-        recs.insert(set.name.clone(), rec);
-        recipe::write_records(&json_path, &md_path, &r, &recs)?;
-    }
-    println!("{}\n{}", json_path.display(), md_path.display());
+            rec.sac_env_steps
+        )
+    })?;
+    println!("{}\n{}", json.display(), md.display());
     Ok(())
 }
 
@@ -599,29 +356,6 @@ fn warn_busy_threads(cfg: &crate::config::Config, device: tch::Device) {
     }
 }
 
-/// A config error caused by a `--set KEY=VALUE` names that argument, not a line of the YAML
-/// the value was merged into (which holds a valid value).
-fn set_error(e: crate::config::ConfigError, sets: &[String]) -> anyhow::Error {
-    use crate::config::ConfigError;
-    let key_of = |kv: &str| kv.split_once('=').map(|(k, _)| k.trim().to_string()).unwrap_or_default();
-    let (key, message) = match &e {
-        ConfigError::Parse { message, .. } => {
-            (message.split(':').next().unwrap_or_default().trim().to_string(), message.clone())
-        }
-        ConfigError::Invalid { key, message, .. } => (key.clone(), message.clone()),
-        _ => return e.into(),
-    };
-    match sets.iter().rev().find(|kv| !key.is_empty() && key_of(kv) == key) {
-        Some(kv) => {
-            // serde_yaml's position points into the merged text: drop it.
-            let message = message.split(" at line ").next().unwrap_or(&message).to_string();
-            let message = message.strip_prefix(&format!("{key}: ")).unwrap_or(&message).to_string();
-            anyhow::anyhow!("--set {kv}: {message}")
-        }
-        None => e.into(),
-    }
-}
-
 /// `darl table DIR… [--compare ALGO]`: the score table, or ALGO's verdicts against the others.
 pub fn table_cmd(
     runs_dirs: &[PathBuf],
@@ -632,13 +366,8 @@ pub fn table_cmd(
     compare: Option<&str>,
     dedupe: bool,
 ) -> Result<()> {
-    let runs = crate::report::find_runs(runs_dirs)?;
+    let runs = crate::report::cell_runs(runs_dirs, dedupe, mixed)?;
     let dirs = runs_dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", ");
-    if runs.is_empty() {
-        bail!("no eval.json under {dirs}");
-    }
-    let runs = refuse_duplicates(runs, dedupe)?;
-    refuse_mixed(&runs, mixed)?;
     let table = crate::report::build_table(&runs);
     let text = match compare {
         Some(base) if !table.algos.iter().any(|a| a == base) => {
@@ -678,6 +407,54 @@ pub(super) fn context_cmd(
     let src = crate::report::context::Sources { full_config, verdicts, campaign: campaign.as_deref(), curves };
     for line in crate::report::context::lines(&runs, &src)? {
         println!("{line}");
+    }
+    Ok(())
+}
+
+/// `darl plot RUNS_DIR [--drops | --ablation BASE]`: learning curves (one figure per task), the
+/// drop-count figures, or the ablation bars; prints the files it wrote.
+pub(super) fn plot_cmd(
+    runs_dir: &Path,
+    out: Option<PathBuf>,
+    ablation: Option<&str>,
+    drops: bool,
+    mixed: bool,
+    dedupe: bool,
+) -> Result<()> {
+    let runs = crate::report::cell_runs(&[runs_dir.to_path_buf()], dedupe, mixed)?;
+    let out = out.unwrap_or_else(|| runs_dir.join("plots"));
+    if drops {
+        for f in crate::report::drops::plot_drops(&runs, &out)? {
+            println!("{}", f.display());
+        }
+        return Ok(());
+    }
+    if let Some(base) = ablation {
+        crate::fsx::create_dir_all(&out)?;
+        let file = out.join(format!("ablation-vs-{base}.png"));
+        let rows = crate::report::plot_ablation(&crate::report::build_table(&runs), base, &file)?;
+        for (t, a, v) in rows {
+            println!("{t:<36} {a:<16} {v:+.1} %");
+        }
+        println!("{}", file.display());
+        return Ok(());
+    }
+    for f in crate::report::plot_curves(&runs, &out)? {
+        println!("{}", f.display());
+    }
+    Ok(())
+}
+
+/// `darl readme [--check]`: rewrite (or check) README's result blocks from the committed results.
+pub(super) fn readme_cmd(check: bool) -> Result<()> {
+    let root = Path::new(env!("DARL_BUILD_ROOT"));
+    let changed = crate::report::readme::update(root, check)?;
+    match (check, changed.is_empty()) {
+        (_, true) => println!("README result blocks match the committed results"),
+        (true, false) => {
+            bail!("result blocks of {} differ from the committed results; run `make results`", changed.join(", "))
+        }
+        (false, false) => println!("rewrote the result blocks of {}", changed.join(", ")),
     }
     Ok(())
 }

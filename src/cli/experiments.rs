@@ -139,7 +139,7 @@ pub(super) fn calibrate_cmd(
     let (cfg, st, actor, device) = crate::train::load_actor(ck)?;
     let task = crate::env::gym::resolve_task(&cfg.task)?;
     let ds = data::load(&data::resolve_path(cfg.dataset.as_deref().unwrap_or(&cfg.task))?)?;
-    let spec = crate::env::make_vec(&task, 1)?.spec().clone();
+    let spec = crate::env::spec(&task)?;
     let tr = ds.transitions(cfg.train.time_limits, spec.max_episode_steps)?;
     let d = crate::data::DeviceData::new(&tr, &st.norm, device);
     let cands = calibration::candidates(&cfg.uncertainty);
@@ -162,18 +162,21 @@ pub(super) fn calibrate_cmd(
     if let Some(p) = out {
         std::fs::write(p, calibration::to_csv(&r)).with_context(|| format!("cannot write {}", p.display()))?;
     }
-    if json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
-        return Ok(());
+    match json {
+        true => println!("{}", serde_json::to_string_pretty(&r)?),
+        false => print_calibration(&r, &cfg, ck, st.step),
     }
-    println!(
-        "{} at step {}: {} transitions sampled, C_min {} C_max {}",
-        ck.display(),
-        st.step,
-        r.samples,
-        r.c_min,
-        r.c_max
-    );
+    Ok(())
+}
+
+/// The calibration's table for a person: the sample, the drop range, the references, the rows.
+fn print_calibration(
+    r: &crate::experiments::calibration::CalibrationReport,
+    cfg: &crate::config::Config,
+    ck: &Path,
+    step: u64,
+) {
+    println!("{} at step {step}: {} transitions sampled, C_min {} C_max {}", ck.display(), r.samples, r.c_min, r.c_max);
     if cfg.algo != crate::config::Algo::Darl {
         println!(
             "note: a {} run has no adaptive truncation; the rows score its policy's queries with darl's default drop range (C_min {}, C_max {}), which this run never used",
@@ -185,6 +188,5 @@ pub(super) fn calibrate_cmd(
     for (name, s, gain) in &r.references {
         println!("{name:<14} R_0 {:.4}  median R_k {:.4}  R_ood {:.4}  gain {gain:.3}", s.r0, s.r_median, s.r_ood);
     }
-    print!("{}", calibration::to_text(&r));
-    Ok(())
+    print!("{}", crate::experiments::calibration::to_text(r));
 }

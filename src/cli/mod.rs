@@ -17,7 +17,7 @@ mod commands;
 mod experiments;
 mod sweep;
 pub use bench::BenchArgs;
-use commands::{collect_cmd, context_cmd, eval_checkpoint, rollout_cmd, table_cmd, train_cmd};
+use commands::{collect_cmd, context_cmd, eval_checkpoint, plot_cmd, readme_cmd, rollout_cmd, table_cmd, train_cmd};
 pub use sweep::{Launcher, SweepAction, SweepArgs, SweepCommon};
 
 pub const LONG_VERSION: &str = concat!(
@@ -480,19 +480,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Context { runs_dirs, full_config, verdicts, campaign, curves } => {
             context_cmd(&runs_dirs, &full_config, &verdicts, campaign.as_deref(), &curves)
         }
-        Command::Readme { check } => {
-            let root = std::path::Path::new(env!("DARL_BUILD_ROOT"));
-            let changed = crate::report::readme::update(root, check)?;
-            match (check, changed.is_empty()) {
-                (_, true) => println!("README result blocks match the committed results"),
-                (true, false) => bail!(
-                    "result blocks of {} differ from the committed results; run `make results`",
-                    changed.join(", ")
-                ),
-                (false, false) => println!("rewrote the result blocks of {}", changed.join(", ")),
-            }
-            Ok(())
-        }
+        Command::Readme { check } => readme_cmd(check),
         Command::Sweep(a) => sweep::sweep_cmd(a),
         Command::Bench(a) => bench::bench_cmd(a),
         Command::Toy { common } => experiments::toy_cmd(common),
@@ -504,83 +492,9 @@ pub fn run(cli: Cli) -> Result<()> {
             experiments::ood_cmd(&data, splits, seed, k, scale, anomaly_share, out, json)
         }
         Command::Plot { runs_dir, out, ablation, drops, mixed, dedupe } => {
-            let runs = crate::report::find_runs(std::slice::from_ref(&runs_dir))?;
-            if runs.is_empty() {
-                bail!("no eval.json under {}: nothing to plot", runs_dir.display());
-            }
-            let runs = refuse_duplicates(runs, dedupe)?;
-            refuse_mixed(&runs, mixed)?;
-            let out = out.unwrap_or_else(|| runs_dir.join("plots"));
-            if drops {
-                for f in crate::report::drops::plot_drops(&runs, &out)? {
-                    println!("{}", f.display());
-                }
-                return Ok(());
-            }
-            if let Some(base) = ablation {
-                crate::fsx::create_dir_all(&out)?;
-                let file = out.join(format!("ablation-vs-{base}.png"));
-                let rows = crate::report::plot_ablation(&crate::report::build_table(&runs), &base, &file)?;
-                for (t, a, v) in rows {
-                    println!("{t:<36} {a:<16} {v:+.1} %");
-                }
-                println!("{}", file.display());
-                return Ok(());
-            }
-            let files = crate::report::plot_curves(&runs, &out)?;
-            for f in files {
-                println!("{}", f.display());
-            }
-            Ok(())
+            plot_cmd(&runs_dir, out, ablation.as_deref(), drops, mixed, dedupe)
         }
     }
-}
-
-/// A cell counts each seed once: two run directories of one (task, label, seed) — a copy, or
-/// a rerun — are refused, naming both, unless `--dedupe` keeps the newer (and says so).
-pub(super) fn refuse_duplicates(
-    runs: Vec<(PathBuf, crate::eval::EvalSummary)>,
-    dedupe: bool,
-) -> Result<Vec<(PathBuf, crate::eval::EvalSummary)>> {
-    let dups = crate::report::duplicate_seeds(&runs);
-    if dups.is_empty() {
-        return Ok(runs);
-    }
-    if !dedupe {
-        let lines: Vec<String> = dups
-            .iter()
-            .map(|((task, label, seed), v)| {
-                let dirs: Vec<String> = v.iter().map(|p| p.parent().unwrap_or(p).display().to_string()).collect();
-                format!("cell ({task}, {label}) has seed {seed} {} times: {}", v.len(), dirs.join(" and "))
-            })
-            .collect();
-        bail!(
-            "{} (a seed counts once; remove the copies, or pass --dedupe to keep the newer of each)",
-            lines.join("; ")
-        );
-    }
-    let (kept, notes) = crate::report::dedupe(runs);
-    for n in notes {
-        eprintln!("darl: --dedupe: {n}");
-    }
-    Ok(kept)
-}
-
-/// `table` / `plot` average a cell's runs as seeds: refuse cells whose runs are not (unless
-/// `--mixed`), naming the runs and the keys.
-pub(super) fn refuse_mixed(runs: &[(PathBuf, crate::eval::EvalSummary)], mixed: bool) -> Result<()> {
-    let mut bad = crate::report::mixed_cells(runs);
-    bad.extend(crate::report::mixed_rows(runs));
-    if bad.is_empty() || mixed {
-        for b in &bad {
-            eprintln!("darl: warning (--mixed): {b}");
-        }
-        return Ok(());
-    }
-    bail!(
-        "{} (one cell averages seeds of one config on one dataset; use separate directories or labels, or pass --mixed)",
-        bad.join("; ")
-    )
 }
 
 fn info(as_json: bool) -> Result<()> {
@@ -627,43 +541,14 @@ fn dataset_info(spec: &str, task: Option<&str>, keep_timeouts: bool, as_json: bo
     let task = task.map(resolve_task).transpose()?;
     let mut max_steps = 1000;
     if let Some(t) = &task {
-        let env = GymVecEnv::new(t, 1)?;
-        ds.check_dims(env.spec().obs_dim, env.spec().act_dim)?;
-        max_steps = env.spec().max_episode_steps;
+        let spec = crate::env::spec(t)?;
+        ds.check_dims(spec.obs_dim, spec.act_dim)?;
+        max_steps = spec.max_episode_steps;
     }
     let mode = if keep_timeouts { TimeLimits::Bootstrap } else { TimeLimits::Drop };
-    let tr = ds.transitions(mode, max_steps)?;
-    let eps = ds.episodes();
-    let rets: Vec<f64> = eps.iter().map(|e| e.ret).collect();
-    let lens: Vec<f64> = eps.iter().map(|e| e.len as f64).collect();
-    let s = summarize(&rets, task.as_ref().and_then(|t| t.family));
-    let fmin = |v: &[f64]| v.iter().cloned().fold(f64::INFINITY, f64::min);
-    let fmax = |v: &[f64]| v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-    let v = json!({
-        "path": path,
-        "format": ds.format,
-        "task": task.as_ref().map(|t| t.name.clone()),
-        "transitions": tr.len(),
-        "time_limits": mode,
-        "rows": ds.rows(),
-        "episodes": eps.len(),
-        "obs_dim": ds.obs_dim(),
-        "act_dim": ds.act_dim(),
-        "dtype": ds.dtype,
-        "terminals": ds.terminals.iter().filter(|&&t| t).count(),
-        "timeouts": ds.timeouts.iter().filter(|&&t| t).count(),
-        "has_timeouts": ds.has_timeouts,
-        "has_next_observations": ds.next_observations.is_some(),
-        "has_qpos_qvel": ds.qpos.is_some() && ds.qvel.is_some(),
-        "episode_len_mean": crate::scores::mean_std(&lens).0,
-        "return_mean": s.return_mean,
-        "return_std": s.return_std,
-        "return_min": fmin(&rets),
-        "return_max": fmax(&rets),
-        "score_mean": s.score_mean,
-        "score_std": s.score_std,
-        "metadata": ds.metadata,
-    });
+    let mut v = ds.summary(mode, max_steps, task.as_ref().and_then(|t| t.family))?;
+    v["path"] = json!(path);
+    v["task"] = json!(task.as_ref().map(|t| t.name.clone()));
     if as_json {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -680,9 +565,8 @@ fn dataset_check(spec: &str, task: &str, limit: usize, as_json: bool) -> Result<
     let path = data::resolve_path(spec)?;
     let ds = data::load(&path)?;
     let task = resolve_task(task)?;
-    let env = GymVecEnv::new(&task, 1)?;
-    ds.check_dims(env.spec().obs_dim, env.spec().act_dim)?;
-    drop(env);
+    let spec = crate::env::spec(&task)?;
+    ds.check_dims(spec.obs_dim, spec.act_dim)?;
     let report = crate::env::replay::replay_states(&task, &ds, limit)?;
     let failures = report.failures();
     let mut v = serde_json::to_value(&report)?;

@@ -96,7 +96,7 @@ pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
     if let Some(SweepAction::Status { file, common, json }) = a.action {
         return status_cmd(&file, &common, json);
     }
-    let Some(file) = a.file else { bail!("darl sweep needs a sweep FILE (see configs/sweeps/)") };
+    let Some(file) = a.file.clone() else { bail!("darl sweep needs a sweep FILE (see configs/sweeps/)") };
     let (spec, layout, mut runs) = load(&file, &a.common)?;
     if !a.only.is_empty() {
         runs.retain(|r| a.only.iter().any(|o| sweep::name_matches(o, &r.name)));
@@ -117,26 +117,12 @@ pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
     sweep::prepare(&spec, &layout.out)?;
     layout.write_configs(&runs)?;
     println!("sweep {}: {} runs in {}", spec.name, runs.len(), layout.out.display());
-    // The precision each group trains in, and whether this CPU runs it natively.
-    let native_bf16 = crate::nets::cpu_has_native_bf16();
-    let mut precisions: Vec<(String, &'static str)> = Vec::new();
-    for r in &runs {
-        let p = match r.config.train.precision {
-            crate::config::Precision::Fp32 => "fp32 (native)",
-            crate::config::Precision::Bf16 if native_bf16 => "bf16 (native: AMX-BF16 / AVX512-BF16)",
-            crate::config::Precision::Bf16 => "bf16 (EMULATED on this CPU: ~19x slower than fp32)",
-        };
-        let key = format!("{} on {}", r.config.label(), r.config.task);
-        if !precisions.iter().any(|(k, _)| *k == key) {
-            precisions.push((key, p));
-        }
-    }
-    for (k, p) in &precisions {
-        println!("precision: {k}: {p}");
+    for line in sweep::precision_lines(&runs) {
+        println!("precision: {line}");
     }
     if a.allow_slow_bf16 {
         std::env::set_var(crate::nets::ALLOW_SLOW_BF16_ENV, "1");
-    } else if !native_bf16 && runs.iter().any(|r| r.config.train.precision == crate::config::Precision::Bf16) {
+    } else if sweep::refuses_bf16(&runs) {
         println!(
             "precision: bf16 runs will refuse to start here (pass --allow-slow-bf16, or set train.precision: fp32)"
         );
@@ -149,37 +135,44 @@ pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
         println!("{name:<48} reused: the same run finished in {}", src.display());
     }
     match a.launcher {
-        Launcher::Local => {
-            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-            let threads_per_job = a.threads.unwrap_or((cores / a.jobs).max(1));
-            let opt = local::LocalOptions { jobs: a.jobs, pack: a.pack, threads_per_job };
-            let done = local::run(&layout, &runs, &opt)?;
-            let failed: Vec<&String> =
-                done.iter().filter(|(_, s)| !matches!(s, RunStatus::Done)).map(|(n, _)| n).collect();
-            println!("{} of {} runs done", done.len() - failed.len(), done.len());
-            if !failed.is_empty() {
-                bail!(
-                    "{} runs did not finish: {:?} (logs in {})",
-                    failed.len(),
-                    failed,
-                    layout.out.join("logs").display()
-                );
-            }
-        }
-        Launcher::Slurm => {
-            let opt = slurm::SlurmOptions {
-                partition: a.partition,
-                time: a.time,
-                cpus_per_task: a.cpus_per_task,
-                gres: a.gres,
-                pack: a.pack,
-            };
-            slurm::submit(&layout, &spec.name, &runs, &opt)?;
-            let out = a.common.out.as_ref().map(|o| format!(" --out {}", o.display())).unwrap_or_default();
-            let steps = a.common.steps.map(|s| format!(" --steps {s}")).unwrap_or_default();
-            println!("follow it with: darl sweep status {}{out}{steps}", file.display());
-        }
+        Launcher::Local => launch_local(&a, &layout, &runs),
+        Launcher::Slurm => launch_slurm(a, &file, &spec.name, &layout, &runs),
     }
+}
+
+/// Runs the sweep here, `--jobs` processes at a time; fails naming the runs that did not finish.
+fn launch_local(a: &SweepArgs, layout: &Layout, runs: &[sweep::RunSpec]) -> Result<()> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads_per_job = a.threads.unwrap_or((cores / a.jobs).max(1));
+    let opt = local::LocalOptions { jobs: a.jobs, pack: a.pack, threads_per_job };
+    let done = local::run(layout, runs, &opt)?;
+    let failed: Vec<&String> = done.iter().filter(|(_, s)| !matches!(s, RunStatus::Done)).map(|(n, _)| n).collect();
+    println!("{} of {} runs done", done.len() - failed.len(), done.len());
+    if !failed.is_empty() {
+        bail!("{} runs did not finish: {:?} (logs in {})", failed.len(), failed, layout.out.join("logs").display());
+    }
+    Ok(())
+}
+
+/// Submits the sweep to Slurm and says how to follow it.
+fn launch_slurm(
+    a: SweepArgs,
+    file: &std::path::Path,
+    name: &str,
+    layout: &Layout,
+    runs: &[sweep::RunSpec],
+) -> Result<()> {
+    let opt = slurm::SlurmOptions {
+        partition: a.partition,
+        time: a.time,
+        cpus_per_task: a.cpus_per_task,
+        gres: a.gres,
+        pack: a.pack,
+    };
+    slurm::submit(layout, name, runs, &opt)?;
+    let out = a.common.out.as_ref().map(|o| format!(" --out {}", o.display())).unwrap_or_default();
+    let steps = a.common.steps.map(|s| format!(" --steps {s}")).unwrap_or_default();
+    println!("follow it with: darl sweep status {}{out}{steps}", file.display());
     Ok(())
 }
 

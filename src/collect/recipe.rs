@@ -223,6 +223,146 @@ pub fn set_path(data_dir: &Path, s: &SetRecipe) -> PathBuf {
     data_dir.join(format!("{}.hdf5", s.name))
 }
 
+/// What a recipe run takes from the command line rather than from the recipe.
+#[derive(Debug, Clone)]
+pub struct RecipeRun {
+    pub recipe: PathBuf,
+    /// Set names to make (all when empty).
+    pub only: Vec<String>,
+    /// Where the sets' files go.
+    pub data_dir: PathBuf,
+    /// Where `datasets.json` / `datasets.md` go.
+    pub records_dir: PathBuf,
+    /// SAC checkpoint interval (env steps).
+    pub checkpoint_every: u64,
+    pub threads: usize,
+    pub progress: bool,
+}
+
+impl SetRecipe {
+    /// `collect`'s options for this set: its settings, written to `<data_dir>/<name>.hdf5`; the
+    /// SAC checkpoint interval, threads and progress bar come from the caller.
+    pub fn options(
+        &self,
+        data_dir: &Path,
+        checkpoint_every: u64,
+        threads: usize,
+        progress: bool,
+    ) -> Result<super::CollectOptions> {
+        if checkpoint_every == 0 {
+            return Err(CollectError::Refused("--checkpoint-every must be ≥ 1".into()));
+        }
+        let sac = crate::agents::sac::SacConfig {
+            warmup_steps: self.warmup,
+            buffer_size: self.steps as usize,
+            critic_lr: self.critic_lr,
+            init_alpha: self.init_alpha,
+            ..Default::default()
+        };
+        Ok(super::CollectOptions {
+            task: crate::env::gym::resolve_task(&self.task)?,
+            level: self.level,
+            size: self.size,
+            seed: self.seed,
+            steps: self.steps,
+            eval_every: self.eval_every,
+            eval_episodes: self.eval_episodes,
+            checkpoint_every,
+            out: Some(set_path(data_dir, self)),
+            force: false,
+            sac,
+            progress,
+            data_dir: data_dir.to_path_buf(),
+            threads,
+        })
+    }
+}
+
+/// Makes each selected set in the recipe's order when its file is missing, then records it
+/// (`datasets.json` / `datasets.md` rewritten after every set, so a stopped run keeps what it
+/// made). A set that differs from its earlier record is reported as a warning. `on_set` gets
+/// each set's new record. Returns the two record files.
+pub fn make_sets(run: &RecipeRun, mut on_set: impl FnMut(&DatasetRecord)) -> Result<(PathBuf, PathBuf)> {
+    let path = run.recipe.as_path();
+    let r = Recipe::from_file(path)?;
+    crate::fsx::create_dir_all(&run.records_dir)?;
+    let (json_path, md_path) = (run.records_dir.join("datasets.json"), run.records_dir.join("datasets.md"));
+    let mut recs = read_records(&json_path)?;
+    for set in r.select(&run.only)? {
+        let o = set.options(&run.data_dir, run.checkpoint_every, run.threads, run.progress)?;
+        let out = set_path(&o.data_dir, set);
+        let named = super::default_out(&o, set.level);
+        if named != out {
+            return Err(CollectError::Refused(format!(
+                "{}: set {}: the file would be {}, but collect names a {} {} set {}",
+                path.display(),
+                set.name,
+                out.display(),
+                set.task,
+                set.level.name(),
+                named.display()
+            )));
+        }
+        let existed = out.exists();
+        eprintln!("darl collect: set {} ({})", set.name, if existed { "exists" } else { "making it" });
+        let t0 = std::time::Instant::now();
+        super::collect(&o)?;
+        let wall = t0.elapsed().as_secs_f64();
+        let rec = record(set, &o, &out, path, existed.then(|| recs.get(&set.name)).flatten(), wall, existed)?;
+        if let Some(w) = recs.get(&set.name).filter(|p| p.recipe == *set).and_then(|p| differs_from_record(p, &rec)) {
+            eprintln!("darl: warning: {w}");
+        }
+        on_set(&rec);
+        recs.insert(set.name.clone(), rec);
+        write_records(&json_path, &md_path, &r, &recs)?;
+    }
+    Ok((json_path, md_path))
+}
+
+/// The record of the set just made or found at `out`. Provenance of the binary that made the
+/// file: this one when it made it now; the recorded one when the file is the one recorded
+/// (same hash); else unknown.
+fn record(
+    set: &SetRecipe,
+    o: &super::CollectOptions,
+    out: &Path,
+    recipe: &Path,
+    found: Option<&DatasetRecord>,
+    wall: f64,
+    existed: bool,
+) -> Result<DatasetRecord> {
+    let ds = crate::data::load(out)?;
+    let spec = crate::env::spec(&o.task)?;
+    let tr = ds.transitions(crate::config::TimeLimits::Drop, spec.max_episode_steps)?;
+    let rets: Vec<f64> = ds.episodes().iter().map(|e| e.ret).collect();
+    let s = crate::scores::summarize(&rets, o.task.family);
+    let sac_env_steps = ds.metadata.get("training_steps").and_then(|v| v.trim().parse().ok()).unwrap_or(0);
+    let previous = found.filter(|p| p.recipe == *set);
+    let sha = crate::provenance::file_sha256(out).map_err(|e| io_err(out, format!("cannot read: {e}")))?;
+    let provenance = if existed {
+        previous.filter(|p| p.dataset_sha256.as_deref() == Some(sha.as_str())).and_then(|p| p.provenance.clone())
+    } else {
+        let mut p = crate::provenance::Provenance::here(tch::Device::Cpu, crate::config::Precision::Fp32);
+        p.dataset_sha256 = Some(sha.clone());
+        Some(p)
+    };
+    Ok(DatasetRecord {
+        name: set.name.clone(),
+        transitions: tr.len(),
+        rows: ds.rows(),
+        episodes: rets.len(),
+        return_mean: s.return_mean,
+        score_mean: s.score_mean,
+        sac_env_steps,
+        wall_s: if existed { previous.and_then(|p| p.wall_s) } else { Some(wall) },
+        recipe: set.clone(),
+        dataset_sha256: Some(sha),
+        provenance,
+        content_sha256: Some(ds.content_sha256()),
+        recipe_file: Some(recipe.display().to_string()),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -139,6 +139,48 @@ impl Dataset {
         crate::checkpoint::hex(&h.finalize())
     }
 
+    /// `darl dataset info`'s numbers: sizes, dims, flags, episode and return statistics
+    /// (normalised scores where `family` has references) and the file's metadata, with the
+    /// transitions counted under `mode` at episodes of `max_steps`. The caller adds `path` and
+    /// `task`.
+    pub fn summary(
+        &self,
+        mode: TimeLimits,
+        max_steps: usize,
+        family: Option<crate::scores::Family>,
+    ) -> Result<serde_json::Value, DataError> {
+        let tr = self.transitions(mode, max_steps)?;
+        let eps = self.episodes();
+        let rets: Vec<f64> = eps.iter().map(|e| e.ret).collect();
+        let lens: Vec<f64> = eps.iter().map(|e| e.len as f64).collect();
+        let s = crate::scores::summarize(&rets, family);
+        let fmin = |v: &[f64]| v.iter().cloned().fold(f64::INFINITY, f64::min);
+        let fmax = |v: &[f64]| v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        Ok(serde_json::json!({
+            "format": self.format,
+            "transitions": tr.len(),
+            "time_limits": mode,
+            "rows": self.rows(),
+            "episodes": eps.len(),
+            "obs_dim": self.obs_dim(),
+            "act_dim": self.act_dim(),
+            "dtype": self.dtype,
+            "terminals": self.terminals.iter().filter(|&&t| t).count(),
+            "timeouts": self.timeouts.iter().filter(|&&t| t).count(),
+            "has_timeouts": self.has_timeouts,
+            "has_next_observations": self.next_observations.is_some(),
+            "has_qpos_qvel": self.qpos.is_some() && self.qvel.is_some(),
+            "episode_len_mean": crate::scores::mean_std(&lens).0,
+            "return_mean": s.return_mean,
+            "return_std": s.return_std,
+            "return_min": fmin(&rets),
+            "return_max": fmax(&rets),
+            "score_mean": s.score_mean,
+            "score_std": s.score_std,
+            "metadata": self.metadata,
+        }))
+    }
+
     pub fn rows(&self) -> usize {
         self.rewards.len()
     }

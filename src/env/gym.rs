@@ -30,6 +30,31 @@ pub struct GymVecEnv {
     n: usize,
 }
 
+/// A gymnasium task's spaces and episode length, read from one env that is closed again
+/// (no batch is built): what a caller needs to cut a dataset into transitions.
+pub fn spec_of(task: &Task) -> Result<EnvSpec, EnvError> {
+    python::ensure()?;
+    let make_err = |py: Python<'_>, e: PyErr| EnvError::Make {
+        env_id: task.env_id.clone(),
+        detail: format!("could not be created: {}", format_err(py, &e)),
+    };
+    Python::attach(|py| {
+        let m = python::glue(py, "darl_env")?;
+        let args = (task.env_id.as_str(), task.max_episode_steps, task.adroit);
+        let s = m.call_method1("spec", args).map_err(|e| make_err(py, e))?;
+        let (obs_dim, act_dim, low, high, steps): (usize, usize, PyReadonlyArray1<f32>, PyReadonlyArray1<f32>, i64) =
+            s.extract().map_err(|e| make_err(py, e))?;
+        Ok(EnvSpec {
+            env_id: task.env_id.clone(),
+            obs_dim,
+            act_dim,
+            act_low: low.as_array().to_vec(),
+            act_high: high.as_array().to_vec(),
+            max_episode_steps: if steps > 0 { steps as usize } else { 1000 },
+        })
+    })
+}
+
 impl GymVecEnv {
     pub fn new(task: &Task, n: usize) -> Result<Self, EnvError> {
         Self::with_render(task, n, None)
@@ -37,31 +62,13 @@ impl GymVecEnv {
 
     /// `render_mode` e.g. `Some("rgb_array")` for video.
     pub fn with_render(task: &Task, n: usize, render_mode: Option<&str>) -> Result<Self, EnvError> {
-        python::ensure()?;
-        let env_id = task.env_id.clone();
+        let spec = spec_of(task)?;
         let make_err = |py: Python<'_>, e: PyErr| EnvError::Make {
-            env_id: env_id.clone(),
+            env_id: task.env_id.clone(),
             detail: format!("could not be created: {}", format_err(py, &e)),
         };
         Python::attach(|py| {
             let m = python::glue(py, "darl_env")?;
-            let args = (task.env_id.as_str(), task.max_episode_steps, task.adroit);
-            let s = m.call_method1("spec", args).map_err(|e| make_err(py, e))?;
-            let (obs_dim, act_dim, low, high, steps): (
-                usize,
-                usize,
-                PyReadonlyArray1<f32>,
-                PyReadonlyArray1<f32>,
-                i64,
-            ) = s.extract().map_err(|e| make_err(py, e))?;
-            let spec = EnvSpec {
-                env_id: task.env_id.clone(),
-                obs_dim,
-                act_dim,
-                act_low: low.as_array().to_vec(),
-                act_high: high.as_array().to_vec(),
-                max_episode_steps: if steps > 0 { steps as usize } else { 1000 },
-            };
             let kwargs = pyo3::types::PyDict::new(py);
             kwargs.set_item("max_episode_steps", task.max_episode_steps).map_err(|e| make_err(py, e))?;
             kwargs.set_item("adroit", task.adroit).map_err(|e| make_err(py, e))?;

@@ -22,6 +22,15 @@ pub fn make_vec(task: &Task, n: usize) -> Result<Box<dyn VecEnv>, EnvError> {
     Ok(Box::new(GymVecEnv::new(task, n)?))
 }
 
+/// A task's spaces and episode length without building its envs: the point mass's own, a
+/// gymnasium task's from [`gym::spec_of`].
+pub fn spec(task: &Task) -> Result<EnvSpec, EnvError> {
+    if task.env_id == FakeEnv::ENV_ID {
+        return Ok(make_vec(task, 1)?.spec().clone());
+    }
+    gym::spec_of(task)
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {
     #[error(transparent)]

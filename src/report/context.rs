@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use super::{build_table, input_err, Result};
-use crate::eval::EvalSummary;
+use crate::runs::EvalSummary;
 
 /// Where the context comes from.
 pub struct Sources<'a> {

@@ -8,7 +8,7 @@ use plotters::prelude::*;
 
 use super::{input_err, plot_err, ReportError};
 
-use crate::eval::EvalSummary;
+use crate::runs::EvalSummary;
 use crate::scores::mean_std;
 
 /// The metrics columns read here, in this order.

@@ -13,7 +13,7 @@ pub use plot::{plot_ablation, plot_curves};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::eval::EvalSummary;
+use crate::runs::EvalSummary;
 use crate::scores::mean_std;
 
 /// Why a table, plot or README block cannot be made.
@@ -29,6 +29,9 @@ pub enum ReportError {
     /// Nothing to report from the runs given.
     #[error("{0}")]
     Empty(String),
+    /// Runs that cannot be averaged as they are (said with the fix).
+    #[error("{0}")]
+    Refused(String),
 }
 
 type Result<T, E = ReportError> = std::result::Result<T, E>;
@@ -40,6 +43,55 @@ fn input_err(path: &Path, message: impl std::fmt::Display) -> ReportError {
 /// A plotters failure while drawing `path`.
 fn plot_err<E: std::fmt::Display>(path: &Path) -> impl FnOnce(E) -> ReportError + '_ {
     move |e| ReportError::Plot { path: path.to_path_buf(), message: e.to_string() }
+}
+
+/// The runs under `dirs` that a table or plot averages, one seed once per cell: none found
+/// is an error; a cell holding one seed twice (a copied run dir, or a rerun) is refused naming
+/// both directories, unless `dedupe` keeps the newer of each (said on stderr); cells or rows
+/// whose runs trained on different configs or data are refused unless `mixed` (then each is
+/// a warning on stderr).
+pub fn cell_runs(dirs: &[PathBuf], dedupe: bool, mixed: bool) -> Result<Vec<(PathBuf, EvalSummary)>> {
+    let runs = find_runs(dirs)?;
+    if runs.is_empty() {
+        let names: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
+        return Err(ReportError::Empty(format!("no eval.json under {}", names.join(", "))));
+    }
+    let dups = duplicate_seeds(&runs);
+    let runs = match (dups.is_empty(), dedupe) {
+        (true, _) => runs,
+        (false, false) => {
+            let lines: Vec<String> = dups
+                .iter()
+                .map(|((task, label, seed), v)| {
+                    let dirs: Vec<String> = v.iter().map(|p| p.parent().unwrap_or(p).display().to_string()).collect();
+                    format!("cell ({task}, {label}) has seed {seed} {} times: {}", v.len(), dirs.join(" and "))
+                })
+                .collect();
+            return Err(ReportError::Refused(format!(
+                "{} (a seed counts once; remove the copies, or pass --dedupe to keep the newer of each)",
+                lines.join("; ")
+            )));
+        }
+        (false, true) => {
+            let (kept, notes) = self::dedupe(runs);
+            for n in notes {
+                eprintln!("darl: --dedupe: {n}");
+            }
+            kept
+        }
+    };
+    let mut bad = mixed_cells(&runs);
+    bad.extend(mixed_rows(&runs));
+    if !bad.is_empty() && !mixed {
+        return Err(ReportError::Refused(format!(
+            "{} (one cell averages seeds of one config on one dataset; use separate directories or labels, or pass --mixed)",
+            bad.join("; ")
+        )));
+    }
+    for b in &bad {
+        eprintln!("darl: warning (--mixed): {b}");
+    }
+    Ok(runs)
 }
 
 /// All `eval.json` files below the `dirs` (any depth), read as one set of runs: a file reached
@@ -450,7 +502,7 @@ pub fn few_seeds_note(t: &Table) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::EvalRecord;
+    use crate::runs::EvalRecord;
 
     fn run(task: &str, algo: &str, seed: u64, last10: f64, best: f64) -> (PathBuf, EvalSummary) {
         let evals = vec![

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use super::{algo_order, plot_err, ReportError, Result, Table};
-use crate::eval::EvalSummary;
+use crate::runs::EvalSummary;
 use crate::scores::mean_std;
 
 /// Line colours of every plot, in series order (matplotlib's first six).

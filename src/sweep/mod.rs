@@ -319,7 +319,7 @@ impl std::fmt::Display for RunStatus {
 pub fn is_done(run_dir: &Path, cfg: &Config) -> bool {
     std::fs::read_to_string(run_dir.join("eval.json"))
         .ok()
-        .and_then(|t| serde_json::from_str::<crate::eval::EvalSummary>(&t).ok())
+        .and_then(|t| serde_json::from_str::<crate::runs::EvalSummary>(&t).ok())
         .is_some_and(|s| s.steps == cfg.train.steps)
 }
 
@@ -415,7 +415,7 @@ pub fn reuse_finished(
         std::fs::create_dir_all(&dst).map_err(io_err(&dst))?;
         let eval_src = src.join("eval.json");
         let text = std::fs::read_to_string(&eval_src).map_err(io_err(&eval_src))?;
-        let mut eval: crate::eval::EvalSummary =
+        let mut eval: crate::runs::EvalSummary =
             serde_json::from_str(&text).map_err(|e| spec_err(&eval_src, e.to_string()))?;
         eval.algo = r.config.label().to_string();
         let copy = |name: &str| -> Result<(), SweepError> {
@@ -497,6 +497,32 @@ pub fn prepare(spec: &SweepSpec, out: &Path) -> Result<(), SweepError> {
         }
     }
     Ok(())
+}
+
+/// The precision each group (label on task) trains in, and whether this CPU runs it natively:
+/// one line per group, in the runs' order.
+pub fn precision_lines(runs: &[RunSpec]) -> Vec<String> {
+    let native_bf16 = crate::nets::cpu_has_native_bf16();
+    let mut lines: Vec<(String, &'static str)> = Vec::new();
+    for r in runs {
+        let p = match r.config.train.precision {
+            crate::config::Precision::Fp32 => "fp32 (native)",
+            crate::config::Precision::Bf16 if native_bf16 => "bf16 (native: AMX-BF16 / AVX512-BF16)",
+            crate::config::Precision::Bf16 => "bf16 (EMULATED on this CPU: ~19x slower than fp32)",
+        };
+        let key = format!("{} on {}", r.config.label(), r.config.task);
+        if !lines.iter().any(|(k, _)| *k == key) {
+            lines.push((key, p));
+        }
+    }
+    lines.into_iter().map(|(k, p)| format!("{k}: {p}")).collect()
+}
+
+/// Whether some run asks for bf16 on a CPU that would emulate it (`darl train` refuses those
+/// unless bf16 is allowed).
+pub fn refuses_bf16(runs: &[RunSpec]) -> bool {
+    !crate::nets::cpu_has_native_bf16()
+        && runs.iter().any(|r| r.config.train.precision == crate::config::Precision::Bf16)
 }
 
 #[cfg(test)]
@@ -627,8 +653,8 @@ mod tests {
             std::fs::write(dir.join("config.yaml"), r.config.to_yaml()).unwrap();
             std::fs::write(dir.join("metrics.csv"), format!("step,critic_loss\n10,{}\n", r.config.seed)).unwrap();
         }
-        let rec = crate::eval::EvalRecord { step: 10, return_mean: 5.0, score_mean: Some(1.5) };
-        let summary = crate::eval::EvalSummary::from_evals(&src_runs[0].config, "ds", &[rec], 10, 1.0, 0);
+        let rec = crate::runs::EvalRecord { step: 10, return_mean: 5.0, score_mean: Some(1.5) };
+        let summary = crate::runs::EvalSummary::from_evals(&src_runs[0].config, "ds", &[rec], 10, 1.0, 0);
         let s0 = src.run_dir(&src_runs[0].name);
         std::fs::write(s0.join("eval.json"), serde_json::to_string(&summary).unwrap()).unwrap();
 
@@ -641,7 +667,7 @@ mod tests {
         assert_eq!(would, taken.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>());
         assert_eq!(taken, vec![("darl-eta100-x-s0".to_string(), s0.clone())]);
         let dst = here.run_dir("darl-eta100-x-s0");
-        let e: crate::eval::EvalSummary =
+        let e: crate::runs::EvalSummary =
             serde_json::from_str(&std::fs::read_to_string(dst.join("eval.json")).unwrap()).unwrap();
         assert_eq!((e.algo.as_str(), e.last10_score, e.steps), ("darl-eta100", Some(1.5), 10));
         assert_eq!(std::fs::read_to_string(dst.join("metrics.csv")).unwrap(), "step,critic_loss\n10,0\n");

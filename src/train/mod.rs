@@ -5,6 +5,7 @@
 //! This file is the loop (open the members, update, log, evaluate, checkpoint, finish);
 //! `run_dir` decides how a run starts and reads checkpoints back, `progress` formats what a
 //! run prints and logs.
+mod plan;
 mod progress;
 mod run_dir;
 mod tensorboard;
@@ -19,6 +20,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Tensor};
 
+use crate::agents::policy::ActorPolicy;
 use crate::agents::{self, Agent, UpdateStats};
 use crate::checkpoint;
 use crate::config::{Config, DeviceChoice};
@@ -26,14 +28,15 @@ use crate::data::Batch;
 use crate::data::Dataset;
 use crate::data::{DeviceData, StateNorm};
 use crate::env::VecEnv;
-use crate::eval::{evaluate_blocks, ActorPolicy};
-use crate::eval::{EvalRecord, EvalSummary};
+use crate::eval::evaluate_blocks;
+use crate::runs::{metrics_header, metrics_line, CheckpointState, EvalRecord, EvalSummary};
 use crate::scores::{self, Family};
-use progress::{eval_message, metrics_line, progress_bar, run_name};
-pub use progress::{metrics_header, PlainProgress};
+pub use plan::{plan, Overrides, PlanError, TrainPlan, TrainRequest};
+pub use progress::PlainProgress;
+use progress::{eval_message, progress_bar, run_name};
 pub use run_dir::{
     checkpoint_dir, default_run_dir, load_actor, load_checkpoint_state, load_checkpoint_tensors, lock_held, lock_run,
-    prepare, CheckpointState, RunLock, RunPlan,
+    prepare, Resume, RunLock, RunPlan,
 };
 
 /// Resolves `cpu|cuda|auto` against what this libtorch can use.
@@ -277,7 +280,7 @@ fn open_members<'m>(
     agent: &mut dyn Agent,
     device: Device,
 ) -> Result<(Vec<Member<'m>>, u64)> {
-    let starts: Vec<u64> = runs.iter().map(|m| m.plan.checkpoint.as_ref().map_or(0, |c| c.0)).collect();
+    let starts: Vec<u64> = runs.iter().map(|m| m.plan.checkpoint.as_ref().map_or(0, |c| c.step)).collect();
     let start = starts[0];
     if starts.iter().any(|s| *s != start) {
         let at: Vec<String> =
@@ -293,23 +296,7 @@ fn open_members<'m>(
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let mut evals = Vec::new();
         let mut wall_before = (0.0, 0);
-        if let Some((_, dir)) = &m.plan.checkpoint {
-            let st = load_checkpoint_state(dir)?;
-            let changed =
-                st.config_sha256 != cfg_sha && !crate::config::differing_keys(&st.config_yaml, &cfg_yaml).is_empty();
-            if changed && !m.plan.config_changed {
-                return Err(TrainError::ConfigChanged {
-                    run_dir: run_dir.to_path_buf(),
-                    keys: crate::config::differing_keys(&st.config_yaml, &cfg_yaml).join(", "),
-                });
-            }
-            if changed {
-                eprintln!(
-                    "darl: --force: resuming {} under a config that differs from its checkpoint's ({})",
-                    run_dir.display(),
-                    crate::config::differing_keys(&st.config_yaml, &cfg_yaml).join(", ")
-                );
-            }
+        if let Some(run_dir::Resume { dir, state: st, .. }) = &m.plan.checkpoint {
             if st.norm != sh.norm {
                 return Err(TrainError::OtherDataset { dir: dir.clone() });
             }
@@ -324,7 +311,7 @@ fn open_members<'m>(
                 .map_err(|e| checkpoint_err(&dir.join("state.json"), format!("rng_word_pos: {e}")))?;
             rng.set_word_pos(pos);
             wall_before = st.wall_so_far();
-            evals = st.evals;
+            evals = st.evals.clone();
         }
         if m.plan.wipe {
             for f in ["checkpoints", "checkpoint"] {
@@ -334,7 +321,7 @@ fn open_members<'m>(
         }
         checkpoint::write_atomic(&run_dir.join("config.yaml"), cfg_yaml.as_bytes())?;
         let metrics_path = run_dir.join("metrics.csv");
-        checkpoint::truncate_metrics(&metrics_path, &metrics_header(), start)?;
+        checkpoint::truncate_metrics(&metrics_path, metrics_header(), start)?;
         let metrics = std::fs::OpenOptions::new().append(true).open(&metrics_path).map_err(|e| {
             TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: format!("metrics.csv: {e}") }
         })?;
@@ -477,9 +464,12 @@ fn finish(members: &[Member], dataset: &Dataset, device: Device, wall: f64, step
 /// Loads the members' dataset (the first member's `dataset`, else its task's) and evaluation
 /// env (one block of `min(eval_envs, eval_episodes)` envs per member, stepped together) and
 /// trains them; `stop` is the signal flag of [`TrainInputs::stop`].
-pub fn load_and_train(members: Vec<MemberRun>, stop: Option<Arc<AtomicBool>>) -> Result<Vec<EvalSummary>> {
+pub fn load_and_train(
+    members: Vec<MemberRun>,
+    device: Device,
+    stop: Option<Arc<AtomicBool>>,
+) -> Result<Vec<EvalSummary>> {
     let first = &members.first().ok_or(TrainError::NoRuns)?.cfg;
-    let device = pick_device(first.device)?;
     let task = crate::env::gym::resolve_task(&first.task)?;
     let path = crate::data::resolve_path(first.dataset.as_deref().unwrap_or(&first.task))?;
     let dataset = crate::data::load(&path)?;

@@ -1,18 +1,11 @@
-//! What a run prints and logs: the `metrics.csv` columns and lines, the progress bar, and the
-//! plain progress lines for logs that are not a terminal.
+//! What a run prints: the progress bar, and the plain progress lines for logs that are not a
+//! terminal (the `metrics.csv` schema is in [`crate::runs`]).
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::Member;
-use crate::agents::UpdateStats;
-use crate::eval::EvalRecord;
-
-/// `metrics.csv`'s header: `step`, [`UpdateStats::COLUMNS`], then the evaluation's return and
-/// score (empty on rows without an evaluation).
-pub fn metrics_header() -> String {
-    format!("step,{},eval_return,eval_score", UpdateStats::COLUMNS.join(","))
-}
+use crate::runs::EvalRecord;
 
 /// Progress as plain lines (one every 30 s and at each evaluation) for logs that are not a
 /// terminal: step, steps/s since the start of this process, ETA and the latest score.
@@ -53,23 +46,6 @@ impl PlainProgress {
     }
 }
 
-fn fmt(x: f64) -> String {
-    if x.is_finite() {
-        format!("{x}")
-    } else {
-        String::new()
-    }
-}
-
-pub(super) fn metrics_line(step: u64, s: &UpdateStats, eval: Option<&EvalRecord>) -> String {
-    let (er, es) = match eval {
-        Some(e) => (fmt(e.return_mean), e.score_mean.map(fmt).unwrap_or_default()),
-        None => (String::new(), String::new()),
-    };
-    let stats: Vec<String> = s.values().into_iter().map(fmt).collect();
-    format!("{step},{},{er},{es}\n", stats.join(","))
-}
-
 /// `darl,tqc hopper-… s0,1`: the labels (consecutive repeats once), the task and the seeds.
 pub(super) fn run_name(members: &[Member]) -> String {
     let seeds: Vec<String> = members.iter().map(|m| m.cfg.seed.to_string()).collect();
@@ -99,26 +75,4 @@ pub(super) fn eval_message(evals: &[Option<EvalRecord>]) -> String {
         })
         .collect();
     parts.join(" / ")
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The header is the one every committed run's metrics.csv has (a resume checks it), and
-    /// a line has one field per column.
-    #[test]
-    fn the_metrics_header_is_unchanged_and_lines_match_it() {
-        assert_eq!(
-            metrics_header(),
-            "step,critic_loss,actor_loss,q_mean,lambda,u_mean,u_p50,u_p95,u_p99,u_raw_mean,drop_mean,drop_p05,\
-drop_p50,drop_p95,drop_max,drop_at_min,drop_at_max,eval_return,eval_score"
-        );
-        let mut s = UpdateStats::nan();
-        s.critic_loss = 1.5;
-        s.drop_at_max = 0.25;
-        let line = metrics_line(7, &s, None);
-        assert_eq!(line.trim_end().split(',').count(), metrics_header().split(',').count(), "{line}");
-        assert!(line.starts_with("7,1.5,") && line.ends_with(",0.25,,\n"), "{line}");
-    }
 }

@@ -3,65 +3,34 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use serde::{Deserialize, Serialize};
 use tch::{Device, Tensor};
 
 use super::{checkpoint_err, pick_device, Result, TrainError};
 use crate::agents;
 use crate::checkpoint;
 use crate::config::Config;
-use crate::data::StateNorm;
-use crate::eval::EvalRecord;
+use crate::runs::CheckpointState;
+
+/// The checkpoint a run continues from: its step, directory and `state.json` (read once, by
+/// [`prepare`]).
+#[derive(Debug, Clone)]
+pub struct Resume {
+    pub step: u64,
+    pub dir: PathBuf,
+    pub state: CheckpointState,
+}
 
 /// How a run starts, decided by [`prepare`] before anything is loaded or written.
 #[derive(Debug, Clone, Default)]
 pub struct RunPlan {
     /// The newest valid checkpoint to continue from, if any.
-    pub checkpoint: Option<(u64, PathBuf)>,
+    pub checkpoint: Option<Resume>,
     /// Remove the old run's files first (`--force` on a fresh start).
     pub wipe: bool,
     /// `--force` accepted a changed config on resume.
     pub config_changed: bool,
     /// Lines to show the user (skipped damaged checkpoints, …).
     pub warnings: Vec<String>,
-}
-
-/// `state.json` of a checkpoint: everything that is not a tensor.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct CheckpointState {
-    pub step: u64,
-    pub rng_seed: [u8; 32],
-    pub rng_stream: u64,
-    pub rng_word_pos: String,
-    pub norm: StateNorm,
-    pub config_yaml: String,
-    /// SHA-256 of `config_yaml`: a resume under another config is refused.
-    pub config_sha256: String,
-    pub evals: Vec<EvalRecord>,
-    pub max_action: f64,
-    pub obs_dim: usize,
-    pub act_dim: usize,
-    /// Training wall time up to this checkpoint, summed over every process that trained the
-    /// run (the work a killed process did after its last checkpoint is redone, and counted,
-    /// once). Absent in checkpoints written before it was recorded.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub wall_s: Option<f64>,
-    /// The step `wall_s` counts from: 0 unless the run was once resumed from a checkpoint
-    /// without `wall_s`.
-    #[serde(default, skip_serializing_if = "crate::eval::is_zero")]
-    pub wall_from_step: u64,
-}
-
-impl CheckpointState {
-    /// A resumed run's clock: the wall time already spent and the step it counts from. A
-    /// checkpoint from before wall times were recorded gives (0, its step): the time before
-    /// it is unknown, so the new process times only the steps after it.
-    pub fn wall_so_far(&self) -> (f64, u64) {
-        match self.wall_s {
-            Some(w) => (w, self.wall_from_step),
-            None => (0.0, self.step),
-        }
-    }
 }
 
 pub fn load_checkpoint_tensors(dir: &Path) -> Result<BTreeMap<String, Tensor>> {
@@ -122,7 +91,22 @@ pub fn prepare(cfg: &Config, run_dir: &Path, resume: bool, force: bool) -> Resul
     match checkpoint::newest_valid(run_dir) {
         Ok((step, dir, warnings)) => {
             plan.warnings.extend(warnings);
-            plan.checkpoint = Some((step, dir));
+            let st = load_checkpoint_state(&dir)?;
+            let cfg_yaml = cfg.to_yaml();
+            let keys = match st.config_sha256 == checkpoint::sha256_hex(cfg_yaml.as_bytes()) {
+                true => Vec::new(),
+                false => crate::config::differing_keys(&st.config_yaml, &cfg_yaml),
+            };
+            if !keys.is_empty() {
+                if !plan.config_changed {
+                    return Err(TrainError::ConfigChanged { run_dir: run_dir.to_path_buf(), keys: keys.join(", ") });
+                }
+                plan.warnings.push(format!(
+                    "--force: resuming under a config that differs from its checkpoint's ({})",
+                    keys.join(", ")
+                ));
+            }
+            plan.checkpoint = Some(Resume { step, dir, state: st });
         }
         Err(e) => {
             // A run that never started (a sweep's first call) has nothing to warn about.
@@ -245,7 +229,7 @@ mod tests {
             rng_seed: [7; 32],
             rng_stream: 0,
             rng_word_pos: "0".into(),
-            norm: StateNorm { mean: vec![0.0], std: vec![1.0] },
+            norm: crate::data::StateNorm { mean: vec![0.0], std: vec![1.0] },
             config_yaml: String::new(),
             config_sha256: String::new(),
             evals: Vec::new(),

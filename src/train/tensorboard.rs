@@ -7,8 +7,9 @@ use std::path::Path;
 
 use tch::Device;
 
-use super::{metrics_header, TrainError};
+use super::TrainError;
 use crate::config::Precision;
+use crate::runs::metrics_header;
 use crate::tensorboard::EventWriter;
 
 pub(super) fn err(run_dir: &Path, e: std::io::Error) -> TrainError {
@@ -50,5 +51,5 @@ pub(super) fn open(
 
 /// The scalars of one `metrics.csv` line (columns of [`metrics_header`]), then a flush.
 pub(super) fn mirror_line(tb: &mut EventWriter, line: &str) -> std::io::Result<()> {
-    crate::tensorboard::mirror_csv_line(tb, &metrics_header(), line)
+    crate::tensorboard::mirror_csv_line(tb, metrics_header(), line)
 }

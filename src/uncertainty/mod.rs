@@ -133,7 +133,12 @@ impl DistanceUncertainty {
 
     /// Eq. 3 from R_k values: U = l_H · log R_k, `[batch]` on `device`.
     pub fn raw_from_distances(&self, r: &[f32], device: Device) -> Tensor {
-        Tensor::from_slice(r).to_device(device).clamp_min(MIN_DISTANCE).log() * self.l_h
+        self.raw_from_distance_tensor(&Tensor::from_slice(r).to_device(device))
+    }
+
+    /// The same from a `[batch]` Float tensor of R_k values (left unchanged).
+    pub fn raw_from_distance_tensor(&self, r: &Tensor) -> Tensor {
+        r.clamp_min(MIN_DISTANCE).log() * self.l_h
     }
 
     /// Eq. 3: U(ŷ) = l_H · log R_k(ŷ), `[batch]`.

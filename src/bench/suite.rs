@@ -1,0 +1,114 @@
+//! The benchmark suite at Hopper (11/3) and HalfCheetah (17/6) sizes, and how its records
+//! are shown: a line per number, the machine line and the table's header.
+use super::{
+    algo_of, env_case, eval_case, gemm_case, kd_build_case, loss_check_case, train_path_row, uncertainty_case,
+    update_case, BenchError, BenchResult, Result, Sizes,
+};
+
+/// The suite; the memory case runs in a child process so that its peak RSS is its own.
+pub fn suite(base: &Sizes, seconds: f64, repeats: usize) -> Result<Vec<BenchResult>> {
+    let mut out = Vec::new();
+    let check = loss_check_case()?;
+    if check.extra.get("match").and_then(|v| v.as_bool()) != Some(true) {
+        return Err(BenchError::LossMismatch(serde_json::to_string(&check.extra).unwrap_or_default()));
+    }
+    let mut push = |r: BenchResult| {
+        eprintln!("{}", serde_json::to_string(&r).unwrap_or_default());
+        out.push(r);
+    };
+    for (env, od, ad) in [("hopper", 11, 3), ("halfcheetah", 17, 6)] {
+        for algo in ["darl", "n-darl", "tqc", "td3bc"] {
+            let s = Sizes { obs_dim: od, act_dim: ad, ..base.clone() };
+            push(update_case(&format!("{algo}-{env}"), algo_of(algo)?, &s, seconds, repeats, 1)?);
+        }
+    }
+    push(check);
+    let hopper = Sizes { obs_dim: 11, act_dim: 3, ..base.clone() };
+    let mut unc = vec![uncertainty_case("uncertainty-hopper", &hopper.clone(), 1_000_000, 20)?];
+    // The same on real states: the default dataset of `make run` (hopper random, 1M).
+    let real = std::path::PathBuf::from(env!("DARL_BUILD_ROOT")).join("data/hopper-random-gen-v2.hdf5");
+    if real.exists() {
+        let s = Sizes { dataset: Some(real), ..hopper };
+        unc.push(uncertainty_case("uncertainty-hopper-random-gen", &s, 1_000_000, 20)?);
+    }
+    for r in unc {
+        let train = train_path_row(&r);
+        push(r);
+        train.into_iter().for_each(&mut push);
+    }
+    push(gemm_case()?);
+    push(kd_build_case(1_000_000)?);
+    push(env_case("hopper", 1, 5_000)?);
+    push(env_case("hopper", 10, 20_000)?);
+    push(eval_case("hopper", 10, 1)?);
+    push(eval_case("hopper", 10, 4)?);
+    let exe = std::env::current_exe().map_err(|e| BenchError::Io { path: "darl".into(), message: e.to_string() })?;
+    let o = std::process::Command::new(&exe)
+        .args(["bench", "--case", "train-memory", "--dataset-size", "2000000", "--json"])
+        .output()
+        .map_err(|e| BenchError::Io { path: exe.clone(), message: e.to_string() })?;
+    if o.status.success() {
+        let mut r: BenchResult = serde_json::from_slice(&o.stdout)
+            .map_err(|e| BenchError::Io { path: exe.clone(), message: format!("train-memory output: {e}") })?;
+        r.case = "train-memory-2M".into();
+        push(r);
+    } else {
+        eprintln!("train-memory case failed: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    Ok(out)
+}
+
+/// One case's record as a line per number: `case: steps/s …, ms/batch …`, then the extras.
+pub fn human(r: &BenchResult) -> String {
+    let mut head = Vec::new();
+    for (name, v) in [("steps/s", r.steps_per_s), ("ms/batch", r.ms_per_batch), ("wall s", r.wall_s)] {
+        if let Some(v) = v {
+            head.push(format!("{name} {v:.2}"));
+        }
+    }
+    let mut out = format!("{}: {}\n", r.case, if head.is_empty() { "-".to_string() } else { head.join(", ") });
+    for (k, v) in &r.extra {
+        let v = match v.as_f64() {
+            Some(x) if v.is_f64() => format!("{x:.3}"),
+            _ => v.to_string(),
+        };
+        out.push_str(&format!("  {k}: {v}\n"));
+    }
+    out.trim_end().to_string()
+}
+
+/// CPU model, cores, libtorch and its intra-op threads.
+pub fn cpu_line() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| {
+            c.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!(
+        "{cpu}, {cores} cores; libtorch {} (CPU), {} intra-op threads",
+        env!("DARL_BUILD_TORCH_VERSION"),
+        tch::get_num_threads()
+    )
+}
+
+/// Where the numbers come from: CPU, cores, libtorch, threads, and the commands.
+pub fn machine_header() -> String {
+    format!(
+        "# darl bench\n\nMachine: {}. Written by `make bench` \
+         (`.venv/bin/python bench/peer_pytorch.py --json > results/bench-peer.json`, the same with `--compile` \
+         > results/bench-peer-compiled.json, then `target/release/darl bench --json --peer results/bench-peer.json \
+         --peer-compiled results/bench-peer-compiled.json --out results/bench.md`). Update cases: \
+         batch 256, dataset 200,000 synthetic transitions, the shipped configs' networks, median of 5 windows \
+         after warm-up; for steps/s higher is better, for ms and s lower is better (the ratio is always \
+         darl's speed-up). `uncertainty-*`: features + exact R_k for 256 targets against 1M pairs; \
+         `*-train-path`: what DARL's unlogged update computes instead, clamp(R_k, floor, ceiling) with the floor at the \
+         largest R_k whose drop count is still C_min and the ceiling at the smallest whose count is C_max (radius \
+         searches settle the queries outside that band, the full k-NN search runs only for the rest), which gives the \
+         same drop counts (tested bit-identical).\n",
+        cpu_line()
+    )
+}

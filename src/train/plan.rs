@@ -1,0 +1,325 @@
+//! Planning a training process: a [`TrainRequest`] (what was asked for: a config file, a
+//! preset, a run to resume, seeds, packed members) becomes the member runs ([`TrainPlan`]).
+//! The configs are validated once, the device is picked once, the pack conflicts are checked
+//! once and each run directory's checkpoint (and its state) is read once; the directories are
+//! locked, and nothing is written to them until every member is known to be good.
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use tch::Device;
+
+use super::{default_run_dir, lock_run, pick_device, prepare, MemberRun, RunLock, TrainError};
+use crate::config::{Config, ConfigError, DeviceChoice, Precision};
+use crate::runs::EvalSummary;
+
+/// Values the command line puts over the config's (`--set KEY=VALUE` first, then the flags).
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    /// `KEY=VALUE` merged into the YAML, in order.
+    pub sets: Vec<String>,
+    pub seed: Option<u64>,
+    /// A dataset file (kept absolute, so that a resume works from any directory) or name.
+    pub dataset: Option<String>,
+    pub steps: Option<u64>,
+    pub eval_every: Option<u64>,
+    pub eval_episodes: Option<usize>,
+    pub log_every: Option<u64>,
+    pub checkpoint_every: Option<u64>,
+    pub no_tensorboard: bool,
+    pub device: Option<DeviceChoice>,
+}
+
+/// A training request as the user gave it. One of `config`, `resume`, `algo` + `task` or
+/// `members` names the runs.
+#[derive(Debug, Clone, Default)]
+pub struct TrainRequest {
+    /// A config file (with `resume`: resumed in that directory).
+    pub config: Option<PathBuf>,
+    /// A run directory to continue (its `config.yaml` unless `config` is given).
+    pub resume: Option<PathBuf>,
+    /// A preset: `Config::defaults_yaml(algo, task)`.
+    pub algo: Option<String>,
+    pub task: Option<String>,
+    /// Several runs of one config, one per seed, packed into one process.
+    pub seeds: Option<Vec<u64>>,
+    /// The run directory (with `seeds`: the parent of one directory per seed).
+    pub out: Option<PathBuf>,
+    /// With `seeds`: continue runs that exist instead of refusing them.
+    pub continue_runs: bool,
+    /// Packed members given one by one: (config file, run directory), each resumed if it exists.
+    pub members: Vec<(PathBuf, PathBuf)>,
+    /// Start existing runs over, or resume under a changed config.
+    pub force: bool,
+    /// Train in bf16 on a CPU that emulates it.
+    pub allow_slow_bf16: bool,
+    pub overrides: Overrides,
+}
+
+/// Why a request cannot become runs.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("darl train needs --config FILE, or --algo A --task T (or --resume RUN_DIR, or --member CONFIG=RUN_DIR)")]
+    NoRuns,
+    #[error("darl train needs --config FILE, or --algo A with --task T (or --resume RUN_DIR)")]
+    NoPreset,
+    #[error("--resume {} and --out {} name different run directories", resume.display(), out.display())]
+    ResumeOut { resume: PathBuf, out: PathBuf },
+    #[error("--seeds trains several runs: use it without --seed and --resume (--continue resumes each run)")]
+    SeedsWith,
+    #[error("{} and {} would train the same config with the same seed ({label} s{seed}): each (config, seed) trains once", first.display(), second.display())]
+    SameRun { first: PathBuf, second: PathBuf, label: String, seed: u64 },
+    #[error("{} and {} cannot train in one process: their configs differ in {keys} (packing allows seed, label, truncation.eta/c_min/c_max, the uncertainty settings and darl/tqc/n-darl)", first.display(), other.display())]
+    PackConflict { first: PathBuf, other: PathBuf, keys: String },
+    #[error("{}: named twice (each packed run needs its own directory)", dir.display())]
+    NamedTwice { dir: PathBuf },
+    #[error("train.precision: bf16, but this CPU has no native bf16 matmuls (no AMX-BF16 or AVX512-BF16): they would be emulated, ~19x slower than fp32; use --set train.precision=fp32, or pass --allow-slow-bf16")]
+    SlowBf16,
+    #[error("{}: already holds a run ({detail}); pass --continue to continue the --seeds runs, or --force to start them over", run_dir.display())]
+    SeedsExist { run_dir: PathBuf, detail: String },
+    /// A config error caused by a `--set KEY=VALUE`: it names that argument.
+    #[error("--set {arg}: {message}")]
+    Set { arg: String, message: String },
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Train(#[from] TrainError),
+}
+
+/// The member runs of one training process, their directories locked.
+pub struct TrainPlan {
+    pub members: Vec<MemberRun>,
+    pub device: Device,
+    /// Every run directory is the default one under the project's `results/runs`.
+    pub default_dirs: bool,
+    locks: Vec<RunLock>,
+    /// Directories this plan created (innermost first after sorting): removed again when the
+    /// run fails before writing anything into them.
+    created: Vec<PathBuf>,
+}
+
+/// The request's runs: (config, run dir, resume?) each, the configs validated.
+fn runs_of(req: &TrainRequest) -> Result<Vec<(Config, PathBuf, bool)>, PlanError> {
+    if let (Some(r), Some(o)) = (&req.resume, &req.out) {
+        if r != o {
+            return Err(PlanError::ResumeOut { resume: r.clone(), out: o.clone() });
+        }
+    }
+    if req.seeds.is_some() && (req.overrides.seed.is_some() || req.resume.is_some()) {
+        return Err(PlanError::SeedsWith);
+    }
+    // With --seeds, one directory per seed: under --out, or the default one.
+    let seed_dir = |m: &Config| match &req.out {
+        Some(parent) => parent.join(default_run_dir(m).file_name().unwrap_or_default()),
+        None => default_run_dir(m),
+    };
+    let per_seed = |cfg: &Config, seeds: &[u64]| -> Vec<(Config, PathBuf, bool)> {
+        seeds
+            .iter()
+            .map(|&seed| {
+                let mut m = cfg.clone();
+                m.seed = seed;
+                let dir = seed_dir(&m);
+                (m, dir, req.continue_runs)
+            })
+            .collect()
+    };
+    let mut runs = Vec::new();
+    if let Some(path) = req.config.clone().or_else(|| req.resume.as_ref().map(|r| r.join("config.yaml"))) {
+        let cfg = config_of(Some(&path), req)?;
+        match &req.seeds {
+            Some(seeds) => runs = per_seed(&cfg, seeds),
+            None => {
+                let dir = req.resume.clone().or_else(|| req.out.clone()).unwrap_or_else(|| default_run_dir(&cfg));
+                let resume = req.resume.is_some() || req.continue_runs;
+                runs.push((cfg, dir, resume));
+            }
+        }
+    } else if req.members.is_empty() && req.algo.is_some() {
+        let cfg = config_of(None, req)?;
+        match &req.seeds {
+            Some(seeds) => runs = per_seed(&cfg, seeds),
+            None => {
+                let dir = req.out.clone().unwrap_or_else(|| default_run_dir(&cfg));
+                runs.push((cfg, dir, req.continue_runs));
+            }
+        }
+    } else if req.members.is_empty() {
+        return Err(PlanError::NoRuns);
+    }
+    for (c, d) in &req.members {
+        runs.push((config_of(Some(c), req)?, d.clone(), true));
+    }
+    // One (config, seed) trains once, as `--seeds 0,0` is refused.
+    for (i, (cfg, dir, _)) in runs.iter().enumerate() {
+        if let Some((_, other, _)) = runs[..i].iter().find(|r| r.0.to_yaml() == cfg.to_yaml()) {
+            return Err(PlanError::SameRun {
+                first: other.clone(),
+                second: dir.clone(),
+                label: cfg.label().to_string(),
+                seed: cfg.seed,
+            });
+        }
+    }
+    Ok(runs)
+}
+
+/// A config (file, or the preset's defaults when `path` is None) with the `--set` and flag
+/// overrides applied, validated.
+fn config_of(path: Option<&Path>, req: &TrainRequest) -> Result<Config, PlanError> {
+    let o = &req.overrides;
+    let (text, label) = match path {
+        Some(p) => (
+            std::fs::read_to_string(p)
+                .map_err(|e| ConfigError::Io { path: p.to_path_buf(), message: e.to_string() })?,
+            p.to_path_buf(),
+        ),
+        None => {
+            let (Some(algo), Some(task)) = (&req.algo, &req.task) else { return Err(PlanError::NoPreset) };
+            (Config::defaults_yaml(algo, task)?, PathBuf::from(format!("--algo {algo} --task {task}")))
+        }
+    };
+    let text = Config::apply_sets(&text, &o.sets, &label)?;
+    let path = label.as_path();
+    let mut cfg = Config::from_yaml(&text, path).map_err(|e| set_error(e, &o.sets))?;
+    if let Some(s) = o.seed {
+        cfg.seed = s;
+    }
+    if let Some(d) = &o.dataset {
+        // A file path is kept absolute, so that `--resume` works from any directory.
+        let p = Path::new(d);
+        cfg.dataset = Some(match p.is_file() {
+            true => std::fs::canonicalize(p).map(|p| p.display().to_string()).unwrap_or_else(|_| d.clone()),
+            false => d.clone(),
+        });
+    }
+    let t = &mut cfg.train;
+    for (field, v) in [
+        (&mut t.steps, o.steps),
+        (&mut t.eval_every, o.eval_every),
+        (&mut t.log_every, o.log_every),
+        (&mut t.checkpoint_every, o.checkpoint_every),
+    ] {
+        if let Some(v) = v {
+            *field = v;
+        }
+    }
+    if let Some(v) = o.eval_episodes {
+        t.eval_episodes = v;
+    }
+    if o.no_tensorboard {
+        t.tensorboard = false;
+    }
+    if let Some(d) = o.device {
+        cfg.device = d;
+    }
+    cfg.validate(path)?;
+    Ok(cfg)
+}
+
+/// A config error caused by a `--set KEY=VALUE` names that argument, not a line of the YAML
+/// the value was merged into (which holds a valid value).
+fn set_error(e: ConfigError, sets: &[String]) -> PlanError {
+    let key_of = |kv: &str| kv.split_once('=').map(|(k, _)| k.trim().to_string()).unwrap_or_default();
+    let (key, message) = match &e {
+        ConfigError::Parse { message, .. } => {
+            (message.split(':').next().unwrap_or_default().trim().to_string(), message.clone())
+        }
+        ConfigError::Invalid { key, message, .. } => (key.clone(), message.clone()),
+        _ => return e.into(),
+    };
+    match sets.iter().rev().find(|kv| !key.is_empty() && key_of(kv) == key) {
+        Some(kv) => {
+            // serde_yaml's position points into the merged text: drop it.
+            let message = message.split(" at line ").next().unwrap_or(&message).to_string();
+            let message = message.strip_prefix(&format!("{key}: ")).unwrap_or(&message).to_string();
+            PlanError::Set { arg: kv.clone(), message }
+        }
+        None => e.into(),
+    }
+}
+
+/// Turns a request into its member runs: configs validated, device picked, pack conflicts and
+/// bf16 support checked, each directory prepared ([`prepare`]: fresh, resumed or refused) and
+/// locked. On an error nothing is left behind but what was there before.
+pub fn plan(req: &TrainRequest) -> Result<TrainPlan, PlanError> {
+    let runs = runs_of(req)?;
+    let first = &runs[0].0;
+    let device = pick_device(first.device)?;
+    if device == Device::Cpu
+        && runs.iter().any(|r| r.0.train.precision == Precision::Bf16)
+        && !crate::nets::cpu_has_native_bf16()
+        && !req.allow_slow_bf16
+    {
+        return Err(PlanError::SlowBf16);
+    }
+    for (i, (cfg, dir, _)) in runs.iter().enumerate() {
+        let conflicts = first.pack_conflicts(cfg);
+        if !conflicts.is_empty() {
+            return Err(PlanError::PackConflict {
+                first: runs[0].1.clone(),
+                other: dir.clone(),
+                keys: conflicts.join(", "),
+            });
+        }
+        if runs[..i].iter().any(|r| r.1 == *dir) {
+            return Err(PlanError::NamedTwice { dir: dir.clone() });
+        }
+    }
+    let default_dirs = req.out.is_none() && req.resume.is_none() && req.members.is_empty();
+    let mut plan = TrainPlan { members: Vec::new(), device, default_dirs, locks: Vec::new(), created: Vec::new() };
+    for (cfg, dir, resume) in runs {
+        if let Err(e) = plan.add(cfg, dir, resume, req) {
+            plan.remove_empty_dirs();
+            return Err(e);
+        }
+    }
+    Ok(plan)
+}
+
+impl TrainPlan {
+    fn add(&mut self, cfg: Config, dir: PathBuf, resume: bool, req: &TrainRequest) -> Result<(), PlanError> {
+        // The dir and each missing ancestor (a --seeds parent), innermost first.
+        let mut d = Some(dir.as_path());
+        while let Some(p) = d.filter(|p| !p.as_os_str().is_empty() && !p.exists()) {
+            if !self.created.iter().any(|c| c == p) {
+                self.created.push(p.to_path_buf());
+            }
+            d = p.parent();
+        }
+        let plan = prepare(&cfg, &dir, resume, req.force).map_err(|e| match e {
+            // `--seeds` forbids --resume: its way to continue is --continue.
+            TrainError::Exists { run_dir, detail } if req.seeds.is_some() => PlanError::SeedsExist { run_dir, detail },
+            e => e.into(),
+        })?;
+        self.locks.push(lock_run(&dir)?);
+        self.members.push(MemberRun { cfg, run_dir: dir, plan });
+        Ok(())
+    }
+
+    /// Loads the data and env and trains the members ([`super::load_and_train`]); a run that
+    /// fails before writing anything leaves no empty directory behind.
+    pub fn train(mut self, stop: Option<Arc<AtomicBool>>) -> Result<Vec<EvalSummary>, TrainError> {
+        let members = std::mem::take(&mut self.members);
+        let result = super::load_and_train(members, self.device, stop);
+        if result.is_err() {
+            self.remove_empty_dirs();
+        }
+        result
+    }
+
+    /// Removes the directories this plan created that hold nothing but their lock.
+    fn remove_empty_dirs(&mut self) {
+        self.locks.clear();
+        // Innermost first (each ancestor after its children), so emptied parents go too.
+        self.created.sort_by_key(|d| std::cmp::Reverse(d.components().count()));
+        for d in &self.created {
+            let only_lock =
+                std::fs::read_dir(d).map(|rd| rd.flatten().all(|e| e.file_name() == ".lock")).unwrap_or(false);
+            if only_lock {
+                let _ = std::fs::remove_file(d.join(".lock"));
+                let _ = std::fs::remove_dir(d);
+            }
+        }
+    }
+}
