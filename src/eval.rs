@@ -273,6 +273,29 @@ pub struct EvalReport {
     pub env_steps_per_s: f64,
 }
 
+/// The report as one line for a person: task, policy, episodes, return, score, speed.
+impl std::fmt::Display for EvalReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let score = match (self.score_mean, self.score_std) {
+            (Some(m), Some(s)) => format!("{m:.2} ± {s:.2}"),
+            _ => "n/a (no D4RL reference)".into(),
+        };
+        write!(
+            f,
+            "{} ({}), policy {}, {} episodes, seed {}: return {:.1} ± {:.1}, score {score} ({} env steps/s over {} envs)",
+            self.task,
+            self.env_id,
+            self.policy,
+            self.episodes,
+            self.seed,
+            self.return_mean,
+            self.return_std,
+            self.env_steps_per_s.round(),
+            self.num_envs
+        )
+    }
+}
+
 impl EvalReport {
     pub fn new(task: &Task, policy: &str, seed: u64, num_envs: usize, r: &EvalResult) -> Self {
         let s = summarize(&r.returns, task.family);

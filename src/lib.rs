@@ -12,7 +12,8 @@
 //!   estimator: feature net, k-d tree), `agents` (DARL and its baselines, the truncation rule,
 //!   the losses, SAC, the actor as an evaluation policy), `runs` (the run record: `eval.json`,
 //!   `metrics.csv` and checkpoint-state schemas);
-//! - training: `train` (the loop, run dirs, resume), `collect` (D4RL-recipe datasets);
+//! - training: `train` (planning a request into member runs, the loop, run dirs, resume,
+//!   signals), `collect` (D4RL-recipe datasets, and what a dataset file holds);
 //! - results: `report` (tables, comparisons, plots, README blocks), `experiments` (the paper's
 //!   uncertainty experiments), `sweep` (grids, local and Slurm), `bench`;
 //! - `cli` (parses and dispatches).

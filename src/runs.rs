@@ -110,6 +110,29 @@ impl EvalSummary {
             provenance: None,
         }
     }
+
+    /// The run in one line for a person (`darl train`'s closing line per run).
+    pub fn line(&self, run_dir: &std::path::Path) -> String {
+        let sc = |v: Option<f64>| v.map(|x| format!("{x:.1}")).unwrap_or_else(|| "n/a".into());
+        let timed = match self.wall_from_step {
+            0 => String::new(),
+            from => format!(" (timed from step {from})"),
+        };
+        format!(
+            "{} on {} (seed {}): {} steps in {:.0} s{timed} ({:.0} steps/s); score final {} last10 {} best {}; return final {:.1}; run dir {}",
+            self.algo,
+            self.task,
+            self.seed,
+            self.steps,
+            self.wall_s,
+            self.steps_per_s,
+            sc(self.final_score),
+            sc(self.last10_score),
+            sc(self.best_score),
+            self.final_return,
+            run_dir.display()
+        )
+    }
 }
 
 /// `state.json` of a checkpoint: everything that is not a tensor.

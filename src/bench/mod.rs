@@ -8,7 +8,7 @@ mod suite;
 
 pub use markdown::{bound_markdown, compare_markdown};
 pub use packing::{cpu_has_amx_bf16, packing_table};
-pub use suite::{cpu_line, human, machine_header, suite};
+pub use suite::{cpu_line, human, machine_facts, machine_header, one_case, suite, CaseRequest};
 
 use std::time::Instant;
 

@@ -1,9 +1,55 @@
 //! The benchmark suite at Hopper (11/3) and HalfCheetah (17/6) sizes, and how its records
 //! are shown: a line per number, the machine line and the table's header.
 use super::{
-    algo_of, env_case, eval_case, gemm_case, kd_build_case, loss_check_case, train_path_row, uncertainty_case,
-    update_case, BenchError, BenchResult, Result, Sizes,
+    algo_of, env_case, eval_case, gemm_case, kd_build_case, loss_check_case, memory_case, packing_table,
+    train_path_row, uncertainty_case, update_case, BenchError, BenchResult, Result, Sizes,
 };
+
+/// One named case (`darl bench --case`): its sizes, timing and packing, and the gym task of
+/// the env and eval cases.
+#[derive(Debug, Clone)]
+pub struct CaseRequest {
+    pub case: String,
+    pub sizes: Sizes,
+    pub seconds: f64,
+    pub repeats: usize,
+    /// Packed runs per update case.
+    pub members: usize,
+    pub task: String,
+}
+
+/// Runs one case. The packing case also gives its markdown table, headed by the machine and
+/// `invocation` (the command line that wrote it).
+pub fn one_case(r: &CaseRequest, invocation: &str) -> Result<(BenchResult, Option<String>)> {
+    let s = &r.sizes;
+    let result = match r.case.as_str() {
+        "uncertainty" => uncertainty_case("uncertainty", s, s.dataset_size, r.repeats * 4)?,
+        "kd-build" => kd_build_case(s.dataset_size)?,
+        "env" => env_case(&r.task, 10, 20_000)?,
+        "eval" => eval_case(&r.task, 10, r.members)?,
+        "train-memory" => memory_case(s.dataset_size, 300, r.members)?,
+        "loss-check" => loss_check_case()?,
+        "gemm" => gemm_case()?,
+        "packing" => {
+            let (rows, table) = packing_table(s, r.seconds, r.repeats, &[1, 2, 4, 8])?;
+            let md = format!(
+                "# darl bench: packed training\n\nMachine: {}. Written by `{invocation}`: DARL updates at Hopper sizes (batch {} per member, dataset {} \
+                 synthetic transitions, shipped networks), S runs (seeds 0..S) trained as one model, median of {} \
+                 windows of {:.0} s after warm-up, back to back in one process. member-steps/s = S × packed steps/s \
+                 (what a sweep gets per run); \"vs S=1 fp32\" divides by the single fp32 run's rate; the bound is the \
+                 fp32 batched-GEMM rate below.\n\n{table}",
+                cpu_line(),
+                s.batch,
+                s.dataset_size,
+                r.repeats,
+                r.seconds / r.repeats.max(1) as f64
+            );
+            return Ok((rows.into_iter().next_back().unwrap_or_default(), Some(md)));
+        }
+        algo => update_case(algo, algo_of(algo)?, s, r.seconds, r.repeats, r.members)?,
+    };
+    Ok((result, None))
+}
 
 /// The suite; the memory case runs in a child process so that its peak RSS is its own.
 pub fn suite(base: &Sizes, seconds: f64, repeats: usize) -> Result<Vec<BenchResult>> {
@@ -93,6 +139,37 @@ pub fn cpu_line() -> String {
         env!("DARL_BUILD_TORCH_VERSION"),
         tch::get_num_threads()
     )
+}
+
+/// `darl info`: this binary's build (versions, commit), its interpreter, CUDA, and how this
+/// CPU runs bf16 matmuls, as one JSON object.
+pub fn machine_facts() -> serde_json::Value {
+    let cuda = tch::Cuda::is_available();
+    let devices = if cuda { tch::Cuda::device_count() } else { 0 };
+    let paths = crate::python::PyPaths::resolve();
+    serde_json::json!({
+        "darl": env!("CARGO_PKG_VERSION"),
+        "libtorch": env!("DARL_BUILD_TORCH_VERSION"),
+        "libtorch_cuda_linked": env!("DARL_BUILD_TORCH_CUDA") == "1",
+        "cuda_available": cuda,
+        "cuda_devices": devices,
+        "python": env!("DARL_BUILD_PYVERSION"),
+        "interpreter": paths.interpreter,
+        "venv": paths.venv,
+        "py_dir": paths.py_dir,
+        "python_ok": crate::python::ensure().map(|_| true).unwrap_or(false),
+        "git_commit": env!("DARL_BUILD_GIT_COMMIT"),
+        "git_dirty": env!("DARL_BUILD_GIT_DIRTY") == "true",
+        // train.precision bf16: oneDNN runs bf16 matmuls on AMX tiles where the CPU has them
+        // (`darl bench --case gemm` measures the speed-up), on tensor cores under CUDA.
+        "bf16_matmuls": if cuda {
+            "tensor cores (CUDA)"
+        } else if super::cpu_has_amx_bf16() {
+            "AMX-BF16 (this CPU)"
+        } else {
+            "no AMX-BF16 on this CPU: oneDNN falls back to AVX-512-BF16 or emulation (slower than fp32 where neither exists)"
+        },
+    })
 }
 
 /// Where the numbers come from: CPU, cores, libtorch, threads, and the commands.

@@ -4,7 +4,7 @@ use anyhow::Result;
 
 use std::path::PathBuf;
 
-use crate::bench::{self, cpu_line, human, machine_header, BenchResult, Sizes};
+use crate::bench::{self, human, machine_header, BenchResult, Sizes};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -77,10 +77,10 @@ pub struct BenchArgs {
     pub json: bool,
 }
 
-fn sizes(a: &BenchArgs, obs_dim: i64, act_dim: i64) -> Sizes {
+fn sizes(a: &BenchArgs) -> Sizes {
     Sizes {
-        obs_dim,
-        act_dim,
+        obs_dim: a.obs_dim,
+        act_dim: a.act_dim,
         critics: a.critics,
         quantiles: a.quantiles,
         critic_hidden: a.critic_hidden.clone(),
@@ -93,77 +93,20 @@ fn sizes(a: &BenchArgs, obs_dim: i64, act_dim: i64) -> Sizes {
     }
 }
 
-fn one(a: &BenchArgs, case: &str) -> Result<BenchResult> {
-    anyhow::ensure!(a.members >= 1, "--members must be ≥ 1 (got 0)");
-    if a.device == "cuda" {
-        crate::train::pick_device(crate::config::DeviceChoice::Cuda)?;
-    }
-    let s = sizes(a, a.obs_dim, a.act_dim);
-    match case {
-        "uncertainty" => Ok(bench::uncertainty_case("uncertainty", &s, a.dataset_size, a.repeats * 4)?),
-        "kd-build" => Ok(bench::kd_build_case(a.dataset_size)?),
-        "env" => Ok(bench::env_case(&a.task, 10, 20_000)?),
-        "eval" => Ok(bench::eval_case(&a.task, 10, a.members)?),
-        "train-memory" => Ok(bench::memory_case(a.dataset_size, 300, a.members)?),
-        "loss-check" => Ok(bench::loss_check_case()?),
-        "gemm" => Ok(bench::gemm_case()?),
-        "packing" => {
-            let (rows, table) = bench::packing_table(&s, a.seconds, a.repeats, &[1, 2, 4, 8])?;
-            let md = format!(
-                "# darl bench: packed training\n\nMachine: {}. Written by `{}`: DARL updates at Hopper sizes (batch {} per member, dataset {} \
-                 synthetic transitions, shipped networks), S runs (seeds 0..S) trained as one model, median of {} \
-                 windows of {:.0} s after warm-up, back to back in one process. member-steps/s = S × packed steps/s \
-                 (what a sweep gets per run); \"vs S=1 fp32\" divides by the single fp32 run's rate; the bound is the \
-                 fp32 batched-GEMM rate below.\n\n{table}",
-                cpu_line(),
-                invocation(),
-                a.batch,
-                a.dataset_size,
-                a.repeats,
-                a.seconds / a.repeats.max(1) as f64
-            );
-            println!("{md}");
-            if let Some(out) = &a.out {
-                std::fs::write(out, &md).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
-            }
-            Ok(rows.into_iter().next_back().unwrap_or_default())
-        }
-        algo => Ok(bench::update_case(algo, bench::algo_of(algo)?, &s, a.seconds, a.repeats, a.members)?),
-    }
-}
-
-/// The command line that wrote a table, as typed (program name as given, arguments verbatim).
-fn invocation() -> String {
-    std::env::args().collect::<Vec<_>>().join(" ")
-}
-
-/// Stamps a record with this binary's provenance.
-fn stamped(mut r: BenchResult, a: &BenchArgs) -> BenchResult {
-    let precision = if a.precision == "bf16" { crate::config::Precision::Bf16 } else { crate::config::Precision::Fp32 };
-    let device = if a.device == "cuda" { tch::Device::Cuda(0) } else { tch::Device::Cpu };
-    r.provenance = Some(crate::provenance::Provenance::here(device, precision));
+/// A record stamped with this binary's provenance.
+fn stamped(mut r: BenchResult, s: &Sizes) -> BenchResult {
+    r.provenance = Some(crate::provenance::Provenance::here(s.device, s.precision));
     r
 }
 
 pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
     crate::train::set_threads(a.threads);
+    let s = sizes(&a);
     if let Some(case) = a.case.clone() {
-        let r = stamped(one(&a, &case)?, &a);
-        let json = serde_json::to_string_pretty(&r)?;
-        if case != "packing" {
-            println!("{}", if a.json { json.clone() } else { human(&r) });
-            if let Some(p) = &a.out {
-                crate::fsx::write(p, format!("{json}\n"))?;
-            }
-        } else if a.json {
-            println!("{json}");
-        }
-        return Ok(());
+        return case_cmd(&a, case, s);
     }
-    let results: Vec<BenchResult> = bench::suite(&sizes(&a, a.obs_dim, a.act_dim), a.seconds, a.repeats)?
-        .into_iter()
-        .map(|r| stamped(r, &a))
-        .collect();
+    let results: Vec<BenchResult> =
+        bench::suite(&s, a.seconds, a.repeats)?.into_iter().map(|r| stamped(r, &s)).collect();
     if a.json {
         println!("{}", serde_json::to_string_pretty(&results)?);
     }
@@ -176,6 +119,36 @@ pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
     }
     if let Some(p) = &a.out {
         crate::fsx::write(p, &table)?;
+    }
+    Ok(())
+}
+
+/// `--case NAME`: its record (a line, or JSON), or for `packing` its markdown table; `--out`
+/// writes the table, else the record's JSON.
+fn case_cmd(a: &BenchArgs, case: String, s: Sizes) -> Result<()> {
+    anyhow::ensure!(a.members >= 1, "--members must be ≥ 1 (got 0)");
+    if a.device == "cuda" {
+        crate::train::pick_device(crate::config::DeviceChoice::Cuda)?;
+    }
+    let (seconds, repeats, members, task) = (a.seconds, a.repeats, a.members, a.task.clone());
+    let req = bench::CaseRequest { case, sizes: s.clone(), seconds, repeats, members, task };
+    // The packing table names the command line that wrote it, as typed.
+    let (r, md) = bench::one_case(&req, &std::env::args().collect::<Vec<_>>().join(" "))?;
+    let r = stamped(r, &s);
+    let json = serde_json::to_string_pretty(&r)?;
+    let Some(md) = md else {
+        println!("{}", if a.json { json.clone() } else { human(&r) });
+        if let Some(p) = &a.out {
+            crate::fsx::write(p, format!("{json}\n"))?;
+        }
+        return Ok(());
+    };
+    println!("{md}");
+    if let Some(out) = &a.out {
+        std::fs::write(out, &md).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+    }
+    if a.json {
+        println!("{json}");
     }
     Ok(())
 }

@@ -23,45 +23,15 @@ pub struct EstimatorArgs {
     pub json: bool,
 }
 
-/// `--out`, or `./<name>` in the current directory, which may not be the project's committed
-/// `results/<name>` (that takes an explicit `--out`). Printed when defaulted.
-fn experiment_out(out: Option<PathBuf>, name: &str) -> Result<PathBuf> {
-    if let Some(o) = out {
-        return Ok(o);
-    }
-    let dir = std::env::current_dir().context("cannot read the current directory")?.join(name);
-    let committed = crate::sweep::project_path(&format!("results/{name}"));
-    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
-        (Ok(a), Ok(b)) => a == b,
-        _ => a == b,
-    };
-    if same(&dir, &committed) {
-        anyhow::bail!(
-            "{}: the default output is the project's committed figures; pass --out {} to regenerate them",
-            dir.display(),
-            committed.display()
-        );
-    }
-    eprintln!("darl {name}: writing to {}", dir.display());
-    Ok(dir)
-}
-
 pub(super) fn toy_cmd(a: EstimatorArgs) -> Result<()> {
     let EstimatorArgs { out, seed, steps, json } = a;
     use crate::experiments::toy;
     let base = crate::uncertainty::baselines::BaselinesConfig { steps, ..Default::default() };
     let opt = toy::ToyOptions { seed, baselines: base, ..Default::default() };
-    let r = toy::run(&opt, &experiment_out(out, "toy")?)?;
-    if json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
-    } else {
-        for (k, v) in &r.auroc {
-            println!("{k:<12} AUROC far vs near {v:.4}");
-        }
-        println!("({}; {} near and {} far cells; {:.0} s)", r.definition, r.near_cells, r.far_cells, r.wall_s);
-        for f in &r.files {
-            println!("{}", f.display());
-        }
+    let r = toy::run(&opt, &crate::experiments::output_dir(out, "toy")?)?;
+    match json {
+        true => println!("{}", serde_json::to_string_pretty(&r)?),
+        false => print!("{r}"),
     }
     Ok(())
 }
@@ -69,21 +39,14 @@ pub(super) fn toy_cmd(a: EstimatorArgs) -> Result<()> {
 pub(super) fn noise_cmd(dataset: &str, samples: usize, a: EstimatorArgs) -> Result<()> {
     let EstimatorArgs { out, seed, steps, json } = a;
     use crate::experiments::noise;
-    let out = experiment_out(out, "noise")?;
+    let out = crate::experiments::output_dir(out, "noise")?;
     let ds = data::load(&data::resolve_path(dataset)?)?;
     let base = crate::uncertainty::baselines::BaselinesConfig { steps, ..Default::default() };
     let opt = noise::NoiseOptions { samples, seed, uncertainty: Default::default(), baselines: base };
     let r = noise::run(&ds, &opt, &out)?;
-    if json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
-    } else {
-        println!("{:<12} {:>8} {:>14} {:>10}", "estimator", "b", "median U", "rescaled");
-        for row in &r.rows {
-            println!("{:<12} {:>8} {:>14.5} {:>10.3}", row.estimator, row.b, row.median, row.rescaled);
-        }
-        for f in &r.files {
-            println!("{}", f.display());
-        }
+    match json {
+        true => println!("{}", serde_json::to_string_pretty(&r)?),
+        false => print!("{r}"),
     }
     Ok(())
 }
@@ -136,57 +99,34 @@ pub(super) fn calibrate_cmd(
     if samples == 0 || etas.is_empty() || etas.iter().any(|e| !(*e >= 0.0) || !e.is_finite()) {
         anyhow::bail!("--samples must be ≥ 1 and every --eta finite and ≥ 0");
     }
-    let (cfg, st, actor, device) = crate::train::load_actor(ck)?;
+    let crate::train::LoadedActor { cfg, state: st, actor, device, .. } = crate::train::LoadedActor::load(ck)?;
     let task = crate::env::gym::resolve_task(&cfg.task)?;
     let ds = data::load(&data::resolve_path(cfg.dataset.as_deref().unwrap_or(&cfg.task))?)?;
-    let spec = crate::env::spec(&task)?;
-    let tr = ds.transitions(cfg.train.time_limits, spec.max_episode_steps)?;
+    let tr = ds.transitions(cfg.train.time_limits, crate::env::spec(&task)?.max_episode_steps)?;
     let d = crate::data::DeviceData::new(&tr, &st.norm, device);
-    let cands = calibration::candidates(&cfg.uncertainty);
     let pairs = calibration::Pairs { obs: &d.obs, actions: &d.actions, next_obs: &d.next_obs };
+    let write =
+        |p: &Path, text: String| std::fs::write(p, text).with_context(|| format!("cannot write {}", p.display()));
     if distances {
         let r = calibration::distances(&cfg, pairs, &actor, etas, samples, seed)?;
-        if let Some(p) = out {
-            std::fs::write(p, serde_json::to_string_pretty(&r)?)
-                .with_context(|| format!("cannot write {}", p.display()))?;
-        }
-        if json {
-            println!("{}", serde_json::to_string_pretty(&r)?);
-        } else {
-            println!("{} at step {}: {} transitions sampled", ck.display(), st.step, r.samples);
-            print!("{}", calibration::distances_text(&r));
+        out.map(|p| write(p, serde_json::to_string_pretty(&r)?)).transpose()?;
+        match json {
+            true => println!("{}", serde_json::to_string_pretty(&r)?),
+            false => print!(
+                "{} at step {}: {} transitions sampled\n{}",
+                ck.display(),
+                st.step,
+                r.samples,
+                calibration::distances_text(&r)
+            ),
         }
         return Ok(());
     }
-    let r = calibration::run(&cfg, pairs, &actor, &cands, etas, samples, seed)?;
-    if let Some(p) = out {
-        std::fs::write(p, calibration::to_csv(&r)).with_context(|| format!("cannot write {}", p.display()))?;
-    }
+    let r = calibration::run(&cfg, pairs, &actor, &calibration::candidates(&cfg.uncertainty), etas, samples, seed)?;
+    out.map(|p| write(p, calibration::to_csv(&r))).transpose()?;
     match json {
         true => println!("{}", serde_json::to_string_pretty(&r)?),
-        false => print_calibration(&r, &cfg, ck, st.step),
+        false => print!("{}", calibration::report_text(&r, cfg.algo, ck, st.step)),
     }
     Ok(())
-}
-
-/// The calibration's table for a person: the sample, the drop range, the references, the rows.
-fn print_calibration(
-    r: &crate::experiments::calibration::CalibrationReport,
-    cfg: &crate::config::Config,
-    ck: &Path,
-    step: u64,
-) {
-    println!("{} at step {step}: {} transitions sampled, C_min {} C_max {}", ck.display(), r.samples, r.c_min, r.c_max);
-    if cfg.algo != crate::config::Algo::Darl {
-        println!(
-            "note: a {} run has no adaptive truncation; the rows score its policy's queries with darl's default drop range (C_min {}, C_max {}), which this run never used",
-            cfg.algo.name(),
-            r.c_min,
-            r.c_max
-        );
-    }
-    for (name, s, gain) in &r.references {
-        println!("{name:<14} R_0 {:.4}  median R_k {:.4}  R_ood {:.4}  gain {gain:.3}", s.r0, s.r_median, s.r_ood);
-    }
-    print!("{}", crate::experiments::calibration::to_text(r));
 }

@@ -4,13 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use serde_json::json;
 
-use crate::config::TimeLimits;
-use crate::data;
 use crate::env::{gym::resolve_task, GymVecEnv, VecEnv};
 use crate::eval::{evaluate, EvalReport, Policy, RandomPolicy, ZeroPolicy};
-use crate::scores::summarize;
 
 mod bench;
 mod commands;
@@ -498,98 +494,41 @@ pub fn run(cli: Cli) -> Result<()> {
 }
 
 fn info(as_json: bool) -> Result<()> {
-    let cuda = tch::Cuda::is_available();
-    let devices = if cuda { tch::Cuda::device_count() } else { 0 };
-    let paths = crate::python::PyPaths::resolve();
-    let v = json!({
-        "darl": env!("CARGO_PKG_VERSION"),
-        "libtorch": env!("DARL_BUILD_TORCH_VERSION"),
-        "libtorch_cuda_linked": env!("DARL_BUILD_TORCH_CUDA") == "1",
-        "cuda_available": cuda,
-        "cuda_devices": devices,
-        "python": env!("DARL_BUILD_PYVERSION"),
-        "interpreter": paths.interpreter,
-        "venv": paths.venv,
-        "py_dir": paths.py_dir,
-        "python_ok": crate::python::ensure().map(|_| true).unwrap_or(false),
-        "git_commit": env!("DARL_BUILD_GIT_COMMIT"),
-        "git_dirty": env!("DARL_BUILD_GIT_DIRTY") == "true",
-        // train.precision bf16: oneDNN runs bf16 matmuls on AMX tiles where the CPU has them
-        // (`darl bench --case gemm` measures the speed-up), on tensor cores under CUDA.
-        "bf16_matmuls": if cuda {
-            "tensor cores (CUDA)"
-        } else if crate::bench::cpu_has_amx_bf16() {
-            "AMX-BF16 (this CPU)"
-        } else {
-            "no AMX-BF16 on this CPU: oneDNN falls back to AVX-512-BF16 or emulation (slower than fp32 where neither exists)"
-        },
-    });
+    let v = crate::bench::machine_facts();
     if as_json {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        for (k, val) in v.as_object().into_iter().flatten() {
-            println!("{k:>22}: {val}");
-        }
+        print!("{}", field_lines(&v, &[]));
         crate::python::ensure()?;
     }
     Ok(())
 }
 
+/// A JSON object's fields as `key: value` lines, the keys right-aligned, less those in `skip`.
+fn field_lines(v: &serde_json::Value, skip: &[&str]) -> String {
+    let fields = v.as_object().into_iter().flatten().filter(|(k, _)| !skip.contains(&k.as_str()));
+    fields.map(|(k, val)| format!("{k:>22}: {val}\n")).collect()
+}
+
 fn dataset_info(spec: &str, task: Option<&str>, keep_timeouts: bool, as_json: bool) -> Result<()> {
-    let path = data::resolve_path(spec)?;
-    let ds = data::load(&path)?;
-    let task = task.map(resolve_task).transpose()?;
-    let mut max_steps = 1000;
-    if let Some(t) = &task {
-        let spec = crate::env::spec(t)?;
-        ds.check_dims(spec.obs_dim, spec.act_dim)?;
-        max_steps = spec.max_episode_steps;
-    }
-    let mode = if keep_timeouts { TimeLimits::Bootstrap } else { TimeLimits::Drop };
-    let mut v = ds.summary(mode, max_steps, task.as_ref().and_then(|t| t.family))?;
-    v["path"] = json!(path);
-    v["task"] = json!(task.as_ref().map(|t| t.name.clone()));
-    if as_json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        for (k, val) in v.as_object().into_iter().flatten() {
-            if k != "metadata" {
-                println!("{k:>22}: {val}");
-            }
-        }
+    let v = crate::collect::describe::info(spec, task, keep_timeouts)?;
+    match as_json {
+        true => println!("{}", serde_json::to_string_pretty(&v)?),
+        false => print!("{}", field_lines(&v, &["metadata"])),
     }
     Ok(())
 }
 
 fn dataset_check(spec: &str, task: &str, limit: usize, as_json: bool) -> Result<()> {
-    let path = data::resolve_path(spec)?;
-    let ds = data::load(&path)?;
-    let task = resolve_task(task)?;
-    let spec = crate::env::spec(&task)?;
-    ds.check_dims(spec.obs_dim, spec.act_dim)?;
-    let report = crate::env::replay::replay_states(&task, &ds, limit)?;
-    let failures = report.failures();
-    let mut v = serde_json::to_value(&report)?;
-    v["path"] = json!(path);
-    v["task"] = json!(task.name);
-    v["pass"] = json!(failures.is_empty());
-    if as_json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        for (k, val) in v.as_object().into_iter().flatten() {
-            println!("{k:>22}: {val}");
-        }
+    let (v, failed) = crate::collect::describe::check(spec, task, limit)?;
+    match as_json {
+        true => println!("{}", serde_json::to_string_pretty(&v)?),
+        false => print!("{}", field_lines(&v, &[])),
     }
-    if !failures.is_empty() {
-        bail!("{}: {}", path.display(), failures.join("; "));
-    }
-    Ok(())
+    failed.map_or(Ok(()), |why| bail!("{why}"))
 }
 
 fn eval_baseline(a: EvalArgs) -> Result<()> {
-    if a.episodes == 0 {
-        bail!("--episodes must be at least 1");
-    }
     let task = resolve_task(a.task.as_deref().unwrap_or_default())?;
     let n = if a.num_envs == 0 { a.episodes.min(10) } else { a.num_envs.min(a.episodes) };
     let mut env = GymVecEnv::new(&task, n).with_context(|| format!("building {} × {}", n, task.env_id))?;
@@ -604,25 +543,9 @@ fn eval_baseline(a: EvalArgs) -> Result<()> {
 }
 
 pub fn print_eval(r: &EvalReport, as_json: bool) -> Result<()> {
-    if as_json {
-        println!("{}", serde_json::to_string_pretty(r)?);
-    } else {
-        println!(
-            "{} ({}), policy {}, {} episodes, seed {}: return {:.1} ± {:.1}, score {} ({} env steps/s over {} envs)",
-            r.task,
-            r.env_id,
-            r.policy,
-            r.episodes,
-            r.seed,
-            r.return_mean,
-            r.return_std,
-            match (r.score_mean, r.score_std) {
-                (Some(m), Some(s)) => format!("{m:.2} ± {s:.2}"),
-                _ => "n/a (no D4RL reference)".into(),
-            },
-            r.env_steps_per_s.round(),
-            r.num_envs
-        );
+    match as_json {
+        true => println!("{}", serde_json::to_string_pretty(r)?),
+        false => println!("{r}"),
     }
     Ok(())
 }

@@ -4,7 +4,7 @@ use serde_json::json;
 
 use std::path::PathBuf;
 
-use crate::sweep::{self, local, slurm, Layout, Overrides, RunStatus};
+use crate::sweep::{self, local, slurm, Layout, RunStatus};
 use clap::{Subcommand, ValueEnum};
 
 #[derive(clap::Args, Debug)]
@@ -85,55 +85,23 @@ pub enum Launcher {
     Slurm,
 }
 
-fn load(file: &std::path::Path, c: &SweepCommon) -> Result<(sweep::SweepSpec, Layout, Vec<sweep::RunSpec>)> {
-    let spec = sweep::load_spec(file)?;
-    let out = sweep::out_dir(&spec, c.out.as_deref());
-    let runs = sweep::expand(&spec, file, &out, &Overrides { steps: c.steps })?;
-    Ok((spec, Layout { out }, runs))
-}
-
 pub(super) fn sweep_cmd(a: SweepArgs) -> Result<()> {
     if let Some(SweepAction::Status { file, common, json }) = a.action {
         return status_cmd(&file, &common, json);
     }
     let Some(file) = a.file.clone() else { bail!("darl sweep needs a sweep FILE (see configs/sweeps/)") };
-    let (spec, layout, mut runs) = load(&file, &a.common)?;
-    if !a.only.is_empty() {
-        runs.retain(|r| a.only.iter().any(|o| sweep::name_matches(o, &r.name)));
-        if runs.is_empty() {
-            bail!("--only {:?}: no run of {} matches", a.only, file.display());
-        }
-    }
+    let (spec, layout, runs) = sweep::load(&file, a.common.out.as_deref(), a.common.steps, &a.only)?;
     if a.threads == Some(0) || a.jobs == 0 || a.pack == 0 {
         bail!("--jobs, --threads and --pack must be ≥ 1");
     }
     if a.dry_run {
-        let all: Vec<&sweep::RunSpec> = runs.iter().collect();
-        for p in sweep::packs(&layout, &all, a.pack) {
-            println!("{:<48} darl {}", p[0].name, sweep::pack_args(&layout, &p).join(" "));
-        }
+        sweep::dry_run_lines(&layout, &runs, a.pack).iter().for_each(|l| println!("{l}"));
         return Ok(());
-    }
-    sweep::prepare(&spec, &layout.out)?;
-    layout.write_configs(&runs)?;
-    println!("sweep {}: {} runs in {}", spec.name, runs.len(), layout.out.display());
-    for line in sweep::precision_lines(&runs) {
-        println!("precision: {line}");
     }
     if a.allow_slow_bf16 {
         std::env::set_var(crate::nets::ALLOW_SLOW_BF16_ENV, "1");
-    } else if sweep::refuses_bf16(&runs) {
-        println!(
-            "precision: bf16 runs will refuse to start here (pass --allow-slow-bf16, or set train.precision: fp32)"
-        );
     }
-    let reuse: Vec<PathBuf> = spec.reuse.iter().map(|d| sweep::project_path(d)).collect();
-    for d in reuse.iter().filter(|d| !d.join("runs").is_dir()) {
-        println!("reuse: {} has no runs yet; nothing taken from it", d.display());
-    }
-    for (name, src) in sweep::reuse_finished(&layout, &runs, &reuse)? {
-        println!("{name:<48} reused: the same run finished in {}", src.display());
-    }
+    sweep::begin(&spec, &layout, &runs, a.allow_slow_bf16)?.iter().for_each(|l| println!("{l}"));
     match a.launcher {
         Launcher::Local => launch_local(&a, &layout, &runs),
         Launcher::Slurm => launch_slurm(a, &file, &spec.name, &layout, &runs),
@@ -177,39 +145,13 @@ fn launch_slurm(
 }
 
 fn status_cmd(file: &std::path::Path, c: &SweepCommon, as_json: bool) -> Result<()> {
-    let (spec, layout, runs) = load(file, c)?;
-    // Slurm's view only where this sweep was submitted there.
-    let queued = if slurm::submissions(&layout).is_empty() { Default::default() } else { slurm::queued(&layout)? };
-    // Pending runs that the next `darl sweep` copies from a `reuse:` sweep instead of training.
-    let reuse: Vec<PathBuf> = spec.reuse.iter().map(|d| sweep::project_path(d)).collect();
-    let reusable: std::collections::HashMap<String, PathBuf> =
-        sweep::reusable(&layout, &runs, &reuse)?.into_iter().map(|(r, src, _)| (r.name.clone(), src)).collect();
-    let mut rows = Vec::new();
-    for r in &runs {
-        let st = match (sweep::status(&layout, r), queued.get(&r.name), reusable.get(&r.name)) {
-            (RunStatus::Done, _, _) => "done".to_string(),
-            (RunStatus::Running, Some(q), _) => format!("running (slurm {q})"),
-            (_, Some(q), _) => format!("queued (slurm {q})"),
-            (_, None, Some(src)) => format!("pending: reusable from {}", src.display()),
-            (s, None, None) => s.to_string(),
-        };
-        rows.push((r.name.clone(), st));
-    }
+    let (spec, layout, runs) = sweep::load(file, c.out.as_deref(), c.steps, &[])?;
+    let rows = sweep::status_rows(&spec, &layout, &runs)?;
     if as_json {
         let v: Vec<_> = rows.iter().map(|(n, s)| json!({"run": n, "status": s})).collect();
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        for (n, s) in &rows {
-            println!("{n:<48} {s}");
-        }
-        let done = rows.iter().filter(|(_, s)| s == "done").count();
-        println!("{done} of {} runs done ({})", rows.len(), layout.out.display());
-        let mut budgets: Vec<u64> = runs.iter().map(|r| r.config.train.steps).collect();
-        budgets.sort();
-        budgets.dedup();
-        let list = budgets.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(", ");
-        let source = if c.steps.is_some() { "the --steps override" } else { "the sweep file's configs" };
-        println!("done = an eval.json at train.steps = {list} ({source})");
+        print!("{}", sweep::status_text(&rows, &layout, &runs, c.steps.is_some()));
     }
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! Dataset generation with D4RL's recipe: online SAC in Rust drives the env bridge, its
 //! policies at "medium" and "expert" level are rolled out with sampled actions, and its replay
 //! buffer up to the medium policy is the "medium-replay" set. Files use the D4RL layout.
+pub mod describe;
 pub mod recipe;
 pub mod rows;
 pub mod sac_run;
@@ -204,6 +205,23 @@ fn check_reuse(o: &CollectOptions, out: &std::path::Path) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+/// The set at `path` in one line: rows, episodes, return, score (under `family`'s
+/// references) and the seconds it took.
+pub fn summary_line(path: &std::path::Path, family: Option<crate::scores::Family>, secs: f64) -> Result<String> {
+    let ds = crate::data::load(path)?;
+    let rets: Vec<f64> = ds.episodes().iter().map(|e| e.ret).collect();
+    let s = crate::scores::summarize(&rets, family);
+    Ok(format!(
+        "{}: {} rows, {} episodes, return {:.1} ± {:.1}, score {} ({secs:.0} s)",
+        path.display(),
+        ds.rows(),
+        rets.len(),
+        s.return_mean,
+        s.return_std,
+        s.score_mean.map(|m| format!("{m:.1}")).unwrap_or_else(|| "n/a".into()),
+    ))
 }
 
 /// Generates (or reuses) the dataset of one level. Returns its path.

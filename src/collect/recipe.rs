@@ -133,6 +133,20 @@ pub struct DatasetRecord {
     pub recipe_file: Option<String>,
 }
 
+impl DatasetRecord {
+    /// The record in one line (printed as each set of a recipe is made or found).
+    pub fn line(&self) -> String {
+        format!(
+            "{}: {} transitions, {} episodes, score {} (SAC env steps {})",
+            self.name,
+            self.transitions,
+            self.episodes,
+            self.score_mean.map_or("n/a".into(), |m| format!("{m:.1}")),
+            self.sac_env_steps
+        )
+    }
+}
+
 /// How a set just made (or found) differs from its record: the recorded vs the present episodes,
 /// mean return and content hash, where they differ (a content hash is compared only when both
 /// have one; without it, episodes and return). None = the same set, or nothing recorded.

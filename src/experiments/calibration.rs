@@ -307,6 +307,34 @@ impl DropRow {
     }
 }
 
+/// The report for a person: the sample and drop range, a note where the run (`algo`) never
+/// truncated adaptively, each reference's R values, then the rows ([`to_text`]). `source` is
+/// the checkpoint as named, `step` its step.
+pub fn report_text(r: &CalibrationReport, algo: Algo, source: &std::path::Path, step: u64) -> String {
+    let mut out = format!(
+        "{} at step {step}: {} transitions sampled, C_min {} C_max {}\n",
+        source.display(),
+        r.samples,
+        r.c_min,
+        r.c_max
+    );
+    if algo != Algo::Darl {
+        out += &format!(
+            "note: a {} run has no adaptive truncation; the rows score its policy's queries with darl's default drop range (C_min {}, C_max {}), which this run never used\n",
+            algo.name(),
+            r.c_min,
+            r.c_max
+        );
+    }
+    for (name, s, gain) in &r.references {
+        out += &format!(
+            "{name:<14} R_0 {:.4}  median R_k {:.4}  R_ood {:.4}  gain {gain:.3}\n",
+            s.r0, s.r_median, s.r_ood
+        );
+    }
+    out + &to_text(r)
+}
+
 /// The report as CSV (one row per calibration × query × η).
 pub fn to_csv(r: &CalibrationReport) -> String {
     let mut out = format!("{}\n", COLUMNS.join(","));

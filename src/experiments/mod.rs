@@ -37,6 +37,32 @@ pub enum ExperimentError {
 
 pub(crate) type Result<T, E = ExperimentError> = std::result::Result<T, E>;
 
+/// Where an experiment writes: `out`, or `./<name>` in the current directory, which may not be
+/// the project's committed `results/<name>` (regenerating those takes an explicit `out`).
+/// Printed when defaulted.
+pub fn output_dir(out: Option<PathBuf>, name: &str) -> Result<PathBuf> {
+    if let Some(o) = out {
+        return Ok(o);
+    }
+    let cwd = std::env::current_dir()
+        .map_err(|e| ExperimentError::Input(format!("cannot read the current directory: {e}")))?;
+    let dir = cwd.join(name);
+    let committed = PathBuf::from(env!("DARL_BUILD_ROOT")).join("results").join(name);
+    let same = match (dir.canonicalize(), committed.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => dir == committed,
+    };
+    if same {
+        return Err(ExperimentError::Input(format!(
+            "{}: the default output is the project's committed figures; pass --out {} to regenerate them",
+            dir.display(),
+            committed.display()
+        )));
+    }
+    eprintln!("darl {name}: writing to {}", dir.display());
+    Ok(dir)
+}
+
 /// A write or plotters failure on `path`.
 pub(crate) fn out_err<E: std::fmt::Display>(path: &Path) -> impl FnOnce(E) -> ExperimentError + '_ {
     move |e| ExperimentError::Output { path: path.to_path_buf(), message: e.to_string() }

@@ -44,6 +44,17 @@ pub struct NoiseReport {
     pub wall_s: f64,
 }
 
+impl std::fmt::Display for NoiseReport {
+    /// The estimator × noise table (median U and its rescaled value), then the files written.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "{:<12} {:>8} {:>14} {:>10}", "estimator", "b", "median U", "rescaled")?;
+        for row in &self.rows {
+            writeln!(f, "{:<12} {:>8} {:>14.5} {:>10.3}", row.estimator, row.b, row.median, row.rescaled)?;
+        }
+        self.files.iter().try_for_each(|p| writeln!(f, "{}", p.display()))
+    }
+}
+
 fn rows_tensor(m: &Matrix, rows: &[usize]) -> Tensor {
     let mut v = Vec::with_capacity(rows.len() * m.dim);
     for &r in rows {

@@ -103,6 +103,21 @@ pub struct ToyReport {
     pub wall_s: f64,
 }
 
+impl std::fmt::Display for ToyReport {
+    /// Each estimator's AUROC, the definition and cell counts, the files written.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for (k, v) in &self.auroc {
+            writeln!(f, "{k:<12} AUROC far vs near {v:.4}")?;
+        }
+        writeln!(
+            f,
+            "({}; {} near and {} far cells; {:.0} s)",
+            self.definition, self.near_cells, self.far_cells, self.wall_s
+        )?;
+        self.files.iter().try_for_each(|p| writeln!(f, "{}", p.display()))
+    }
+}
+
 /// Distance of an action from the nearer behaviour mode.
 fn mode_distance(a: f32) -> f32 {
     (a - 1.0).abs().min((a + 1.0).abs())

@@ -20,6 +20,23 @@ pub struct Sources<'a> {
     pub curves: &'a Path,
 }
 
+/// [`lines`] for the runs under `runs_dirs`, the campaign's runs read from its directory.
+pub fn lines_for(
+    runs_dirs: &[PathBuf],
+    full_config: &Path,
+    verdicts: &Path,
+    campaign: Option<&Path>,
+    curves: &Path,
+) -> Result<Vec<String>> {
+    let runs = super::find_runs(runs_dirs)?;
+    if runs.is_empty() {
+        let names: Vec<String> = runs_dirs.iter().map(|d| d.display().to_string()).collect();
+        return Err(super::ReportError::Empty(format!("no eval.json under {}", names.join(", "))));
+    }
+    let campaign = campaign.map(|c| super::find_runs(&[c.to_path_buf()])).transpose()?;
+    lines(&runs, &Sources { full_config, verdicts, campaign: campaign.as_deref(), curves })
+}
+
 /// The context lines for the fresh `runs`, in print order: budget, the campaign's verdicts
 /// (one line per set), the curves. (Cells with n < 3 are named by the table itself.)
 pub fn lines(runs: &[(PathBuf, EvalSummary)], src: &Sources) -> Result<Vec<String>> {

@@ -4,9 +4,11 @@
 pub mod compare;
 pub mod context;
 pub mod drops;
+mod outputs;
 mod plot;
 pub mod readme;
 
+pub use outputs::{plot, table_text, Figures};
 pub(crate) use plot::{draw_legend, font_available, PALETTE};
 pub use plot::{plot_ablation, plot_curves};
 

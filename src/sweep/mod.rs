@@ -2,7 +2,9 @@
 //! grid of runs with stable names, their resolved configs, and each run's status read from its
 //! directory. Launchers: `local` (N parallel `darl train` processes) and `slurm` (an sbatch array).
 pub mod local;
+mod overview;
 pub mod slurm;
+pub use overview::{status_rows, status_text};
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -23,6 +25,8 @@ pub enum SweepError {
     Command { what: String, message: String },
     #[error("sweep stopped by a signal; the runs checkpointed — rerun the same command to continue")]
     Stopped,
+    #[error("--only {only:?}: no run of {} matches", file.display())]
+    NoMatch { only: Vec<String>, file: PathBuf },
     #[error(transparent)]
     File(#[from] crate::fsx::PathError),
 }
@@ -482,6 +486,65 @@ pub fn reusable<'a>(
         }
     }
     Ok(out)
+}
+
+/// The sweep file's spec, its layout under `out` (default: the file's own, [`out_dir`]) and
+/// its runs at `steps` (default: the configs'), only those matching an `only` pattern when
+/// any is given ([`name_matches`]; none matching is an error).
+pub fn load(
+    file: &Path,
+    out: Option<&Path>,
+    steps: Option<u64>,
+    only: &[String],
+) -> Result<(SweepSpec, Layout, Vec<RunSpec>), SweepError> {
+    let spec = load_spec(file)?;
+    let out = out_dir(&spec, out);
+    let mut runs = expand(&spec, file, &out, &Overrides { steps })?;
+    if !only.is_empty() {
+        runs.retain(|r| only.iter().any(|o| name_matches(o, &r.name)));
+        if runs.is_empty() {
+            return Err(SweepError::NoMatch { only: only.to_vec(), file: file.to_path_buf() });
+        }
+    }
+    Ok((spec, Layout { out }, runs))
+}
+
+/// `--dry-run`: each process the sweep would start (packs of up to `pack` runs), as the run
+/// name and its `darl` command line.
+pub fn dry_run_lines(layout: &Layout, runs: &[RunSpec], pack: usize) -> Vec<String> {
+    let all: Vec<&RunSpec> = runs.iter().collect();
+    let line = |p: Vec<&RunSpec>| format!("{:<48} darl {}", p[0].name, pack_args(layout, &p).join(" "));
+    packs(layout, &all, pack).into_iter().map(line).collect()
+}
+
+/// Readies the sweep's directory before a launch: the `prepare` steps, each run's
+/// `config.yaml`, and the runs taken from the `reuse:` sweeps. The lines to print: the sweep,
+/// each group's precision (and that bf16 runs will refuse, unless `allow_slow_bf16`), the
+/// `reuse:` sweeps that have no runs yet, and each run reused.
+pub fn begin(
+    spec: &SweepSpec,
+    layout: &Layout,
+    runs: &[RunSpec],
+    allow_slow_bf16: bool,
+) -> Result<Vec<String>, SweepError> {
+    prepare(spec, &layout.out)?;
+    layout.write_configs(runs)?;
+    let mut lines = vec![format!("sweep {}: {} runs in {}", spec.name, runs.len(), layout.out.display())];
+    lines.extend(precision_lines(runs).into_iter().map(|l| format!("precision: {l}")));
+    if !allow_slow_bf16 && refuses_bf16(runs) {
+        lines.push(
+            "precision: bf16 runs will refuse to start here (pass --allow-slow-bf16, or set train.precision: fp32)"
+                .into(),
+        );
+    }
+    let reuse: Vec<PathBuf> = spec.reuse.iter().map(|d| project_path(d)).collect();
+    for d in reuse.iter().filter(|d| !d.join("runs").is_dir()) {
+        lines.push(format!("reuse: {} has no runs yet; nothing taken from it", d.display()));
+    }
+    for (name, src) in reuse_finished(layout, runs, &reuse)? {
+        lines.push(format!("{name:<48} reused: the same run finished in {}", src.display()));
+    }
+    Ok(lines)
 }
 
 /// Runs the sweep's `prepare` commands (in this process's binary), in order.

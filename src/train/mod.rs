@@ -8,6 +8,7 @@
 mod plan;
 mod progress;
 mod run_dir;
+mod signals;
 mod tensorboard;
 
 use std::io::Write;
@@ -31,13 +32,14 @@ use crate::env::VecEnv;
 use crate::eval::evaluate_blocks;
 use crate::runs::{metrics_header, metrics_line, CheckpointState, EvalRecord, EvalSummary};
 use crate::scores::{self, Family};
-pub use plan::{plan, Overrides, PlanError, TrainPlan, TrainRequest};
+pub use plan::{parse_seeds, plan, Overrides, PlanError, TrainPlan, TrainRequest};
 pub use progress::PlainProgress;
 use progress::{eval_message, progress_bar, run_name};
 pub use run_dir::{
-    checkpoint_dir, default_run_dir, load_actor, load_checkpoint_state, load_checkpoint_tensors, lock_held, lock_run,
-    prepare, Resume, RunLock, RunPlan,
+    checkpoint_dir, default_run_dir, load_checkpoint_state, load_checkpoint_tensors, lock_held, lock_run, prepare,
+    LoadedActor, Resume, RunLock, RunPlan,
 };
+pub use signals::{busy_threads_note, stop_on_signals};
 
 /// Resolves `cpu|cuda|auto` against what this libtorch can use.
 pub fn pick_device(choice: DeviceChoice) -> Result<Device> {

@@ -67,6 +67,12 @@ pub enum PlanError {
     ResumeOut { resume: PathBuf, out: PathBuf },
     #[error("--seeds trains several runs: use it without --seed and --resume (--continue resumes each run)")]
     SeedsWith,
+    /// `--seeds ARG` does not parse (`part` is the piece that does not), or repeats a seed.
+    #[error("--seeds {arg}: {}", match part {
+        Some(p) => format!("`{p}` is not a seed or a range like 0-5"),
+        None => "give one or more distinct seeds".to_string(),
+    })]
+    Seeds { arg: String, part: Option<String> },
     #[error("{} and {} would train the same config with the same seed ({label} s{seed}): each (config, seed) trains once", first.display(), second.display())]
     SameRun { first: PathBuf, second: PathBuf, label: String, seed: u64 },
     #[error("{} and {} cannot train in one process: their configs differ in {keys} (packing allows seed, label, truncation.eta/c_min/c_max, the uncertainty settings and darl/tqc/n-darl)", first.display(), other.display())]
@@ -84,6 +90,32 @@ pub enum PlanError {
     Config(#[from] ConfigError),
     #[error(transparent)]
     Train(#[from] TrainError),
+}
+
+/// `--seeds 0,1,2` or `--seeds 0-5` (or a mix: `0-2,7`): the seeds in order, each once.
+pub fn parse_seeds(s: &str) -> Result<Vec<u64>, PlanError> {
+    let mut out = Vec::new();
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let bad = || PlanError::Seeds { arg: s.to_string(), part: Some(part.to_string()) };
+        match part.split_once('-') {
+            Some((lo, hi)) => {
+                let (lo, hi): (u64, u64) =
+                    (lo.trim().parse().map_err(|_| bad())?, hi.trim().parse().map_err(|_| bad())?);
+                if hi < lo {
+                    return Err(bad());
+                }
+                out.extend(lo..=hi);
+            }
+            None => out.push(part.parse().map_err(|_| bad())?),
+        }
+    }
+    let mut sorted = out.clone();
+    sorted.sort();
+    sorted.dedup();
+    if out.is_empty() || sorted.len() != out.len() {
+        return Err(PlanError::Seeds { arg: s.to_string(), part: None });
+    }
+    Ok(out)
 }
 
 /// The member runs of one training process, their directories locked.
@@ -321,5 +353,26 @@ impl TrainPlan {
                 let _ = std::fs::remove_dir(d);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{parse_seeds, PlanError};
+
+    /// Lists, ranges and mixes parse in order; an empty, reversed, repeated or non-numeric
+    /// piece is refused with the message `darl train --seeds` prints.
+    #[test]
+    fn seeds_parse_as_lists_and_ranges_each_seed_once() {
+        assert_eq!(parse_seeds("0,1,2").unwrap(), vec![0, 1, 2]);
+        assert_eq!(parse_seeds("0-2, 7").unwrap(), vec![0, 1, 2, 7]);
+        assert_eq!(parse_seeds("5").unwrap(), vec![5]);
+        let msg = |s: &str| parse_seeds(s).unwrap_err().to_string();
+        assert_eq!(msg("0,0"), "--seeds 0,0: give one or more distinct seeds");
+        assert_eq!(msg("0-2,1"), "--seeds 0-2,1: give one or more distinct seeds");
+        assert_eq!(msg(","), "--seeds ,: give one or more distinct seeds");
+        assert_eq!(msg("3-1"), "--seeds 3-1: `3-1` is not a seed or a range like 0-5");
+        assert_eq!(msg("1-0x"), "--seeds 1-0x: `1-0x` is not a seed or a range like 0-5");
+        assert!(matches!(parse_seeds("a"), Err(PlanError::Seeds { part: Some(p), .. }) if p == "a"));
     }
 }

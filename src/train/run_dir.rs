@@ -195,17 +195,50 @@ pub fn check_finite(tensors: &BTreeMap<String, Tensor>, file: &Path) -> Result<(
     Ok(())
 }
 
-/// A checkpoint's actor: (config, state, actor, device).
-pub fn load_actor(ck: &Path) -> Result<(Config, CheckpointState, agents::Actor, Device)> {
-    let dir = checkpoint_dir(ck)?;
-    let st = load_checkpoint_state(&dir)?;
-    let cfg = Config::from_yaml(&st.config_yaml, &dir.join("state.json"))?;
-    let tensors = load_checkpoint_tensors(&dir)?;
-    check_finite(&tensors, &dir.join("model.pt"))?;
-    let device = pick_device(cfg.device).unwrap_or(Device::Cpu);
-    let actor = agents::Actor::new(st.obs_dim as i64, st.act_dim as i64, &cfg.actor.hidden, st.max_action, device);
-    crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(|e| checkpoint_err(&dir.join("model.pt"), e))?;
-    Ok((cfg, st, actor, device))
+/// A checkpoint's actor with what it was trained under: the checkpoint directory, the run's
+/// config, the checkpoint state (step, dims, state statistics) and the device it sits on.
+pub struct LoadedActor {
+    pub dir: PathBuf,
+    pub cfg: Config,
+    pub state: CheckpointState,
+    pub actor: agents::Actor,
+    pub device: Device,
+}
+
+impl LoadedActor {
+    /// Loads the actor of a run directory or a `checkpoints/step-N` directory, its seal
+    /// verified and its tensors checked finite.
+    pub fn load(ck: &Path) -> Result<Self> {
+        let dir = checkpoint_dir(ck)?;
+        let state = load_checkpoint_state(&dir)?;
+        let cfg = Config::from_yaml(&state.config_yaml, &dir.join("state.json"))?;
+        let tensors = load_checkpoint_tensors(&dir)?;
+        check_finite(&tensors, &dir.join("model.pt"))?;
+        let device = pick_device(cfg.device).unwrap_or(Device::Cpu);
+        let (obs, act) = (state.obs_dim as i64, state.act_dim as i64);
+        let actor = agents::Actor::new(obs, act, &cfg.actor.hidden, state.max_action, device);
+        crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(|e| checkpoint_err(&dir.join("model.pt"), e))?;
+        Ok(LoadedActor { dir, cfg, state, actor, device })
+    }
+
+    /// The actor as an evaluation policy named `label`, states normalised as in training.
+    pub fn policy(&self, label: String) -> agents::policy::ActorPolicy<'_> {
+        let (mean, std) = self.state.norm.tensors(self.device);
+        agents::policy::ActorPolicy { actor: &self.actor, mean, std, obs_dim: self.state.obs_dim, label }
+    }
+
+    /// Refuses an environment whose observation or action size is not the checkpoint's.
+    pub fn check_env(&self, spec: &crate::env::EnvSpec) -> Result<()> {
+        let st = &self.state;
+        if spec.obs_dim == st.obs_dim && spec.act_dim == st.act_dim {
+            return Ok(());
+        }
+        let msg = format!(
+            "checkpoint is for obs_dim {} / act_dim {}, but {} has {} / {}",
+            st.obs_dim, st.act_dim, spec.env_id, spec.obs_dim, spec.act_dim
+        );
+        Err(checkpoint_err(&self.dir, msg))
+    }
 }
 
 /// Default run directory: `results/runs/<algo>-<task>-s<seed>/` under the project root.
