@@ -73,7 +73,9 @@ fn interrupt_n(name: &str, signal: &str, rows: usize, times: usize, extra: &[&st
     let t0 = Instant::now();
     while metrics_rows(&out) < rows {
         assert!(child.try_wait().unwrap().is_none(), "{name}: training ended before row {rows}; make STEPS larger");
-        assert!(t0.elapsed() < Duration::from_secs(120), "{name}: no progress");
+        // A hang, not a slow machine: on a 2-core AVX2 EPYC beside a SAC run and a second test
+        // thread, the first rows took over 120 s (four signal tests failed so at 120 s).
+        assert!(t0.elapsed() < Duration::from_secs(600), "{name}: no progress in 600 s");
         std::thread::sleep(Duration::from_millis(2));
     }
     let sig = if signal == "KILL" { libc::SIGKILL } else { libc::SIGTERM };

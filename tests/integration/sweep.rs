@@ -29,7 +29,7 @@ fn local_sweep_survives_a_kill_and_aggregates() {
     let metrics = out.join("runs/darl-darl_PointMass-v0-s0/metrics.csv");
     let t0 = Instant::now();
     while std::fs::read_to_string(&metrics).map_or(0, |s| s.lines().count()) < 8 {
-        assert!(t0.elapsed() < Duration::from_secs(120), "the sweep made no progress");
+        assert!(t0.elapsed() < Duration::from_secs(600), "the sweep made no progress in 600 s");
         std::thread::sleep(Duration::from_millis(5));
     }
     let pgid = child.id() as i32;
