@@ -8,7 +8,7 @@
 //! differs from what would be written.
 use std::path::Path;
 
-use super::{input_err, ReportError};
+use super::{compare, input_err, ReportError};
 
 type Result<T, E = ReportError> = std::result::Result<T, E>;
 
@@ -84,7 +84,9 @@ fn from_json(text: &str) -> std::result::Result<String, Bad> {
 }
 
 /// `task, <algo>_last_mean, _last_std, _best_mean, _best_std, _seeds, …, paper_*` → one row per
-/// task, one column per algorithm ("last ± std / best ± std (n)", the row's best last-10 bold).
+/// task, one column per algorithm ("last ± std / best ± std (n)"). As in `darl table`, a row's
+/// best last-10 is bold only when the row has two or more cells and every one of them has at
+/// least [`compare::MIN_SEEDS`] seeds: a ranking at n < 3 is not drawn.
 fn from_csv(text: &str) -> std::result::Result<String, Bad> {
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().ok_or(Bad("empty".into()))?.split(',').collect();
@@ -98,7 +100,9 @@ fn from_csv(text: &str) -> std::result::Result<String, Bad> {
         let f: Vec<&str> = line.split(',').collect();
         let get = |a: &str, k: &str| -> Option<f64> { col(format!("{a}_{k}")).and_then(|i| f.get(i)?.parse().ok()) };
         let best = algos.iter().filter_map(|a| get(a, "last_mean")).fold(f64::NEG_INFINITY, f64::max);
-        let present = algos.iter().filter(|a| get(a, "last_mean").is_some()).count();
+        let present: Vec<&&str> = algos.iter().filter(|a| get(a, "last_mean").is_some()).collect();
+        let ranked = present.len() > 1
+            && present.iter().all(|a| get(a, "seeds").is_some_and(|n| n >= compare::MIN_SEEDS as f64));
         let cells: Vec<String> = algos
             .iter()
             .map(|a| {
@@ -111,7 +115,7 @@ fn from_csv(text: &str) -> std::result::Result<String, Bad> {
                 ) {
                     (Some(lm), Some(ls), Some(bm), Some(bs), Some(n)) => {
                         let c = format!("{lm:.1} ± {ls:.1} / {bm:.1} ± {bs:.1} (n={n})");
-                        if lm == best && present > 1 {
+                        if lm == best && ranked {
                             format!("**{c}**")
                         } else {
                             c
@@ -214,6 +218,22 @@ mod tests {
         // Idempotent.
         assert_eq!(rewrite(&new, dir.path(), Path::new("README.md")).unwrap(), new);
         assert!(rewrite("<!-- results: t.csv -->\n", dir.path(), Path::new("README.md")).is_err());
+    }
+
+    #[test]
+    fn csv_rows_with_a_cell_under_min_seeds_have_no_bold() {
+        let head = "task,td3bc_last_mean,td3bc_last_std,td3bc_best_mean,td3bc_best_std,td3bc_seeds,\
+                    tqc_last_mean,tqc_last_std,tqc_best_mean,tqc_best_std,tqc_seeds\n";
+        // td3bc (n = 3) beats tqc (n = 2): no bold, as `darl table` draws it.
+        let few = from_csv(&format!("{head}hopper-x,21.1,2.8,31.3,0.3,3,19.1,2.2,32.6,0.7,2\n")).unwrap();
+        assert!(few.contains("| hopper-x | 21.1 ± 2.8 / 31.3 ± 0.3 (n=3) | 19.1 ± 2.2 / 32.6 ± 0.7 (n=2) |"), "{few}");
+        assert!(!few.contains("**"), "{few}");
+        // The same row with tqc at n = 3 is ranked; a row with one cell (the other empty) is not.
+        let full =
+            from_csv(&format!("{head}hopper-x,21.1,2.8,31.3,0.3,3,19.1,2.2,32.6,0.7,3\nw,1.0,0.1,2.0,0.1,3,,,,,\n"))
+                .unwrap();
+        assert!(full.contains("| **21.1 ± 2.8 / 31.3 ± 0.3 (n=3)** | 19.1"), "{full}");
+        assert!(full.contains("| w | 1.0 ± 0.1 / 2.0 ± 0.1 (n=3) | - |"), "{full}");
     }
 
     #[test]
