@@ -51,7 +51,7 @@ groups:
     seeds: [0, 1, 2]
     set: {train.steps: 100000, train.eval_every: 5000, train.checkpoint_every: 5000, train.precision: fp32}
   # DARL as its authors' code runs it, at darl's sizes (the darl-authors-s preset: linear-distance
-  # rule at eta = AUTHORS_ETA in src/config.rs, 5 x 256 critics, 25-75 of 125 atoms dropped, k = 1,
+  # rule at eta = AUTHORS_ETA in src/config/mod.rs, 5 x 256 critics, 25-75 of 125 atoms dropped, k = 1,
   # loss over all pooled atoms, no target noise, U at pi_target(s')).
   - algos: [darl-authors-s]
     tasks: [hopper-random-gen-v2, halfcheetah-random-gen-v2, hopper-medium-replay-gen-v2,

@@ -1,9 +1,14 @@
 //! Typed run configuration: YAML with `deny_unknown_fields`, nested sections, defaults, and
 //! validation after parsing. Every hyperparameter of training lives here.
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+
+mod presets;
+mod yaml;
+
+use yaml::with_suggestion;
+pub use yaml::{differing_keys, set_yaml_key};
 
 /// l_H: the feature dimension of DARL's estimator, which the KD-tree is compiled for
 /// (`uncertainty::index` re-exports it).
@@ -369,52 +374,6 @@ pub struct Config {
     pub uncertainty: UncertaintyConfig,
 }
 
-/// The top-level keys (`section.field`) whose values differ between two configs' YAML.
-pub fn differing_keys(a: &str, b: &str) -> Vec<String> {
-    let flat = |y: &str| -> BTreeMap<String, String> {
-        let v: serde_yaml::Value = serde_yaml::from_str(y).unwrap_or(serde_yaml::Value::Null);
-        let mut out = BTreeMap::new();
-        if let serde_yaml::Value::Mapping(m) = v {
-            for (k, v) in m {
-                let k = serde_yaml::to_string(&k).unwrap_or_default().trim().to_string();
-                match v {
-                    serde_yaml::Value::Mapping(inner) => {
-                        for (k2, v2) in inner {
-                            let k2 = serde_yaml::to_string(&k2).unwrap_or_default().trim().to_string();
-                            out.insert(format!("{k}.{k2}"), serde_yaml::to_string(&v2).unwrap_or_default());
-                        }
-                    }
-                    v => {
-                        out.insert(k, serde_yaml::to_string(&v).unwrap_or_default());
-                    }
-                }
-            }
-        }
-        out
-    };
-    let (fa, fb) = (flat(a), flat(b));
-    let keys: std::collections::BTreeSet<&String> = fa.keys().chain(fb.keys()).collect();
-    keys.into_iter().filter(|k| fa.get(*k) != fb.get(*k) && !NEUTRAL_KEYS.contains(&k.as_str())).cloned().collect()
-}
-
-/// Sets `a.b.c` in a YAML mapping (creating the inner mappings).
-pub fn set_yaml_key(v: &mut serde_yaml::Value, key: &str, val: serde_yaml::Value) {
-    let mut cur = v;
-    let parts: Vec<&str> = key.split('.').collect();
-    for (i, p) in parts.iter().enumerate() {
-        if !cur.is_mapping() {
-            *cur = serde_yaml::Value::Mapping(Default::default());
-        }
-        let Some(m) = cur.as_mapping_mut() else { return };
-        let k = serde_yaml::Value::String(p.to_string());
-        if i + 1 == parts.len() {
-            m.insert(k, val);
-            return;
-        }
-        cur = m.entry(k).or_insert(serde_yaml::Value::Mapping(Default::default()));
-    }
-}
-
 impl Config {
     /// Why this run and `other` cannot train as members of one packed process: the config
     /// keys in which they differ, other than those packing allows to differ (seed, label,
@@ -441,73 +400,6 @@ impl Config {
             .map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: with_suggestion(&e.to_string()) })?;
         cfg.validate(path)?;
         Ok(cfg)
-    }
-
-    /// The YAML of an algorithm's shipped defaults for `task` (what `darl train --algo A --task T`
-    /// starts from): the paper's settings, with TD3+BC's twin critics and TQC's fixed truncation.
-    ///
-    /// Two presets run darl as its authors' released code does (issue 37; docs/DEVIATIONS.md):
-    /// `darl-authors` at their sizes (10 critics × 3 × 512, 25 quantiles: 250 atoms, 50–150
-    /// dropped) and `darl-authors-s` at darl's (5 × 3 × 256, 125 atoms, 25–75 dropped: the same
-    /// 20–60 % shares), both with the linear-distance rule at [`AUTHORS_ETA`], k = 1, the loss
-    /// averaged over all pooled atoms, U and the target at π_target(s') with no smoothing noise.
-    /// Their runs are labelled by the preset's name.
-    /// The algorithm behind a `--algo` name: the base of a preset (`darl-authors` → `darl`),
-    /// else the name itself.
-    pub fn preset_base(name: &str) -> &str {
-        match name {
-            "darl-authors" | "darl-authors-s" => "darl",
-            other => other,
-        }
-    }
-
-    pub fn defaults_yaml(algo: &str, task: &str) -> Result<String, ConfigError> {
-        let authors = |label: &str, critics: i64, hidden: i64, c_min: i64, c_max: i64| {
-            format!(
-                "label: {label}\nactor: {{policy_noise: 0.0}}\n\
-                 critic: {{n_critics: {critics}, n_quantiles: 25, hidden: [{hidden}, {hidden}, {hidden}], loss_norm: all}}\n\
-                 truncation: {{rule: linear-distance, eta: {AUTHORS_ETA:?}, c_min: {c_min}, c_max: {c_max}}}\n\
-                 uncertainty: {{k: 1, query: target}}\n"
-            )
-        };
-        let (name, extra) = match algo {
-            "darl" | "n-darl" | "bc" => (algo, String::new()),
-            "tqc" => (algo, "truncation: {eta: 0.0, c_min: 10, c_max: 10}\n".to_string()),
-            "td3bc" => (algo, "critic: {n_critics: 2, n_quantiles: 1, hidden: [256, 256]}\n".to_string()),
-            "darl-authors" => (Self::preset_base(algo), authors(algo, 10, 512, 50, 150)),
-            "darl-authors-s" => (Self::preset_base(algo), authors(algo, 5, 256, 25, 75)),
-            other => {
-                return Err(ConfigError::Invalid {
-                    path: PathBuf::from("--algo"),
-                    key: "algo".into(),
-                    message: format!(
-                        "unknown algorithm `{other}` (darl, n-darl, tqc, td3bc, bc, or the presets darl-authors, darl-authors-s)"
-                    ),
-                })
-            }
-        };
-        let quoted = serde_yaml::to_string(task).unwrap_or_default();
-        Ok(format!("algo: {name}\ntask: {}\n{extra}", quoted.trim()))
-    }
-
-    /// `yaml` with `key=value` overrides applied (`truncation.eta=100`, `critic.hidden=[64,64]`);
-    /// values are parsed as YAML. The result is validated by [`Config::from_yaml`] like any file.
-    pub fn apply_sets(yaml: &str, sets: &[String], path: &Path) -> Result<String, ConfigError> {
-        if sets.is_empty() {
-            return Ok(yaml.to_string());
-        }
-        let parse = |message: String| ConfigError::Parse { path: path.to_path_buf(), message };
-        let mut v: serde_yaml::Value = serde_yaml::from_str(yaml).map_err(|e| parse(e.to_string()))?;
-        for kv in sets {
-            let (k, val) = kv
-                .split_once('=')
-                .filter(|(k, _)| !k.trim().is_empty())
-                .ok_or_else(|| parse(format!("--set {kv}: expected KEY=VALUE, e.g. truncation.eta=100")))?;
-            let val: serde_yaml::Value =
-                serde_yaml::from_str(val).map_err(|e| parse(format!("--set {kv}: the value is not YAML: {e}")))?;
-            set_yaml_key(&mut v, k.trim(), val);
-        }
-        serde_yaml::to_string(&v).map_err(|e| parse(e.to_string()))
     }
 
     pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
@@ -649,38 +541,6 @@ impl Config {
             return bad("uncertainty.ood_noise", format!("two-point calibration needs b > 0, got {}", u.ood_noise));
         }
         Ok(())
-    }
-}
-
-/// Edit distance (insertions, deletions, substitutions).
-fn levenshtein(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut prev: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut cur = vec![i + 1];
-        for (j, cb) in b.iter().enumerate() {
-            cur.push((prev[j] + usize::from(ca != *cb)).min(prev[j + 1] + 1).min(cur[j] + 1));
-        }
-        prev = cur;
-    }
-    prev[b.len()]
-}
-
-/// serde's "unknown field `x`, expected one of `a`, `b`" gains "; did you mean `a`?" (the
-/// nearest valid key by edit distance).
-fn with_suggestion(msg: &str) -> String {
-    let Some(rest) = msg.split("unknown field `").nth(1) else { return msg.to_string() };
-    let Some(key) = rest.split('`').next() else { return msg.to_string() };
-    let valid: Vec<&str> =
-        rest.split("expected one of ").nth(1).map_or_else(Vec::new, |l| l.split('`').skip(1).step_by(2).collect());
-    let valid = if valid.is_empty() {
-        rest.split("expected `").nth(1).and_then(|l| l.split('`').next()).into_iter().collect()
-    } else {
-        valid
-    };
-    match valid.iter().min_by_key(|v| levenshtein(key, v)) {
-        Some(best) => format!("{msg}; did you mean `{best}`?"),
-        None => msg.to_string(),
     }
 }
 
