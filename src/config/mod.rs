@@ -20,6 +20,14 @@ pub const FEATURE_DIM: usize = 8;
 /// there and η = 10 3 % (docs/DEVIATIONS.md, "η for the linear rule").
 pub const AUTHORS_ETA: f64 = 3.0;
 
+/// Output dimension of the authors' random feature network (`uncertainty.net: authors`; their
+/// driver's `--output_dim` default). Its features enter the [`FEATURE_DIM`]-dim KD-tree through a
+/// fixed isometry, so every distance is the 6-dim one.
+pub const AUTHORS_FEATURE_DIM: usize = 6;
+
+/// Hidden width of the authors' feature network (Linear(s+a → 256) and its residual blocks).
+pub const AUTHORS_FEATURE_HIDDEN: usize = 256;
+
 /// How time-limit rows are treated when building transitions (`data` re-exports it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -284,10 +292,16 @@ impl LossNorm {
 pub struct UncertaintyConfig {
     /// l_H; must equal the KD-tree's compiled dimension.
     pub feature_dim: usize,
-    /// Residual blocks D of the feature network.
+    /// Which random feature network h is: darl's (the default) or the authors' (written only when
+    /// it is not the default, so the resolved configs of runs made before the option existed read
+    /// back unchanged).
+    #[serde(skip_serializing_if = "FeatureNetKind::is_default")]
+    pub net: FeatureNetKind,
+    /// Residual blocks D of the feature network (either kind).
     pub layers: usize,
-    /// u: bound on each ‖W_d‖₂.
+    /// u: bound on each ‖W_d‖₂ (`net: darl` only; the authors' net has no spectral normalisation).
     pub spectral_bound: f64,
+    /// Power iterations of the spectral normalisation (`net: darl` only).
     pub power_iters: usize,
     /// k of the k-th nearest neighbour.
     pub k: usize,
@@ -318,6 +332,26 @@ pub enum Calibration {
     Shifted,
 }
 
+/// The random, never-trained feature network h of the distance-aware uncertainty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FeatureNetKind {
+    /// darl's: an orthonormal projection to l_H = [`FEATURE_DIM`] dims, then `layers` residual
+    /// blocks z + relu(W z + b) with ‖W‖₂ ≤ `spectral_bound` (the paper's bi-Lipschitz map).
+    #[default]
+    Darl,
+    /// The DARL authors' released code: Linear(s+a → 256), `layers` residual blocks z + Linear(relu(
+    /// Linear(relu(z)))), ReLU, Linear(→ [`AUTHORS_FEATURE_DIM`]); PyTorch's default uniform init,
+    /// no spectral normalisation, features not rescaled.
+    Authors,
+}
+
+impl FeatureNetKind {
+    pub fn is_default(&self) -> bool {
+        *self == FeatureNetKind::Darl
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum QueryPoint {
@@ -329,6 +363,7 @@ impl Default for UncertaintyConfig {
     fn default() -> Self {
         UncertaintyConfig {
             feature_dim: FEATURE_DIM,
+            net: FeatureNetKind::Darl,
             layers: 2,
             spectral_bound: 0.9,
             power_iters: 50,
@@ -586,6 +621,21 @@ mod tests {
             let e = parse(y).unwrap_err().to_string();
             assert!(e.contains(key), "{y}: {e}");
         }
+    }
+
+    /// `uncertainty.net` parses, round-trips, is written only when not the default (so older
+    /// runs' resolved configs, and their hashes, stay as they were) and refuses unknown kinds.
+    #[test]
+    fn the_feature_net_option_round_trips_and_stays_out_of_default_configs() {
+        let c = parse("algo: darl\ntask: t\nuncertainty: {net: authors}\n").unwrap();
+        assert_eq!(c.uncertainty.net, FeatureNetKind::Authors);
+        assert!(c.to_yaml().contains("net: authors"));
+        assert_eq!(parse(&c.to_yaml()).unwrap(), c);
+        let d = parse("algo: darl\ntask: t\n").unwrap();
+        assert_eq!(d.uncertainty.net, FeatureNetKind::Darl);
+        assert!(!d.to_yaml().contains("net:"), "{}", d.to_yaml());
+        let e = parse("algo: darl\ntask: t\nuncertainty: {net: resnet}\n").unwrap_err().to_string();
+        assert!(e.contains("resnet") && e.contains("authors"), "{e}");
     }
 
     #[test]

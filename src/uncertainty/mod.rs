@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use tch::{Device, Kind, Tensor};
 
-pub use features::FeatureNet;
+pub use features::{AuthorsFeatureNet, FeatureNet, Features};
 pub use index::{KnnIndex, Point};
 
 use crate::config::FEATURE_DIM;
@@ -35,11 +35,11 @@ pub enum UncertaintyError {
 }
 
 /// DARL's distance-aware uncertainty (Eq. 3) for one dataset and seed: a fixed random
-/// distance-preserving feature network h, a k-d tree over h(s, a) of every dataset pair, and the
+/// feature network h (darl's distance-preserving one, or the authors': `uncertainty.net`), a k-d tree over h(s, a) of every dataset pair, and the
 /// calibration that maps U = l_H·log R_k (R_k: the k-th-neighbour feature distance) to U_c, on
 /// which the drop rule acts. Deterministic in (dataset, config, seed), so it is rebuilt on resume.
 pub struct DistanceUncertainty {
-    pub net: FeatureNet,
+    pub net: Features,
     pub index: KnnIndex,
     /// log R_0: the zero point of U_c (`reference_quantile` of leave-one-out R_k).
     pub log_r0: f64,
@@ -79,8 +79,7 @@ impl DistanceUncertainty {
     ) -> Result<Self, UncertaintyError> {
         let d_in = states.size()[1] + actions.size()[1];
         let device = states.device();
-        let net =
-            FeatureNet::new(d_in, FEATURE_DIM as i64, cfg.layers, cfg.spectral_bound, cfg.power_iters, seed, device);
+        let net = Features::new(d_in, cfg, seed, device);
         let m = states.size()[0];
         let mut points = Vec::with_capacity(m as usize);
         let chunk = 65_536;
@@ -101,7 +100,7 @@ impl DistanceUncertainty {
         r.sort_by(|a, b| a.total_cmp(b));
         let at = |r: &[f32], q: f64| (r[((r.len() - 1) as f64 * q).round() as usize] as f64).max(MIN_DISTANCE);
         let (r0, r_median) = (at(&r, cfg.reference_quantile), at(&r, 0.5));
-        let l_h = FEATURE_DIM as f64;
+        let l_h = net.l_h() as f64;
         let (gain, r_ood) = match cfg.calibration {
             Calibration::Reference => (1.0, f64::NAN),
             Calibration::Shifted => (l_h, f64::NAN),
@@ -220,6 +219,25 @@ mod tests {
         assert!((uc(&sh, r) - 8.0 * uc(&refm, r)).abs() < 1e-4);
         // A higher reference quantile moves the zero point out.
         assert!(fit(Calibration::Reference, 0.95).reference.r0 > refm.reference.r0);
+    }
+
+    /// With the authors' feature net the estimator still orders pairs by their distance from the
+    /// data, and U = l_H·log R_k uses its 6 dims.
+    #[test]
+    fn the_authors_net_ranks_far_pairs_above_near_ones() {
+        tch::manual_seed(0);
+        let cfg = UncertaintyConfig { net: crate::config::FeatureNetKind::Authors, ..Default::default() };
+        let s = Tensor::randn([4000, 3], (Kind::Float, Device::Cpu));
+        let a = (Tensor::randn([4000, 2], (Kind::Float, Device::Cpu)) * 0.1).clamp(-1.0, 1.0);
+        let u = DistanceUncertainty::fit(&s, &a, &cfg, 1).unwrap();
+        assert!(matches!(u.net, Features::Authors(_)) && u.l_h == 6.0);
+        let near = u.index.kth_distance(&u.features(&s.narrow(0, 0, 200), &(a.narrow(0, 0, 200) + 0.01)));
+        let far = u.index.kth_distance(&u.features(&s.narrow(0, 0, 200), &(a.narrow(0, 0, 200) + 1.0)));
+        let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+        assert!(mean(&far) > 2.0 * mean(&near), "far {} near {}", mean(&far), mean(&near));
+        let uc = |r: &[f32]| u.calibrate(&u.raw_from_distances(r, Device::Cpu)).mean(Kind::Float).double_value(&[]);
+        let (cn, cf) = (uc(&near), uc(&far));
+        assert!(cn < 0.5 && cf > 0.5 && cf > 2.0 * cn, "calibrated near {cn} far {cf}");
     }
 
     #[test]
