@@ -86,20 +86,54 @@ pub(super) fn ood_cmd(
     Ok(())
 }
 
-pub(super) fn calibrate_cmd(
-    ck: &Path,
-    samples: usize,
-    etas: &[f64],
-    seed: u64,
-    out: Option<&Path>,
-    json: bool,
-    distances: bool,
-) -> Result<()> {
+/// `darl calibrate`'s flags.
+#[derive(clap::Args, Debug)]
+pub struct CalibrateArgs {
+    /// A run directory or checkpoint directory (its actor, config and dataset are used).
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Dataset transitions sampled.
+    #[arg(long, default_value_t = 10_000)]
+    pub samples: usize,
+    /// η values, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,10,100,1000")]
+    pub eta: Vec<f64>,
+    /// Seed of the sampled transitions and the out-of-distribution reference.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Also write the rows as CSV here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Instead: quantiles of the raw nearest-neighbour feature distance d (k = 1) at the three
+    /// query points, and the linear-distance rule's drop shares per --eta (how that rule's η
+    /// is chosen); --out then writes the report as JSON.
+    #[arg(long)]
+    pub distances: bool,
+    /// Measure under another `uncertainty.*` or `truncation.*` setting than the run trained
+    /// with (repeatable): `--set uncertainty.net=authors`. The actor is the run's own.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+pub(super) fn calibrate_cmd(a: &CalibrateArgs) -> Result<()> {
+    let CalibrateArgs { checkpoint: ck, samples, eta: etas, seed, out, json, distances, sets } = a;
+    let (samples, seed, json, distances, out) = (*samples, *seed, *json, *distances, out.as_deref());
     use crate::experiments::calibration;
     if samples == 0 || etas.is_empty() || etas.iter().any(|e| !(*e >= 0.0) || !e.is_finite()) {
         anyhow::bail!("--samples must be ≥ 1 and every --eta finite and ≥ 0");
     }
-    let crate::train::LoadedActor { cfg, state: st, actor, device, .. } = crate::train::LoadedActor::load(ck)?;
+    if let Some(bad) = sets.iter().find(|kv| !(kv.starts_with("uncertainty.") || kv.starts_with("truncation."))) {
+        anyhow::bail!(
+            "--set {bad}: calibrate overrides only uncertainty.* and truncation.* keys (the actor is the run's own)"
+        );
+    }
+    let crate::train::LoadedActor { mut cfg, state: st, actor, device, .. } = crate::train::LoadedActor::load(ck)?;
+    if !sets.is_empty() {
+        cfg = crate::config::Config::from_yaml(&crate::config::Config::apply_sets(&cfg.to_yaml(), sets, ck)?, ck)?;
+    }
     let task = crate::env::gym::resolve_task(&cfg.task)?;
     let ds = data::load(&data::resolve_path(cfg.dataset.as_deref().unwrap_or(&cfg.task))?)?;
     let tr = ds.transitions(cfg.train.time_limits, crate::env::spec(&task)?.max_episode_steps)?;

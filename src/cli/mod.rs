@@ -175,29 +175,8 @@ pub enum Command {
     /// Drop counts f(U) under each calibration of U and each η, for a trained run's policy:
     /// dataset pairs, (s', π(s')) and the smoothed target actions (the calibration evidence).
     Calibrate {
-        /// A run directory or checkpoint directory (its actor, config and dataset are used).
-        #[arg(long)]
-        checkpoint: PathBuf,
-        /// Dataset transitions sampled.
-        #[arg(long, default_value_t = 10_000)]
-        samples: usize,
-        /// η values, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "1,10,100,1000")]
-        eta: Vec<f64>,
-        /// Seed of the sampled transitions and the out-of-distribution reference.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Also write the rows as CSV here.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Print JSON.
-        #[arg(long)]
-        json: bool,
-        /// Instead: quantiles of the raw nearest-neighbour feature distance d (k = 1) at the three
-        /// query points, and the linear-distance rule's drop shares per --eta (how that rule's η
-        /// is chosen); --out then writes the report as JSON.
-        #[arg(long)]
-        distances: bool,
+        #[command(flatten)]
+        args: experiments::CalibrateArgs,
     },
     /// Anomaly detection with DARL's estimator (the paper's Tables 1 and 2).
     Ood {
@@ -481,9 +460,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(a) => bench::bench_cmd(a),
         Command::Toy { common } => experiments::toy_cmd(common),
         Command::Noise { dataset, samples, common } => experiments::noise_cmd(&dataset, samples, common),
-        Command::Calibrate { checkpoint, samples, eta, seed, out, json, distances } => {
-            experiments::calibrate_cmd(&checkpoint, samples, &eta, seed, out.as_deref(), json, distances)
-        }
+        Command::Calibrate { args } => experiments::calibrate_cmd(&args),
         Command::Ood { data, splits, seed, k, scale, anomaly_share, out, json } => {
             experiments::ood_cmd(&data, splits, seed, k, scale, anomaly_share, out, json)
         }

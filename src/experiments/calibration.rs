@@ -139,6 +139,8 @@ pub struct LinearRow {
 #[derive(Debug, Clone, Serialize)]
 pub struct DistanceReport {
     pub samples: usize,
+    /// The feature network d was measured in (`uncertainty.net`).
+    pub feature_net: crate::config::FeatureNetKind,
     /// The drop range the rows use: the run's own for a linear-distance darl run, else the
     /// authors' shares of the pooled atoms (20 % and 60 %: 50 / 150 of 250, 25 / 75 of 125).
     pub c_min: i64,
@@ -200,14 +202,22 @@ pub fn distances(
             });
         }
     }
-    Ok(DistanceReport { samples: n, c_min, c_max, total, quantiles, rows })
+    Ok(DistanceReport { samples: n, feature_net: cfg.uncertainty.net, c_min, c_max, total, quantiles, rows })
 }
 
 /// The distance report as text: the quantile table, then one row per query × η.
 pub fn distances_text(r: &DistanceReport) -> String {
+    let net = serde_yaml::to_string(&r.feature_net).unwrap_or_default();
     let mut out = format!(
-        "{:<7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
-        "query", "d_p05", "d_p25", "d_p50", "d_p75", "d_p95", "d_p99"
+        "d in the {} feature net (uncertainty.net)\n{:<7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
+        net.trim(),
+        "query",
+        "d_p05",
+        "d_p25",
+        "d_p50",
+        "d_p75",
+        "d_p95",
+        "d_p99"
     );
     for q in &r.quantiles {
         out += &format!(

@@ -281,6 +281,27 @@ fn a_packed_run_whose_checkpoints_cannot_fit_is_refused_before_writing() {
     assert_eq!(read("left").trim(), "", "the refused run left files: {}", read("left"));
 }
 
+/// `calibrate --distances --set uncertainty.net=authors` measures d in the authors' feature net on
+/// the run's own policy (the report names the net, and the distances differ from darl's net on the
+/// same run); a key outside uncertainty.* / truncation.* is refused before anything is loaded.
+#[test]
+fn calibrate_measures_under_another_feature_net_and_refuses_other_keys() {
+    let run = reference().to_str().unwrap();
+    let report = |extra: &[&str]| {
+        let mut a = vec!["calibrate", "--checkpoint", run, "--samples", "50", "--distances", "--json"];
+        a.extend_from_slice(extra);
+        let r = darl(&a);
+        assert_eq!(r.code, 0, "{extra:?}: {}", r.stderr);
+        serde_json::from_str::<serde_json::Value>(&r.stdout).expect("JSON report")
+    };
+    let (own, authors) = (report(&[]), report(&["--set", "uncertainty.net=authors"]));
+    assert_eq!((own["feature_net"].as_str(), authors["feature_net"].as_str()), (Some("darl"), Some("authors")));
+    assert!(own["quantiles"].as_array().is_some_and(|q| q.len() == 3), "{own}");
+    assert_ne!(own["quantiles"], authors["quantiles"], "the override must change the feature net");
+    let r = darl(&["calibrate", "--checkpoint", run, "--set", "actor.lr=1"]);
+    assert!(r.code == 1 && r.stderr.contains("uncertainty.* and truncation.*"), "{}: {}", r.code, r.stderr);
+}
+
 /// Every `--checkpoint` form checks the seal: a `checkpoints/step-N` directory given directly,
 /// with a bit flipped in model.pt, is refused by eval, rollout and calibrate (exit 1, naming the
 /// file and the manifest); with +inf weights under a valid seal, each names the tensor.
