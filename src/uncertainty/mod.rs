@@ -34,10 +34,10 @@ pub enum UncertaintyError {
     Baseline { model: &'static str, message: String },
 }
 
-/// DARL's distance-aware uncertainty (Eq. 3) for one dataset and seed: a fixed random
-/// feature network h (darl's distance-preserving one, or the authors': `uncertainty.net`), a k-d tree over h(s, a) of every dataset pair, and the
-/// calibration that maps U = l_H·log R_k (R_k: the k-th-neighbour feature distance) to U_c, on
-/// which the drop rule acts. Deterministic in (dataset, config, seed), so it is rebuilt on resume.
+/// DARL's distance-aware uncertainty (Eq. 3) for one dataset and seed: a fixed random feature
+/// network h (darl's distance-preserving one, or the authors': `uncertainty.net`), a k-d tree
+/// over h(s, a) of every dataset pair, and the calibration that maps U = l_H·log R_k (R_k: the
+/// k-th-neighbour feature distance) to U_c, on which the drop rule acts. Deterministic in (dataset, config, seed), so it is rebuilt on resume.
 pub struct DistanceUncertainty {
     pub net: Features,
     pub index: KnnIndex,
