@@ -1,6 +1,7 @@
 //! Dataset generation with D4RL's recipe: online SAC in Rust drives the env bridge, its
 //! policies at "medium" and "expert" level are rolled out with sampled actions, and its replay
 //! buffer up to the medium policy is the "medium-replay" set. Files use the D4RL layout.
+pub mod choice;
 pub mod describe;
 pub mod recipe;
 pub mod rows;
@@ -42,6 +43,7 @@ fn io_err(path: &Path, message: impl std::fmt::Display) -> CollectError {
 }
 
 pub use rows::{rollouts, Behaviour, Rows, SacBehaviour, Uniform};
+pub use choice::PolicyChoice;
 pub use sac_run::{EvalPoint, SacRun};
 
 use crate::agents::sac::SacConfig;
@@ -72,7 +74,8 @@ impl Level {
 }
 
 /// D4RL's own medium datasets score about this (hopper 44, halfcheetah 40, walker2d 62): the
-/// SAC policy is taken as "medium" at the first evaluation (sampled actions) that reaches it.
+/// medium policy is the SAC snapshot near the first evaluation that reaches it whose set scores
+/// closest to it ([`choice`]).
 pub fn medium_target_score(f: Family) -> Option<f64> {
     match f {
         Family::Hopper => Some(44.0),
@@ -113,22 +116,6 @@ pub fn task_slug(t: &Task) -> String {
 
 pub fn default_out(o: &CollectOptions, level: Level) -> PathBuf {
     o.data_dir.join(format!("{}-{}-gen-v2.hdf5", task_slug(&o.task), level.name()))
-}
-
-/// How far (normalised score) a medium set's policy may be from D4RL's medium score.
-pub const MEDIUM_BAND: f64 = 15.0;
-
-/// The policy a `medium` set rolls out, given the medium point `i` ([`medium_point`], where
-/// medium-replay's buffer ends): that policy, unless its evaluation overshoots the band
-/// (target + 15; SAC can jump past it between two evaluations, as hopper did from 43 to 65),
-/// in which case the latest earlier evaluation within ±15 of the target.
-pub fn medium_policy_point(evals: &[EvalPoint], family: Option<Family>, i: usize) -> usize {
-    let Some(target) = family.and_then(medium_target_score) else { return i };
-    let within = |e: &EvalPoint| e.score_mean.is_some_and(|s| (s - target).abs() <= MEDIUM_BAND);
-    match evals.get(i).and_then(|e| e.score_mean) {
-        Some(s) if s > target + MEDIUM_BAND => (0..i).rev().find(|&j| within(&evals[j])).unwrap_or(i),
-        _ => i,
-    }
 }
 
 /// The index of the medium evaluation point: the first reaching the family's D4RL medium
@@ -197,9 +184,16 @@ fn check_reuse(o: &CollectOptions, out: &std::path::Path) -> Result<()> {
     if matches!(o.level, Level::Random | Level::Medium | Level::Expert) && ds.rows() != o.size {
         diff.push(format!("{} rows (asked: --size {})", ds.rows(), o.size));
     }
+    // A medium set is at the medium level or not a medium set (files made before the check).
+    if let (Level::Medium, Some(target)) = (o.level, o.task.family.and_then(medium_target_score)) {
+        let score = crate::scores::summarize(&ds.episodes().iter().map(|e| e.ret).collect::<Vec<_>>(), o.task.family);
+        if let Err(line) = choice::check_set_score(&out.display().to_string(), score.score_mean.unwrap_or(f64::NAN), target) {
+            diff.push(line);
+        }
+    }
     if !diff.is_empty() {
         return Err(CollectError::Refused(format!(
-            "{} exists but is not the set asked for: {}; pass --force to regenerate it, or another --out",
+            "{} exists but is not the set asked for: {}; remove it (or pass --force) to regenerate it, or give another --out",
             out.display(),
             diff.join(", ")
         )));
@@ -273,68 +267,94 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
             rows.write(&out, &base_meta(o, Level::Random, 0), family)?;
         }
         Level::Medium | Level::MediumReplay | Level::Expert => {
-            let run_dir = o.data_dir.join("policies").join(format!("{}-sac-s{}", task_slug(&o.task), o.seed));
-            let mut run = SacRun::open(run_dir, spec.obs_dim, spec.act_dim, scale, &o.sac, o.seed, device)?;
-            let point = if o.level == Level::Expert {
-                run.run(o, o.steps, &|_| false)?;
-                let best = run
-                    .evals
-                    .iter()
-                    .enumerate()
-                    .max_by(|a, b| a.1.return_mean.total_cmp(&b.1.return_mean))
-                    .map(|(i, _)| i);
-                best.ok_or_else(|| CollectError::Refused("the SAC run has no evaluation yet".into()))?
-            } else {
-                run.run(o, o.steps, &|ev| medium_point(ev, family, false).is_some())?;
-                match medium_point(&run.evals, family, run.step() >= o.steps) {
-                    Some(i) => i,
-                    None => {
-                        return Err(CollectError::Refused(format!(
-                            "SAC did not reach the medium level within {} env steps (best eval {:.1}); raise --steps",
-                            o.steps,
-                            run.evals.iter().map(|e| e.return_mean).fold(f64::NEG_INFINITY, f64::max)
-                        )))
+            let mut run = SacRun::open(sac_dir(o), spec.obs_dim, spec.act_dim, scale, &o.sac, o.seed, device)?;
+            let target = family.and_then(medium_target_score);
+            let set = out.file_stem().map_or_else(|| out.display().to_string(), |s| s.to_string_lossy().into_owned());
+            match (o.level, target) {
+                (Level::Expert, _) => {
+                    run.run(o, o.steps, &|_| false)?;
+                    let cands = evaluate_snapshots(o, &run, &choice::expert_candidates(&run.evals), scale)?;
+                    let best = choice::expert_pick(&cands, &o.task.env_id)?;
+                    let rows = rollout_policy(o, &run, best.step, scale)?;
+                    write_policy_set(o, &run, &out, best.step, Level::Expert, rows)?;
+                    let first = run.evals.iter().find(|e| e.score_mean.is_some_and(|s| s >= choice::EXPERT_BAR));
+                    PolicyChoice {
+                        level: Level::Expert.name().into(),
+                        target: family.map(|_| choice::EXPERT_BAR),
+                        set_band: None,
+                        candidates: cands,
+                        chosen_step: best.step,
+                        set_score: None,
+                        rejected: Vec::new(),
+                        first_step_at_bar: first.map(|e| e.step),
+                    }
+                    .write(&choice_path(&run, Level::Expert))?;
+                }
+                (Level::Medium, Some(target)) => {
+                    run.run(o, o.steps, &|ev| choice::medium_window_done(ev, family))?;
+                    let crossing = medium_point(&run.evals, family, false).ok_or_else(|| not_medium(o, &run))?;
+                    let idx = choice::medium_candidates(&run.evals, target, crossing);
+                    let order = choice::medium_order(&evaluate_snapshots(o, &run, &idx, scale)?, target);
+                    let (chosen, set_score, rows, rejected) = choice::first_in_band(&set, &order, target, |c| {
+                        let rows = rollout_policy(o, &run, c.step, scale)?;
+                        let score = crate::scores::summarize(&rows.episode_returns(), family).score_mean;
+                        Ok((score.unwrap_or(f64::NAN), rows))
+                    })?;
+                    eprintln!("darl collect: {set}: the policy of env step {} gives a set scoring {set_score:.1}", chosen.step);
+                    write_policy_set(o, &run, &out, chosen.step, Level::Medium, rows)?;
+                    PolicyChoice {
+                        level: Level::Medium.name().into(),
+                        target: Some(target),
+                        set_band: Some(choice::SET_BAND),
+                        candidates: order,
+                        chosen_step: chosen.step,
+                        set_score: Some(set_score),
+                        rejected,
+                        first_step_at_bar: None,
+                    }
+                    .write(&choice_path(&run, Level::Medium))?;
+                }
+                (Level::MediumReplay, Some(_)) => {
+                    // The buffer ends where the medium set's checked policy was taken: the medium
+                    // set is made first when it is not (its choice can move past a candidate).
+                    let path = choice_path(&run, Level::Medium);
+                    let made = PolicyChoice::read(&path)?.filter(|c| c.set_score.is_some());
+                    let chosen = match made {
+                        Some(c) => c,
+                        None => {
+                            drop(run);
+                            eprintln!("darl collect: {set} ends at the medium policy; making the medium set first");
+                            collect(&CollectOptions { level: Level::Medium, out: None, force: false, ..o.clone() })?;
+                            run = SacRun::open(sac_dir(o), spec.obs_dim, spec.act_dim, scale, &o.sac, o.seed, device)?;
+                            PolicyChoice::read(&path)?.filter(|c| c.set_score.is_some()).ok_or_else(|| {
+                                CollectError::Refused(format!(
+                                    "{}: no checked medium choice (the medium set {} predates it); remove that set and rerun",
+                                    path.display(),
+                                    default_out(o, Level::Medium).display()
+                                ))
+                            })?
+                        }
+                    };
+                    let p = eval_at(&run, chosen.chosen_step)?;
+                    let mut rows = Rows::new(spec.obs_dim, spec.act_dim);
+                    rows.extend_from(&run.buffer, p.buffer_len);
+                    rows.write(&out, &base_meta(o, Level::MediumReplay, p.step), family)?;
+                }
+                // (Medium | MediumReplay, None), tasks without D4RL references: the first
+                // evaluation at a third of the best return.
+                _ => {
+                    run.run(o, o.steps, &|_| false)?;
+                    let i = medium_point(&run.evals, family, run.step() >= o.steps).ok_or_else(|| not_medium(o, &run))?;
+                    let p = run.evals[i].clone();
+                    if o.level == Level::MediumReplay {
+                        let mut rows = Rows::new(spec.obs_dim, spec.act_dim);
+                        rows.extend_from(&run.buffer, p.buffer_len);
+                        rows.write(&out, &base_meta(o, Level::MediumReplay, p.step), family)?;
+                    } else {
+                        let rows = rollout_policy(o, &run, p.step, scale)?;
+                        write_policy_set(o, &run, &out, p.step, Level::Medium, rows)?;
                     }
                 }
-            };
-            let point = if o.level == Level::Medium { medium_policy_point(&run.evals, family, point) } else { point };
-            let p = run.evals[point].clone();
-            let level_for_policy = if o.level == Level::Expert { Level::Expert } else { Level::Medium };
-            let pdir = save_policy(o, &run, level_for_policy, &p)?;
-            eprintln!(
-                "darl collect: {} policy from env step {} (eval return {:.1}) saved in {}",
-                level_for_policy.name(),
-                p.step,
-                p.return_mean,
-                pdir.display()
-            );
-            if o.level == Level::MediumReplay {
-                let mut rows = Rows::new(spec.obs_dim, spec.act_dim);
-                rows.extend_from(&run.buffer, p.buffer_len);
-                rows.write(&out, &base_meta(o, Level::MediumReplay, p.step), family)?;
-            } else {
-                let actor = run.snapshot_actor(p.step, &o.sac)?;
-                let mut env = make_vec(&o.task, 10)?;
-                let mut beh = SacBehaviour {
-                    actor: &actor,
-                    rng: ChaCha8Rng::seed_from_u64(o.seed ^ 0xBEEF),
-                    act_dim: spec.act_dim,
-                    obs_dim: spec.obs_dim,
-                    scale,
-                    device,
-                };
-                let rows = rollouts(env.as_mut(), &mut beh, o.size, o.seed.wrapping_mul(7919) + 17)?;
-                let mut meta = base_meta(o, o.level, p.step);
-                let weights: Vec<(String, Vec<f32>)> = crate::nets::named(&actor.vs, "policy")
-                    .into_iter()
-                    .map(|(k, t)| (k, Vec::<f32>::try_from(t.flatten(0, -1)).unwrap_or_default()))
-                    .collect();
-                let names: Vec<String> = weights.iter().map(|(k, _)| k.replace("policy.", "policy/")).collect();
-                let mut meta: Vec<(&str, Meta)> = std::mem::take(&mut meta);
-                for ((_, w), name) in weights.into_iter().zip(&names) {
-                    meta.push((name.as_str(), Meta::F32(w)));
-                }
-                rows.write(&out, &meta, family)?;
             }
         }
         Level::MediumExpert => {
@@ -353,6 +373,132 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
         }
     }
     Ok(out)
+}
+
+/// The SAC run behind a task's medium, medium-replay and expert sets:
+/// `data/policies/<env>-sac-s<seed>/`.
+pub fn sac_dir(o: &CollectOptions) -> PathBuf {
+    o.data_dir.join("policies").join(format!("{}-sac-s{}", task_slug(&o.task), o.seed))
+}
+
+/// Where a SAC run keeps the policy chosen for a level (`medium-choice.json`, `expert-choice.json`).
+pub fn choice_path(run: &SacRun, level: Level) -> PathBuf {
+    choice_file(&run.dir, level)
+}
+
+/// `SAC_DIR/<level>-choice.json`.
+pub fn choice_file(sac_dir: &Path, level: Level) -> PathBuf {
+    sac_dir.join(format!("{}-choice.json", level.name()))
+}
+
+fn not_medium(o: &CollectOptions, run: &SacRun) -> CollectError {
+    CollectError::Refused(format!(
+        "SAC did not reach the medium level within {} env steps (best eval {:.1}); raise --steps",
+        o.steps,
+        run.evals.iter().map(|e| e.return_mean).fold(f64::NEG_INFINITY, f64::max)
+    ))
+}
+
+/// The run's evaluation point at `step`.
+fn eval_at(run: &SacRun, step: u64) -> Result<EvalPoint> {
+    run.evals.iter().find(|e| e.step == step).cloned().ok_or_else(|| {
+        CollectError::Refused(format!("{}: the SAC run has no evaluated snapshot at env step {step}", run.dir.display()))
+    })
+}
+
+/// Evaluates the snapshots of `run.evals[idx]` with [`choice::CHOICE_EPISODES`] sampled-action
+/// episodes each, reusing those kept in `SAC_DIR/evaluations.json` (a fresh one is kept at once).
+fn evaluate_snapshots(o: &CollectOptions, run: &SacRun, idx: &[usize], scale: f32) -> Result<Vec<choice::Candidate>> {
+    let path = run.dir.join("evaluations.json");
+    let mut kept = choice::read_evaluations(&path)?;
+    let mut env = None;
+    let mut out = Vec::new();
+    for &i in idx {
+        let e = &run.evals[i];
+        if let Some(c) = kept.iter().find(|c| c.step == e.step && c.episodes == choice::CHOICE_EPISODES) {
+            out.push(c.clone());
+            continue;
+        }
+        let env = match &mut env {
+            Some(env) => env,
+            None => env.insert(make_vec(&o.task, 10)?),
+        };
+        let actor = run.snapshot_actor(e.step, &run.sac.cfg)?;
+        let spec = env.spec().clone();
+        let mut beh = SacBehaviour {
+            actor: &actor,
+            rng: ChaCha8Rng::seed_from_u64(o.seed ^ 0xC401CE ^ e.step),
+            act_dim: spec.act_dim,
+            obs_dim: spec.obs_dim,
+            scale,
+            device: Device::Cpu,
+        };
+        let seed = o.seed.wrapping_mul(31).wrapping_add(5_000_000 + e.step);
+        let r = rows::sampled_eval(env.as_mut(), &mut beh, choice::CHOICE_EPISODES, seed)?;
+        let s = crate::scores::summarize(&r, o.task.family);
+        let c = choice::Candidate {
+            step: e.step,
+            quick_score: e.score_mean,
+            episodes: r.len(),
+            return_mean: s.return_mean,
+            score_mean: s.score_mean,
+            score_se: s.score_std.map(|sd| sd / (r.len() as f64).sqrt()),
+        };
+        eprintln!(
+            "darl collect: candidate policy of env step {}: quick evaluation {} → {} over {} episodes",
+            c.step,
+            c.quick_score.map_or("n/a".into(), |v| format!("{v:.1}")),
+            c.score_mean.map_or(format!("return {:.0}", c.return_mean), |v| format!("{v:.1} ± {:.1}", c.score_se.unwrap_or(0.0))),
+            c.episodes
+        );
+        kept.push(c.clone());
+        choice::write_evaluations(&path, &kept)?;
+        out.push(c);
+    }
+    Ok(out)
+}
+
+/// `size` transitions of the snapshot at `step` (sampled actions, 10 envs).
+fn rollout_policy(o: &CollectOptions, run: &SacRun, step: u64, scale: f32) -> Result<Rows> {
+    let actor = run.snapshot_actor(step, &run.sac.cfg)?;
+    let mut env = make_vec(&o.task, 10)?;
+    let spec = env.spec().clone();
+    let mut beh = SacBehaviour {
+        actor: &actor,
+        rng: ChaCha8Rng::seed_from_u64(o.seed ^ 0xBEEF),
+        act_dim: spec.act_dim,
+        obs_dim: spec.obs_dim,
+        scale,
+        device: Device::Cpu,
+    };
+    rollouts(env.as_mut(), &mut beh, o.size, o.seed.wrapping_mul(7919) + 17)
+}
+
+/// Writes a rolled-out set with its behaviour policy's weights in `metadata/policy/…`, and
+/// saves that policy in `data/policies/<env>-<level>/`.
+fn write_policy_set(o: &CollectOptions, run: &SacRun, out: &Path, step: u64, level: Level, rows: Rows) -> Result<()> {
+    let p = eval_at(run, step)?;
+    let pdir = save_policy(o, run, level, &p)?;
+    eprintln!(
+        "darl collect: {} policy from env step {} (eval return {:.1}) saved in {}",
+        level.name(),
+        p.step,
+        p.return_mean,
+        pdir.display()
+    );
+    let actor = run.snapshot_actor(step, &run.sac.cfg)?;
+    let mut weights = Vec::new();
+    for (k, t) in crate::nets::named(&actor.vs, "policy") {
+        let w = Vec::<f32>::try_from(t.flatten(0, -1))
+            .map_err(|e| io_err(&run.snapshot_path(step), format!("policy weight {k}: {e}")))?;
+        weights.push((k.replace("policy.", "policy/"), w));
+    }
+    let mut meta: Vec<(&str, Meta)> = base_meta(o, o.level, p.step);
+    for (name, w) in &weights {
+        meta.push((name.as_str(), Meta::F32(w.clone())));
+    }
+    rows.write(out, &meta, o.task.family)?;
+    Ok(())
 }
 
 fn dataset_rows(d: &crate::data::Dataset) -> Rows {
@@ -417,27 +563,6 @@ mod tests {
         assert_eq!(d.metadata.get("episodes").map(String::as_str), Some("2"));
         assert!(d.metadata.contains_key("score_mean"));
         std::fs::remove_dir_all(&dir).ok();
-    }
-
-    #[test]
-    fn medium_policy_steps_back_when_the_first_reaching_policy_overshoots() {
-        let ev = |step: u64, score: f64| EvalPoint {
-            step,
-            buffer_len: step as usize,
-            return_mean: score,
-            score_mean: Some(score),
-            det_return_mean: score,
-            losses: None,
-        };
-        let f = Some(Family::Hopper);
-        // hopper's SAC run: 37.2 at 50k, 43.2 at 55k, 65.4 at 60k (target 44, band ±15).
-        let evals = vec![ev(45_000, 16.1), ev(50_000, 37.2), ev(55_000, 43.2), ev(60_000, 65.4)];
-        let i = medium_point(&evals, f, false).unwrap();
-        assert_eq!(evals[i].step, 60_000, "medium-replay's buffer ends where the target is first reached");
-        assert_eq!(evals[medium_policy_point(&evals, f, i)].step, 55_000);
-        // Within the band: the first reaching policy itself.
-        let evals = vec![ev(5_000, 30.0), ev(10_000, 50.0)];
-        assert_eq!(medium_policy_point(&evals, f, 1), 1);
     }
 
     #[test]

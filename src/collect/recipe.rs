@@ -131,6 +131,10 @@ pub struct DatasetRecord {
     /// records written before it was recorded (those were made by configs/datasets.yaml).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recipe_file: Option<String>,
+    /// The SAC policy behind a medium, medium-replay or expert set and how it was chosen (the
+    /// candidates' evaluations, the chosen step, the set's own score); absent in older records.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_choice: Option<super::PolicyChoice>,
 }
 
 impl DatasetRecord {
@@ -227,6 +231,18 @@ pub fn write_records(
             r.sac_env_steps,
             r.wall_s.map_or("—".into(), |w| format!("{:.0} min", w / 60.0))
         );
+    }
+    let chosen: Vec<&DatasetRecord> = ordered.iter().copied().filter(|r| r.policy_choice.is_some()).collect();
+    if !chosen.is_empty() {
+        md += "\nBehaviour policies (SAC snapshots), chosen by evaluations of 50 episodes with sampled actions: \
+                medium within ±15 of D4RL's medium score by the run's quick evaluation, the set kept only when its own \
+                score is within ±10; expert the best of the three best quick evaluations, at least 75. \
+                medium-replay ends where its medium policy was taken.\n\n";
+        for r in chosen {
+            if let Some(c) = &r.policy_choice {
+                md += &format!("- {}: {}\n", r.name, c.line());
+            }
+        }
     }
     crate::fsx::write(md_path, md)?;
     Ok(())
@@ -326,11 +342,38 @@ pub fn make_sets(run: &RecipeRun, mut on_set: impl FnMut(&DatasetRecord)) -> Res
         if let Some(w) = recs.get(&set.name).filter(|p| p.recipe == *set).and_then(|p| differs_from_record(p, &rec)) {
             eprintln!("darl: warning: {w}");
         }
+        copy_sac_curve(&o, &run.records_dir)?;
         on_set(&rec);
         recs.insert(set.name.clone(), rec);
         write_records(&json_path, &md_path, &r, &recs)?;
     }
     Ok((json_path, md_path))
+}
+
+/// Copies the SAC run's learning curve (`curve.csv`) behind a set to
+/// `<records>/sac/<env>-sac-s<seed>.csv`, so the curve is committed with the set's record.
+fn copy_sac_curve(o: &super::CollectOptions, records_dir: &Path) -> Result<()> {
+    let dir = super::sac_dir(o);
+    let curve = dir.join("curve.csv");
+    if o.level == Level::Random || !curve.exists() {
+        return Ok(());
+    }
+    let to = records_dir.join("sac");
+    crate::fsx::create_dir_all(&to)?;
+    let name = dir.file_name().map_or_else(|| "sac".into(), |n| n.to_string_lossy().into_owned());
+    crate::fsx::copy(&curve, &to.join(format!("{name}.csv")))?;
+    Ok(())
+}
+
+/// The recorded choice of the SAC policy behind a set of `o`'s level (medium-replay: its
+/// medium policy's), from the SAC run's directory.
+fn policy_choice(o: &super::CollectOptions) -> Result<Option<super::PolicyChoice>> {
+    let level = match o.level {
+        Level::Medium | Level::MediumReplay => Level::Medium,
+        Level::Expert => Level::Expert,
+        Level::Random | Level::MediumExpert => return Ok(None),
+    };
+    super::PolicyChoice::read(&super::choice_file(&super::sac_dir(o), level))
 }
 
 /// The record of the set just made or found at `out`. Provenance of the binary that made the
@@ -374,6 +417,7 @@ fn record(
         provenance,
         content_sha256: Some(ds.content_sha256()),
         recipe_file: Some(recipe.display().to_string()),
+        policy_choice: policy_choice(o)?,
     })
 }
 
@@ -440,6 +484,7 @@ mod tests {
             provenance: None,
             content_sha256: None,
             recipe_file: None,
+            policy_choice: None,
         };
         let recs: BTreeMap<String, DatasetRecord> =
             [("a".to_string(), rec("a", Some(120.0))), ("b".to_string(), rec("b", None))].into_iter().collect();
