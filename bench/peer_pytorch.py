@@ -35,6 +35,8 @@ DEFAULTS = {
     "tqc": dict(critics=5, quantiles=25, critic_hidden=[256, 256, 256], c_min=10, c_max=10),
     "td3bc": dict(critics=2, quantiles=1, critic_hidden=[256, 256], c_min=0, c_max=0),
 }
+# SciPy's k-NN workers: all cores, or --threads.
+WORKERS = -1
 GAMMA, TAU, POLICY_NOISE, NOISE_CLIP, POLICY_FREQ, ALPHA, LR, KAPPA, ETA, K = (
     0.99, 0.005, 0.2, 0.5, 2, 2.5, 3e-4, 1.0, 100.0, 5)
 
@@ -129,20 +131,20 @@ class DistanceUncertainty:
         self.k = k
         rng = np.random.default_rng(seed)
         pick = rng.choice(len(feats), min(10_000, len(feats)), replace=False)
-        r, _ = self.tree.query(feats[pick], k=k + 1, workers=-1)
+        r, _ = self.tree.query(feats[pick], k=k + 1, workers=WORKERS)
         self.r_ref = float(np.median(r[:, -1]))
         # darl's default two-point calibration: U_c = 1 at dataset states with actions + N(0, 1).
         idx = torch.from_numpy(pick)
         moved = actions[idx] + torch.randn(len(pick), actions.shape[1], generator=torch.Generator().manual_seed(seed))
         with torch.no_grad():
             fo = self.h(torch.cat([states[idx], moved], 1)).numpy()
-        ro, _ = self.tree.query(fo, k=k, workers=-1)
+        ro, _ = self.tree.query(fo, k=k, workers=WORKERS)
         self.gain = 1.0 / math.log(float(np.median(ro[:, -1])) / self.r_ref)
 
     def calibrated(self, s, a):
         with torch.no_grad():
             f = self.h(torch.cat([s, a], 1)).numpy()
-        r, _ = self.tree.query(f, k=self.k, workers=-1)
+        r, _ = self.tree.query(f, k=self.k, workers=WORKERS)
         r = torch.from_numpy(np.maximum(r[:, -1], 1e-6)).float()
         return torch.clamp(self.gain * torch.log(r / self.r_ref), min=0.0)
 
@@ -258,7 +260,8 @@ def update_case(name, algo, args, od, ad):
     cfg["c_min"] = min(cfg["c_min"] * atoms // 125, atoms - 1)
     cfg["c_max"] = min(cfg["c_max"] * atoms // 125, atoms - 1)
     torch.manual_seed(0)
-    data = synthetic(args.dataset_size, od, ad)
+    data = load_transitions(args.dataset) if args.dataset else synthetic(args.dataset_size, od, ad)
+    od, ad = data["obs"].shape[1], data["actions"].shape[1]
     agent = Agent(algo, od, ad, cfg, data)
     compile_s = None
     if args.compile:
@@ -292,6 +295,20 @@ def load_hdf5(path):
         act = torch.from_numpy(f["actions"][:].astype(np.float32))
     return {"obs": (obs - obs.mean(0)) / (obs.std(0) + 1e-3), "next_obs": (obs - obs.mean(0)) / (obs.std(0) + 1e-3),
             "actions": act, "reward": torch.zeros(len(obs)), "not_done": torch.ones(len(obs))}
+
+
+def load_transitions(path):
+    """A D4RL-layout file's transitions for the update cases, states normalised as darl does."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        obs = torch.from_numpy(f["observations"][:].astype(np.float32))
+        nxt = torch.from_numpy(f["next_observations"][:].astype(np.float32))
+        act = torch.from_numpy(f["actions"][:].astype(np.float32))
+        rew = torch.from_numpy(f["rewards"][:].astype(np.float32))
+        term = torch.from_numpy(f["terminals"][:].astype(np.float32))
+    mu, sd = obs.mean(0), obs.std(0) + 1e-3
+    return {"obs": (obs - mu) / sd, "next_obs": (nxt - mu) / sd, "actions": act, "reward": rew, "not_done": 1.0 - term}
 
 
 def uncertainty_case(name, args, od, ad, m, path=None):
@@ -467,7 +484,22 @@ def main():
     ap.add_argument("--check-update", nargs=2, metavar=("IN", "OUT"))
     ap.add_argument("--check-update-authors", nargs=2, metavar=("IN", "OUT"))
     ap.add_argument("--compile", action="store_true", help="torch.compile the update (see the module doc)")
+    ap.add_argument("--dataset", help="a D4RL-layout file for the update cases (its dims win)")
+    ap.add_argument("--threads", type=int, help="torch intra-op threads and SciPy workers (default: all cores)")
+    ap.add_argument("--cases", help="comma-separated update cases (with --dataset: named <algo>-<--name>)")
+    ap.add_argument("--name", default="real", help="the case-name suffix of --cases")
     args = ap.parse_args()
+    global WORKERS
+    if args.threads:
+        torch.set_num_threads(args.threads)
+        WORKERS = args.threads
+    if args.cases:
+        out = []
+        for algo in args.cases.split(","):
+            out.append(update_case(f"{algo}-{args.name}", algo, args, args.obs_dim, args.act_dim))
+            print(json.dumps(out[-1]), file=sys.stderr)
+        print(json.dumps(out, indent=2))
+        return
     if args.check_update:
         return check_update(*args.check_update)
     if args.check_update_authors:

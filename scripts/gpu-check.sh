@@ -35,6 +35,11 @@ done
 log "dataset (generated hopper random, 1M rows)"
 $B collect --task hopper --level random --size 1000000 --seed 0
 
+log "the device k-NN on cuda: features + exact R_k for 256 targets against the 1M-row set (device_knn_ms_per_batch), beside the host tree"
+$B bench --case uncertainty --device cuda --dataset data/hopper-random-gen-v2.hdf5 --repeats 20 --json > "$DEST/bench-knn-cuda.json"
+python3 -c "import json,sys; d=json.load(open(sys.argv[1]))['extra']; print('device k-NN (cuda)', d['device_knn_ms_per_batch'], 'ms; host tree', d['train_path_ms_per_batch'], 'ms')" \
+  "$DEST/bench-knn-cuda.json" | tee -a "$DEST/check.log"
+
 log "darl on cuda: 100,000 steps, evaluation every 10,000"
 rm -rf "$DEST/run-darl-cuda"
 $B train --config configs/darl/hopper-random-gen-v2.yaml --device cuda --steps 100000 --eval-every 10000 \

@@ -2,7 +2,7 @@
 //! to end — datasets, environments, training, evaluation and the paper's tables.
 //!
 //! Modules in dependency order (each uses only those before it):
-//! - foundations: `fsx` (path-naming file calls), `python` (embedded interpreter), `config`
+//! - foundations: `fsx` (path-naming file calls), `profile` (stage timers for the bench), `python` (embedded interpreter), `config`
 //!   (the typed, validated config), `scores` (D4RL normalisation), `provenance`, `checkpoint`
 //!   (sealed run state), `tensorboard` (event files);
 //! - data and worlds: `data` (D4RL / Minari files, transitions, minibatches), `env` (gymnasium
@@ -32,6 +32,7 @@ pub mod eval;
 pub mod experiments;
 pub mod fsx;
 pub mod nets;
+pub mod profile;
 pub mod provenance;
 pub mod python;
 pub mod report;

@@ -11,6 +11,7 @@ use super::losses::{
 use super::truncation::Truncation;
 use super::{percentile, ActorCritic, Agent, Batch, UpdateStats};
 use crate::config::{Config, QueryPoint};
+use crate::profile::stage;
 use crate::uncertainty::DistanceUncertainty;
 
 /// One packed member's own settings: its config (seed, η, C_min/C_max and algo may differ
@@ -74,40 +75,52 @@ impl Agent for Darl {
         let total = c.n_critics * c.n_quantiles; // pooled atoms N_C·N_A
 
         // --- The target (lines 5–7): a' = π_target(s') + clipped noise, U, f(U), truncation ---
-        let next_a =
-            tch::no_grad(|| n.smoothed_target_action(&batch.next_obs, &batch.noise, a.policy_noise, a.noise_clip));
+        let next_a = stage("target action", || {
+            tch::no_grad(|| n.smoothed_target_action(&batch.next_obs, &batch.noise, a.policy_noise, a.noise_clip))
+        });
         let dist = knn_distances(members, n, batch, &next_a, log); // per member: R_k `[B]`
-        let next_atoms =
-            tch::no_grad(|| n.critic_target.forward_members(&Tensor::cat(&[&batch.next_obs, &next_a], 1), s)); // [S·B, N_C, N_A]
-        let pred = n.critic.forward_members(&Tensor::cat(&[&batch.obs, &batch.actions], 1), s); // [S·B, N_C, N_A]
-        let (drop, unc) = tch::no_grad(|| member_drops(members, &dist, b, total, batch.obs.device())); // [S·B]
+        let next_atoms = stage("target critics", || {
+            tch::no_grad(|| n.critic_target.forward_members(&Tensor::cat(&[&batch.next_obs, &next_a], 1), s))
+        }); // [S·B, N_C, N_A]
+        let pred = stage("critic forward", || {
+            n.critic.forward_members(&Tensor::cat(&[&batch.obs, &batch.actions], 1), s)
+        }); // [S·B, N_C, N_A]
+        let (drop, unc) = stage("drop counts", || {
+            tch::no_grad(|| member_drops(members, &dist, b, total, batch.obs.device()))
+        }); // [S·B]
         let c_min_all = members.iter().map(|m| m.truncation.range().0).min().unwrap_or(0);
-        let (target, mask) =
-            tch::no_grad(|| truncated_target(&next_atoms, &drop, &batch.reward, &batch.terminal, c.gamma, c_min_all)); // [S·B, N_C·N_A − C_min] each
+        let (target, mask) = stage("sort and truncation", || {
+            tch::no_grad(|| truncated_target(&next_atoms, &drop, &batch.reward, &batch.terminal, c.gamma, c_min_all))
+        }); // [S·B, N_C·N_A − C_min] each
 
         // --- Critic loss (Eq. 4), line 8: the pairwise loss's gradient in closed form ---
-        let surrogate = quantile_huber_surrogate(&pred, &target, &mask, taus, c.kappa, s, c.loss_norm);
-        n.critic_opt.backward_step(&surrogate);
+        let surrogate =
+            stage("critic loss", || quantile_huber_surrogate(&pred, &target, &mask, taus, c.kappa, s, c.loss_norm));
+        stage("critic backward + Adam", || n.critic_opt.backward_step(&surrogate));
 
         // --- Actor loss (Eq. 1), delayed (line 9); then the target update (line 10) ---
         if step.is_multiple_of(a.policy_delay) {
-            n.critic_vs.freeze();
-            let pi = n.actor.forward(&batch.obs);
-            let atoms = n.critic.forward_members(&Tensor::cat(&[&batch.obs, &pi], 1), s); // [S·B, N_C, N_A]
-            let q = atoms.mean_dim([1i64, 2].as_slice(), false, Kind::Float); // [S·B]
-            let (actor_loss, lambda) = td3bc_actor_loss(&q, &pi, &batch.actions, a.alpha, s); // [S] each
-            n.actor_opt.backward_step(&actor_loss.sum(Kind::Float));
-            n.critic_vs.unfreeze();
-            n.update_targets(c.tau);
-            n.last_actor = Some((actor_loss.detach(), lambda));
+            stage("actor (forward, backward, Adam)", || {
+                n.critic_vs.freeze();
+                let pi = n.actor.forward(&batch.obs);
+                let atoms = n.critic.forward_members(&Tensor::cat(&[&batch.obs, &pi], 1), s); // [S·B, N_C, N_A]
+                let q = atoms.mean_dim([1i64, 2].as_slice(), false, Kind::Float); // [S·B]
+                let (actor_loss, lambda) = td3bc_actor_loss(&q, &pi, &batch.actions, a.alpha, s); // [S] each
+                n.actor_opt.backward_step(&actor_loss.sum(Kind::Float));
+                n.critic_vs.unfreeze();
+                n.last_actor = Some((actor_loss.detach(), lambda));
+            });
+            stage("Polyak", || n.update_targets(c.tau));
         }
         log.then(|| {
-            logged_stats(
-                members,
-                n,
-                taus,
-                &Step { pred: &pred, target: &target, mask: &mask, drop: &drop, unc: &unc, b },
-            )
+            stage("logging", || {
+                logged_stats(
+                    members,
+                    n,
+                    taus,
+                    &Step { pred: &pred, target: &target, mask: &mask, drop: &drop, unc: &unc, b },
+                )
+            })
         })
     }
 
@@ -116,7 +129,8 @@ impl Agent for Darl {
 
 /// Each member's k-th-neighbour feature distance R_k of its targets (Algorithm 1, line 6;
 /// `[B]` per member, None without an estimator): features of (s', π(s')) — or of (s', a') with
-/// `query: target` — on the device, the k-NN query on the host. Unlogged steps need only
+/// `query: target` — on the device, the k-NN query on the host (on CUDA, on the device:
+/// [`DistanceUncertainty::target_distances`]). Unlogged host queries need only
 /// clamp(R_k, floor, ceiling), which gives the same drop counts.
 fn knn_distances(
     members: &[Member],
@@ -124,11 +138,11 @@ fn knn_distances(
     batch: &Batch,
     next_a: &Tensor,
     log: bool,
-) -> Vec<Option<Vec<f32>>> {
+) -> Vec<Option<Tensor>> {
     let b = batch.obs.size()[0] / members.len() as i64;
     let rows = |t: &Tensor, i: usize| t.narrow(0, i as i64 * b, b);
     let needs_pi = members.iter().any(|m| m.uncertainty.is_some() && m.cfg.uncertainty.query == QueryPoint::Policy);
-    let pi_next = needs_pi.then(|| tch::no_grad(|| n.actor.forward(&batch.next_obs)));
+    let pi_next = needs_pi.then(|| stage("features", || tch::no_grad(|| n.actor.forward(&batch.next_obs))));
     let distances = |(i, m): (usize, &Member)| {
         m.uncertainty.as_ref().map(|u| {
             let query_a = match (&m.cfg.uncertainty.query, &pi_next) {
@@ -136,8 +150,7 @@ fn knn_distances(
                 _ => next_a,
             };
             let (floor_sq, ceil_sq) = if log { (0.0, f32::INFINITY) } else { (m.floor_sq, m.ceil_sq) };
-            let points = tch::no_grad(|| u.features(&rows(&batch.next_obs, i), &rows(query_a, i)));
-            u.index.kth_distance_clamped(&points, floor_sq, ceil_sq)
+            tch::no_grad(|| u.target_distances(&rows(&batch.next_obs, i), &rows(query_a, i), floor_sq, ceil_sq))
         })
     };
     members.iter().enumerate().map(distances).collect()
@@ -150,7 +163,7 @@ type SeenUncertainty = Option<(Tensor, Tensor)>;
 /// what each member's rule saw (for the logs).
 fn member_drops(
     members: &[Member],
-    dist: &[Option<Vec<f32>>],
+    dist: &[Option<Tensor>],
     b: i64,
     total: i64,
     device: Device,
@@ -158,7 +171,7 @@ fn member_drops(
     let (drops, unc): (Vec<Tensor>, Vec<SeenUncertainty>) = members
         .iter()
         .zip(dist)
-        .map(|(m, r)| m.truncation.drops(m.uncertainty.as_deref(), r.as_deref(), b, total, device))
+        .map(|(m, r)| m.truncation.drops(m.uncertainty.as_deref(), r.as_ref(), b, total, device))
         .unzip();
     (Tensor::cat(&drops, 0), unc)
 }
@@ -274,6 +287,61 @@ mod equivalence {
         assert!(drops.iter().any(|(d, p50, _)| *d > 2.0 && *p50 < 0.25), "(drop mean, U_c median, at C_max) {drops:?}");
         // ... and some at C_max (ceiling hits).
         assert!(drops.iter().any(|(_, _, m)| *m > 0.0), "{drops:?}");
+    }
+}
+
+#[cfg(test)]
+mod device_knn {
+    use super::*;
+    use std::collections::BTreeMap;
+
+    /// A step that queries the device k-NN (what a CUDA run does) trains exactly as one that
+    /// queries the tree, here on CPU: R_k only sets the drop counts, and they agree (40 steps,
+    /// the floored-and-ceiled tree query against the device's exact one).
+    #[test]
+    fn training_through_the_device_knn_is_bit_identical() {
+        let yaml = "algo: darl\ntask: hopper-medium-v2\nseed: 0\n\
+            train: {steps: 40, batch_size: 64}\n\
+            actor: {hidden: [32, 32]}\ncritic: {n_critics: 3, n_quantiles: 5, hidden: [32, 32]}\n\
+            truncation: {eta: 10.0, c_min: 2, c_max: 12}\n";
+        let cfg = Config::from_yaml(yaml, std::path::Path::new("t.yaml")).unwrap();
+        let cpu = (Kind::Float, Device::Cpu);
+        tch::manual_seed(10);
+        let (m, od, ad) = (4000, 5, 2);
+        let s = Tensor::randn([m, od], cpu);
+        let a = Tensor::randn([m, ad], cpu) * 0.1;
+        let make = |device_index: bool| {
+            let mut u = DistanceUncertainty::fit(&s, &a, &cfg.uncertainty, 0).unwrap();
+            if device_index {
+                let pts = u.features(&s, &a);
+                u = u.with_device_index(&pts, Device::Cpu).unwrap();
+            }
+            let nets = ActorCritic::new(&cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
+            Darl::new(std::slice::from_ref(&cfg), nets, vec![Some(Rc::new(u))], Device::Cpu)
+        };
+        let (mut tree, mut dev) = (make(false), make(true));
+        let start: BTreeMap<String, Tensor> = tree.state(0).into_iter().collect();
+        dev.load_state(0, &start).unwrap();
+        let mut spread = false;
+        for step in 0..40u64 {
+            let idx = Tensor::randint(m, [64], (Kind::Int64, Device::Cpu));
+            let batch = Batch {
+                obs: s.index_select(0, &idx),
+                actions: a.index_select(0, &idx),
+                reward: Tensor::randn([64], cpu),
+                next_obs: s.index_select(0, &idx.roll([1], [0])),
+                terminal: Tensor::zeros([64], cpu),
+                noise: Tensor::randn([64, ad], cpu),
+            };
+            let _ = tree.update(&batch, step, false);
+            if let Some(st) = dev.update(&batch, step, step % 5 == 0) {
+                spread |= st[0].drop_mean > 2.0 && st[0].drop_at_max < 1.0;
+            }
+        }
+        for ((name, x), (_, y)) in tree.state(0).iter().zip(dev.state(0).iter()) {
+            assert!(x.equal(y), "{name} differs");
+        }
+        assert!(spread, "no logged step had drop counts above C_min: the comparison is vacuous");
     }
 }
 

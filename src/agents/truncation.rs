@@ -56,11 +56,12 @@ impl Truncation {
     /// The drop count of each of `b` targets, `[b]` Int64 on `device`, and for an adaptive rule
     /// the uncertainty it saw, for the logs: (Eq. 3's raw U = l_H log R_k, the rule's input: U_c
     /// for `log-distance`, the raw distance d for `linear-distance`), `[b]` each. `r` are the
-    /// targets' k-th-neighbour feature distances (None without an estimator); `total` = N_C·N_A.
+    /// targets' k-th-neighbour feature distances, `[b]` Float (None without an estimator);
+    /// `total` = N_C·N_A.
     pub fn drops(
         &self,
         u: Option<&DistanceUncertainty>,
-        r: Option<&[f32]>,
+        r: Option<&Tensor>,
         b: i64,
         total: i64,
         device: Device,
@@ -69,8 +70,8 @@ impl Truncation {
         let fixed = || Tensor::full([b], c_min, (Kind::Int64, device));
         match (*self, u, r) {
             (Truncation::Adaptive { rule, eta, c_min, c_max }, Some(u), Some(r)) => {
-                // `[b]` distances, converted once: Eq. 3 reads them, and the linear rule too.
-                let d = Tensor::from_slice(r).to_device(device);
+                // `[b]` distances on the device: Eq. 3 reads them, and the linear rule too.
+                let d = r.to_device(device);
                 let raw = u.raw_from_distance_tensor(&d);
                 let (drop, seen) = match rule {
                     DropRule::LogDistance => {
@@ -147,6 +148,43 @@ mod tests {
         let d = Tensor::from_slice(&[0.0f32, 0.001, 0.004, 0.0049, 0.005, 0.00333, 0.01, 0.5, 0.00499999]);
         let drop = linear_drop_counts(&d, 200.0, 50, 150, 250);
         assert_eq!(Vec::<i64>::try_from(&drop).unwrap(), vec![50, 70, 130, 148, 150, 116, 150, 150, 149]);
+    }
+
+    /// The device k-NN gives the tree's drop counts on a seeded batch of targets whose distances
+    /// sit farther than the stated tolerance from every threshold of f(U).
+    #[test]
+    fn the_device_knn_gives_the_trees_drop_counts() {
+        use crate::uncertainty::device_knn::{TOLERANCE_ABS, TOLERANCE_REL};
+        tch::manual_seed(6);
+        let cpu = (Kind::Float, Device::Cpu);
+        let s = Tensor::randn([6000, 4], cpu);
+        let a = Tensor::rand([6000, 2], cpu) * 2.0 - 1.0;
+        let u = DistanceUncertainty::fit(&s, &a, &UncertaintyConfig::default(), 2).unwrap();
+        let pts = u.features(&s, &a);
+        let u = u.with_device_index(&pts, Device::Cpu).unwrap();
+        let (eta, c_min, c_max) = (10.0, 10, 60);
+        let qs = s.narrow(0, 0, 512);
+        let qa = &a.narrow(0, 0, 512) * Tensor::linspace(0.0, 5.0, 512, cpu).unsqueeze(1);
+        let tree = u.index.kth_distance(&u.features(&qs, &qa));
+        let dev = u.target_distances(&qs, &qa, 0.0, f32::INFINITY);
+        // The batch: the targets whose R_k lies farther than the tolerance from every threshold
+        // of f(U) (there the two may round to different sides; nearly all are kept).
+        let thresholds: Vec<f32> = (c_min..c_max).map(|c| u.distance_at((c as f64 + 0.5) / eta) as f32).collect();
+        let keep: Vec<i64> = (0..tree.len() as i64)
+            .filter(|&i| {
+                let r = tree[i as usize];
+                thresholds.iter().all(|t| (r - t).abs() > 2.0 * (TOLERANCE_REL * t + TOLERANCE_ABS))
+            })
+            .collect();
+        assert!(keep.len() >= 500, "{} of 512 kept", keep.len());
+        let keep = Tensor::from_slice(&keep);
+        let drops = |r: &Tensor| drop_counts(&u.calibrate(&u.raw_from_distance_tensor(r)), eta, c_min, c_max);
+        let (want, got) = (drops(&Tensor::from_slice(&tree)), drops(&dev));
+        let (want, got) = (want.index_select(0, &keep), got.index_select(0, &keep));
+        assert_eq!(Vec::<i64>::try_from(&want).unwrap(), Vec::<i64>::try_from(&got).unwrap());
+        // Not vacuous: the counts spread over the range.
+        let between = want.gt(c_min).logical_and(&want.lt(c_max)).sum(Kind::Int64).int64_value(&[]);
+        assert!(between > 50 && want.eq(c_min).sum(Kind::Int64).int64_value(&[]) > 20, "{between} between");
     }
 
     #[test]

@@ -4,11 +4,16 @@
 
 mod markdown;
 mod packing;
+mod profile;
 mod suite;
 
 pub use markdown::{bound_markdown, compare_markdown};
 pub use packing::{cpu_has_amx_bf16, packing_table};
-pub use suite::{cpu_line, human, machine_facts, machine_header, one_case, suite, CaseRequest};
+pub use profile::{profile_case, profile_markdown};
+pub use suite::{
+    cpu_flags, cpu_line, darl_vs_tqc_markdown, human, machine_facts, machine_header, one_case, real_suite, suite, today,
+    CaseRequest,
+};
 
 use std::time::Instant;
 
@@ -308,6 +313,13 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
     let tr = &cfg.truncation;
     let floor_sq = crate::agents::truncation::drop_floor_sq(&u, tr.eta, tr.c_min, tr.c_max);
     let ceil_sq = crate::agents::truncation::drop_ceil_sq(&u, tr.eta, tr.c_min, tr.c_max);
+    // The device k-NN on this CPU (what a CUDA step queries instead), for the crossover.
+    let dk = crate::uncertainty::DeviceKnn::new(&u.features(&data.obs, &data.actions), cfg.uncertainty.k, sizes.device)?;
+    // The feature net on the device too, so the device path is timed as a CUDA step runs it.
+    let u_dev = sizes.device.is_cuda().then(|| {
+        crate::uncertainty::DistanceUncertainty::fit(&data.obs.to_device(sizes.device), &data.actions.to_device(sizes.device), &cfg.uncertainty, 0)
+    }).transpose()?;
+    let mut dev_times = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let (mut times, mut train_times, mut searched, mut queried) = (Vec::new(), Vec::new(), 0usize, 0usize);
     for i in 0..repeats.max(5) + 3 {
@@ -322,7 +334,13 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
         let t0 = Instant::now();
         let r = u.index.kth_distance_clamped(&u.features(&b.next_obs, &a), floor_sq, ceil_sq);
         let train_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let (s_dev, a_dev) = (b.next_obs.to_device(sizes.device), a.to_device(sizes.device));
+        let t0 = Instant::now();
+        let f = u_dev.as_ref().unwrap_or(&u).feature_tensor(&s_dev, &a_dev);
+        let _ = dk.kth_distance(&f).double_value(&[0]);
+        let dev_ms = t0.elapsed().as_secs_f64() * 1e3;
         if i >= 3 {
+            dev_times.push(dev_ms);
             times.push(exact_ms);
             train_times.push(train_ms);
             searched += r.iter().filter(|&&x| x * x > floor_sq && x * x < ceil_sq).count();
@@ -331,6 +349,9 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
     }
     let mut extra = serde_json::Map::new();
     extra.insert("train_path_ms_per_batch".into(), median(train_times).into());
+    // Features + the device k-NN's exact R_k on `--device` (CPU: the crossover against the tree).
+    extra.insert("device_knn_ms_per_batch".into(), median(dev_times).into());
+    extra.insert("device".into(), format!("{:?}", sizes.device).to_lowercase().into());
     extra.insert("train_path_full_search_share".into(), (searched as f64 / queried.max(1) as f64).into());
     extra.insert("train_path_floor".into(), (floor_sq as f64).sqrt().into());
     extra.insert("train_path_ceiling".into(), (ceil_sq as f64).sqrt().into());

@@ -30,6 +30,24 @@ pub fn one_case(r: &CaseRequest, invocation: &str) -> Result<(BenchResult, Optio
         "train-memory" => memory_case(s.dataset_size, 300, r.members)?,
         "loss-check" => loss_check_case()?,
         "gemm" => gemm_case()?,
+        "profile" | "profile-tqc" => {
+            let (algo, label) = if r.case == "profile" { (crate::config::Algo::Darl, "darl") } else { (crate::config::Algo::Tqc, "tqc") };
+            let steps = (r.seconds * 40.0).max(200.0) as u64;
+            let res = super::profile_case(&format!("profile-{label}"), algo, s, steps, 200)?;
+            let md = format!(
+                "# darl bench: one {label} update, stage by stage\n\nMachine: {}. Written by `{invocation}`: {} updates after 200 of warm-up, \
+                 batch {}, dataset {}, the shipped networks, {} precision, logging every {} steps as training does; wall time per stage \
+                 (`darl::profile` timers around each stage of the update; CPU ops are synchronous).\n\n{}",
+                cpu_line(),
+                steps,
+                s.batch,
+                res.extra.get("dataset_size").cloned().unwrap_or_default(),
+                format!("{:?}", s.precision).to_lowercase(),
+                res.extra.get("log_every").cloned().unwrap_or_default(),
+                super::profile_markdown(&res)
+            );
+            return Ok((res, Some(md)));
+        }
         "packing" => {
             let (rows, table) = packing_table(s, r.seconds, r.repeats, &[1, 2, 4, 8])?;
             let md = format!(
@@ -102,6 +120,72 @@ pub fn suite(base: &Sizes, seconds: f64, repeats: usize) -> Result<Vec<BenchResu
         eprintln!("train-memory case failed: {}", String::from_utf8_lossy(&o.stderr));
     }
     Ok(out)
+}
+
+/// The campaigns' workload (`darl bench --case real`): the darl, tqc and td3bc updates on a
+/// real generated set and on synthetic rows of its size (Hopper dims), at this process's thread
+/// count; cases are named `<algo>-<data>-<threads>t`, as the peer's `--cases … --name` names
+/// them, so [`super::compare_markdown`] pairs them.
+pub fn real_suite(base: &Sizes, seconds: f64, repeats: usize) -> Result<Vec<BenchResult>> {
+    let dataset = base.dataset.clone().ok_or_else(|| BenchError::Io {
+        path: "--dataset".into(),
+        message: "the real case needs --dataset (e.g. data/hopper-random-gen-v2.hdf5)".into(),
+    })?;
+    let label = dataset.file_stem().map_or("real".into(), |s| s.to_string_lossy().replace("-v2", ""));
+    let threads = tch::get_num_threads();
+    let real = Sizes { dataset: Some(dataset), ..base.clone() };
+    let synth = Sizes { dataset: None, dataset_size: 1_000_000, obs_dim: 11, act_dim: 3, ..base.clone() };
+    let mut out = Vec::new();
+    for (data, sizes) in [(label.as_str(), &real), ("synthetic-1M", &synth)] {
+        for algo in ["darl", "tqc", "td3bc"] {
+            let r = update_case(&format!("{algo}-{data}-{threads}t"), algo_of(algo)?, sizes, seconds, repeats, 1)?;
+            eprintln!("{}", serde_json::to_string(&r).unwrap_or_default());
+            out.push(r);
+        }
+    }
+    Ok(out)
+}
+
+/// darl / tqc per data set of a [`real_suite`] (the uncertainty path's cost at equal networks).
+pub fn darl_vs_tqc_markdown(rs: &[BenchResult]) -> String {
+    let mut s = String::from("\n| data, threads | darl / tqc |\n| --- | ---: |\n");
+    for d in rs.iter().filter(|r| r.case.starts_with("darl-")) {
+        let rest = &d.case["darl-".len()..];
+        let t = rs.iter().find(|r| r.case == format!("tqc-{rest}"));
+        if let (Some(a), Some(b)) = (d.steps_per_s, t.and_then(|t| t.steps_per_s)) {
+            s += &format!("| {rest} | {:.2} |\n", a / b);
+        }
+    }
+    s
+}
+
+/// This CPU's vector and matrix extensions that matter here, e.g. "AVX-512, native bf16, no AMX".
+pub fn cpu_flags() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let flags: std::collections::BTreeSet<&str> =
+        info.lines().find(|l| l.starts_with("flags")).map_or_else(Default::default, |l| l.split_whitespace().collect());
+    let has = |f: &str| flags.contains(f);
+    format!(
+        "{}, {}, {}",
+        if has("avx512f") { "AVX-512" } else if has("avx2") { "AVX2 (no AVX-512)" } else { "no AVX2" },
+        if has("avx512_bf16") || has("amx_bf16") { "native bf16" } else { "bf16 emulated" },
+        if has("amx_bf16") { "AMX-BF16" } else { "no AMX" }
+    )
+}
+
+/// Today's date (UTC), `YYYY-MM-DD`.
+pub fn today() -> String {
+    let days = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs() / 86_400) as i64;
+    // Civil from days (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    format!("{:04}-{m:02}-{d:02}", yoe + era * 400 + i64::from(m <= 2))
 }
 
 /// One case's record as a line per number: `case: steps/s …, ms/batch …`, then the extras.

@@ -127,6 +127,9 @@ pub(super) fn bench_cmd(a: BenchArgs) -> Result<()> {
 /// writes the table, else the record's JSON.
 fn case_cmd(a: &BenchArgs, case: String, s: Sizes) -> Result<()> {
     anyhow::ensure!(a.members >= 1, "--members must be ≥ 1 (got 0)");
+    if case == "real" {
+        return real_cmd(a, &s);
+    }
     if a.device == "cuda" {
         crate::train::pick_device(crate::config::DeviceChoice::Cuda)?;
     }
@@ -149,6 +152,36 @@ fn case_cmd(a: &BenchArgs, case: String, s: Sizes) -> Result<()> {
     }
     if a.json {
         println!("{json}");
+    }
+    Ok(())
+}
+
+/// `--case real`: the campaigns' workload at this thread count, with the peers' ratios and
+/// darl / tqc; `--out` writes the markdown table.
+fn real_cmd(a: &BenchArgs, s: &Sizes) -> Result<()> {
+    let results: Vec<BenchResult> =
+        bench::real_suite(s, a.seconds, a.repeats)?.into_iter().map(|r| stamped(r, s)).collect();
+    let read = |p: &Option<PathBuf>| p.as_ref().map_or(Ok(Vec::new()), |p| bench::read_results(p));
+    let (peer, compiled) = (read(&a.peer)?, read(&a.peer_compiled)?);
+    let md = format!(
+        "## The campaigns' workload, {} thread(s)\n\nMachine: {} ({}); measured {}. Rows `<algo>-<data>-<threads>t`: \
+         the update on the real generated set named and on 1M synthetic rows at Hopper sizes, batch 256, the shipped \
+         networks, fp32, median of {} windows.\n\n{}{}",
+        tch::get_num_threads(),
+        bench::cpu_line(),
+        bench::cpu_flags(),
+        bench::today(),
+        a.repeats,
+        bench::compare_markdown(&results, &peer, &compiled),
+        bench::darl_vs_tqc_markdown(&results)
+    );
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&results)?);
+    } else {
+        print!("{md}");
+    }
+    if let Some(p) = &a.out {
+        crate::fsx::write(p, &md)?;
     }
     Ok(())
 }

@@ -344,6 +344,9 @@ pub fn make_sets(run: &RecipeRun, mut on_set: impl FnMut(&DatasetRecord)) -> Res
         }
         copy_sac_curve(&o, &run.records_dir)?;
         on_set(&rec);
+        // Read again before writing: another recipe run (another set, on the other core) may
+        // have recorded a set since this one started; its record must not be lost.
+        recs = read_records(&json_path)?;
         recs.insert(set.name.clone(), rec);
         write_records(&json_path, &md_path, &r, &recs)?;
     }

@@ -2,6 +2,7 @@
 //! U(ŷ) = l_H · log R_k(ŷ) (Eq. 3) per query, the set-level estimator of Eq. 2, and the
 //! calibrated form that drives truncation.
 pub mod baselines;
+pub mod device_knn;
 pub mod features;
 pub mod index;
 
@@ -12,6 +13,7 @@ use rand_distr::StandardNormal;
 use tch::{Device, Kind, Tensor};
 
 pub use features::{AuthorsFeatureNet, FeatureNet, Features};
+pub use device_knn::DeviceKnn;
 pub use index::{KnnIndex, Point};
 
 use crate::config::FEATURE_DIM;
@@ -48,6 +50,9 @@ pub struct DistanceUncertainty {
     pub l_h: f64,
     /// What the calibration measured, kept for diagnostics and the run log.
     pub reference: CalibrationStats,
+    /// The same points on the training device, when it is CUDA ([`DeviceKnn`]): a step's
+    /// query then stays on the device. None on CPU, where the tree is faster.
+    pub device_index: Option<DeviceKnn>,
 }
 
 /// The reference distances a calibration was fitted on.
@@ -121,7 +126,40 @@ impl DistanceUncertainty {
             }
         };
         let reference = CalibrationStats { calibration: cfg.calibration, r0, r_median, r_ood };
-        Ok(DistanceUncertainty { net, index, log_r0: r0.ln(), gain, l_h, reference })
+        let device_index = match device {
+            Device::Cuda(_) => Some(DeviceKnn::new(&points, cfg.k, device)?),
+            _ => None,
+        };
+        Ok(DistanceUncertainty { net, index, log_r0: r0.ln(), gain, l_h, reference, device_index })
+    }
+
+    /// The same estimator with its points also held as a [`DeviceKnn`] on `device` (what a
+    /// CUDA fit does by itself), for a CPU test or bench of the device path.
+    pub fn with_device_index(mut self, points: &[Point], device: Device) -> Result<Self, UncertaintyError> {
+        self.device_index = Some(DeviceKnn::new(points, self.index.k, device)?);
+        Ok(self)
+    }
+
+    /// h(s, a) of a batch, `[batch, FEATURE_DIM]` on the batch's device (no host copy).
+    pub fn feature_tensor(&self, states: &Tensor, actions: &Tensor) -> Tensor {
+        self.net.forward(&Tensor::cat(&[states, actions], 1))
+    }
+
+    /// R_k of a batch's targets, `[batch]` Float on the batch's device: by the [`DeviceKnn`]
+    /// when there is one (no host round trip; exact R_k, which gives the same drop counts as the
+    /// clamp), else by the tree's clamp(R_k, floor, ceiling) (squared bounds; (0, ∞) = exact).
+    pub fn target_distances(&self, states: &Tensor, actions: &Tensor, floor_sq: f32, ceil_sq: f32) -> Tensor {
+        match &self.device_index {
+            Some(d) => {
+                let f = crate::profile::stage("features", || self.feature_tensor(states, actions));
+                crate::profile::stage("k-NN", || d.kth_distance(&f))
+            }
+            None => {
+                let points = crate::profile::stage("features", || self.features(states, actions));
+                let r = crate::profile::stage("k-NN", || self.index.kth_distance_clamped(&points, floor_sq, ceil_sq));
+                Tensor::from_slice(&r).to_device(states.device())
+            }
+        }
     }
 
     /// h(s, a) of a batch as host points: the first half of the uncertainty path (the only
