@@ -12,7 +12,7 @@ export PYO3_PYTHON := $(abspath $(PY))
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: setup build run test test-slurm bench results lint clean-venv
+.PHONY: setup build run test test-slurm bench bench-real results lint clean-venv
 
 setup: $(STAMP) build
 
@@ -74,7 +74,26 @@ bench: setup
 	$(BIN) bench --json --peer results/bench-peer.json --peer-compiled results/bench-peer-compiled.json \
 	  --out results/bench.md > results/bench-darl.json
 	$(BIN) bench --case packing --out results/bench-packing.md > /dev/null
-	@cat results/bench.md results/bench-packing.md
+	$(MAKE) --no-print-directory bench-real
+	@cat results/bench.md results/bench-packing.md results/bench-real.md
+
+# The campaigns' workload (issue 57): darl, tqc and td3bc on the real generated hopper random set
+# and on 1M synthetic rows, at one thread and at two, against both peers; then the stage profile
+# of one darl and one tqc update on the real set at one thread. Run it on a quiet machine.
+REAL := data/hopper-random-gen-v2.hdf5
+bench-real: setup
+	$(BIN) collect --task hopper --level random --size 1000000 --seed 0
+	@for t in 1 2; do \
+	  $(PY) bench/peer_pytorch.py --real-suite $(REAL) --threads $$t > results/bench-real-peer-$${t}t.json && \
+	  $(PY) bench/peer_pytorch.py --real-suite $(REAL) --threads $$t --compile > results/bench-real-peer-compiled-$${t}t.json && \
+	  $(BIN) bench --case real --dataset $(REAL) --threads $$t --peer results/bench-real-peer-$${t}t.json \
+	    --peer-compiled results/bench-real-peer-compiled-$${t}t.json --out results/bench-real-$${t}t.md > /dev/null || exit 1; \
+	done
+	@{ echo "# darl bench: the campaigns' workload"; echo; echo "Written by \`make bench-real\`."; echo; \
+	  cat results/bench-real-1t.md; echo; cat results/bench-real-2t.md; } > results/bench-real.md
+	@mkdir -p results/profile
+	$(BIN) bench --case profile --dataset $(REAL) --threads 1 --seconds 25 --out results/profile/darl-hopper-random-gen-1t.md > /dev/null
+	$(BIN) bench --case profile-tqc --dataset $(REAL) --threads 1 --seconds 25 --out results/profile/tqc-hopper-random-gen-1t.md > /dev/null
 
 # Rewrites the generated result tables in README.md and results/README.md from the committed
 # results/*/table.{csv,md} (`make test` checks that they match: readme_tables_match_results).

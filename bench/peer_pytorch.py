@@ -486,18 +486,22 @@ def main():
     ap.add_argument("--compile", action="store_true", help="torch.compile the update (see the module doc)")
     ap.add_argument("--dataset", help="a D4RL-layout file for the update cases (its dims win)")
     ap.add_argument("--threads", type=int, help="torch intra-op threads and SciPy workers (default: all cores)")
-    ap.add_argument("--cases", help="comma-separated update cases (with --dataset: named <algo>-<--name>)")
-    ap.add_argument("--name", default="real", help="the case-name suffix of --cases")
+    ap.add_argument("--real-suite", metavar="PATH",
+                    help="darl bench --case real's rows: darl, tqc, td3bc on PATH and on 1M synthetic rows, "
+                         "named <algo>-<data>-<threads>t")
     args = ap.parse_args()
     global WORKERS
     if args.threads:
         torch.set_num_threads(args.threads)
         WORKERS = args.threads
-    if args.cases:
-        out = []
-        for algo in args.cases.split(","):
-            out.append(update_case(f"{algo}-{args.name}", algo, args, args.obs_dim, args.act_dim))
-            print(json.dumps(out[-1]), file=sys.stderr)
+    if args.real_suite:
+        out, t = [], torch.get_num_threads()
+        label = os.path.basename(args.real_suite).rsplit(".", 1)[0].replace("-v2", "")
+        for data, path in [(label, args.real_suite), ("synthetic-1M", None)]:
+            args.dataset, args.dataset_size = path, 1_000_000
+            for algo in ["darl", "tqc", "td3bc"]:
+                out.append(update_case(f"{algo}-{data}-{t}t", algo, args, 11, 3))
+                print(json.dumps(out[-1]), file=sys.stderr)
         print(json.dumps(out, indent=2))
         return
     if args.check_update:

@@ -193,7 +193,7 @@ fn check_reuse(o: &CollectOptions, out: &std::path::Path) -> Result<()> {
     }
     if !diff.is_empty() {
         return Err(CollectError::Refused(format!(
-            "{} exists but is not the set asked for: {}; remove it (or pass --force) to regenerate it, or give another --out",
+            "{} exists but is not the set asked for: {}; remove it to regenerate it (outside --recipe: --force, or another --out)",
             out.display(),
             diff.join(", ")
         )));

@@ -520,6 +520,17 @@ impl Config {
         }
         let tr = &self.truncation;
         let atoms = c.n_critics * c.n_quantiles;
+        // A drop rule only darl reads is refused for every other algorithm alike.
+        if tr.rule == DropRule::LinearDistance && self.algo != Algo::Darl {
+            return bad(
+                "truncation.rule",
+                format!(
+                    "{} does not read truncation.rule (linear-distance is a darl drop rule; {} never adapts its drop count): remove it",
+                    self.algo.name(),
+                    self.algo.name()
+                ),
+            );
+        }
         // Truncation settings matter to darl and tqc (n-darl drops nothing).
         if matches!(self.algo, Algo::Darl | Algo::Tqc) {
             if !(tr.eta >= 0.0) {
@@ -535,12 +546,6 @@ impl Config {
                 return bad(
                     "truncation",
                     format!("tqc drops a fixed number of atoms: set c_min = c_max (got {} and {})", tr.c_min, tr.c_max),
-                );
-            }
-            if tr.rule == DropRule::LinearDistance && self.algo != Algo::Darl {
-                return bad(
-                    "truncation.rule",
-                    format!("linear-distance is a darl drop rule; {} does not adapt", self.algo.name()),
                 );
             }
             if tr.rule == DropRule::LinearDistance && self.uncertainty.k != 1 {
@@ -585,6 +590,24 @@ mod tests {
 
     fn parse(y: &str) -> Result<Config, ConfigError> {
         Config::from_yaml(y, Path::new("t.yaml"))
+    }
+
+    /// The darl-only drop rule is refused the same way for every algorithm that does not read
+    /// it (n-darl and bc used to accept it silently, tqc refused it with other words).
+    #[test]
+    fn a_drop_rule_only_darl_reads_is_refused_for_every_other_algorithm() {
+        let with_rule = |algo: &str| {
+            let y = Config::defaults_yaml(algo, "hopper-random-gen-v2").unwrap();
+            let mut v: serde_yaml::Value = serde_yaml::from_str(&y).unwrap();
+            set_yaml_key(&mut v, "truncation.rule", serde_yaml::Value::String("linear-distance".into()));
+            set_yaml_key(&mut v, "uncertainty.k", serde_yaml::Value::Number(1.into()));
+            parse(&serde_yaml::to_string(&v).unwrap())
+        };
+        for algo in ["tqc", "n-darl", "td3bc", "bc"] {
+            let e = with_rule(algo).unwrap_err().to_string();
+            assert!(e.contains(&format!("{algo} does not read truncation.rule")), "{algo}: {e}");
+        }
+        assert!(with_rule("darl").is_ok());
     }
 
     #[test]

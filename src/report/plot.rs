@@ -56,6 +56,23 @@ pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::Coor
 
 /// One PNG per task: the mean evaluation score over seeds against gradient steps, with a ±std
 /// band, one line per algorithm. Returns the files written.
+/// A step count as an axis label: whole numbers with k / M (20000 → "20k", 2500 → "2.5k",
+/// 1000000 → "1M", 500 → "500"), never a float's "20000.0".
+pub fn step_label(x: f64) -> String {
+    let trim = |v: f64, unit: &str| {
+        let t = format!("{v:.1}");
+        format!("{}{unit}", t.strip_suffix(".0").unwrap_or(&t))
+    };
+    let a = x.abs();
+    if a >= 1e6 {
+        trim(x / 1e6, "M")
+    } else if a >= 1e3 {
+        trim(x / 1e3, "k")
+    } else {
+        format!("{}", x.round() as i64)
+    }
+}
+
 pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Vec<PathBuf>> {
     crate::fsx::create_dir_all(out_dir)?;
     let text = font_available();
@@ -102,14 +119,18 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
             let root = BitMapBackend::new(&file, (800, 500)).into_drawing_area();
             root.fill(&WHITE).map_err(plot_err(&file))?;
             let mut b = ChartBuilder::on(&root);
-            b.margin(15);
+            // Room on the right for the last step label, which is centred on the axis' end.
+            b.margin(15).margin_right(35);
             if text {
                 b.caption(task, ("sans-serif", 24)).x_label_area_size(40).y_label_area_size(55);
             }
             let mut chart = b.build_cartesian_2d(0.0..x1, (y0 - pad)..(y1 + pad)).map_err(plot_err(&file))?;
             let mut mesh = chart.configure_mesh();
+            let steps = |x: &f64| step_label(*x);
             if text {
-                mesh.x_desc("gradient steps").y_desc(if normalized { "normalised score" } else { "return" });
+                mesh.x_desc("gradient steps")
+                    .x_label_formatter(&steps)
+                    .y_desc(if normalized { "normalised score" } else { "return" });
             } else {
                 mesh.disable_x_axis().disable_y_axis();
             }
@@ -200,4 +221,15 @@ pub fn plot_ablation(table: &Table, base: &str, file: &Path) -> Result<Vec<(Stri
     }
     root.present().map_err(plot_err(file))?;
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::step_label;
+
+    #[test]
+    fn step_labels_are_whole_with_units() {
+        let got: Vec<String> = [0.0, 500.0, 2500.0, 20000.0, 100000.0, 1e6, 1.5e6].iter().map(|&x| step_label(x)).collect();
+        assert_eq!(got, ["0", "500", "2.5k", "20k", "100k", "1M", "1.5M"]);
+    }
 }

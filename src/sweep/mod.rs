@@ -149,6 +149,22 @@ pub fn load_spec(path: &Path) -> Result<SweepSpec, SweepError> {
     if spec.groups.is_empty() {
         return Err(spec_err(path, "groups: needs at least one group"));
     }
+    // The name becomes results/sweeps/<name>: one plain path component, nothing that climbs.
+    let n = spec.name.as_str();
+    if n.is_empty() || n == "." || n == ".." || n.contains(['/', '\\']) || n.contains('\0') {
+        return Err(spec_err(path, format!("name: {n:?} must be one plain path component (e.g. table3-gen): it names results/sweeps/<name>")));
+    }
+    for (gi, g) in spec.groups.iter().enumerate() {
+        for (axis, empty) in [("algos", g.algos.is_empty()), ("tasks", g.tasks.is_empty()), ("seeds", g.seeds.is_empty())] {
+            if empty {
+                return Err(spec_err(path, format!("groups[{gi}].{axis}: empty, so the group has no runs; list at least one")));
+            }
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        if let Some(d) = g.seeds.iter().find(|s| !seen.insert(**s)) {
+            return Err(spec_err(path, format!("groups[{gi}].seeds: seed {d} is listed twice; list each seed once")));
+        }
+    }
     Ok(spec)
 }
 
@@ -506,6 +522,34 @@ mod tests {
     }
 
     use super::*;
+
+    /// A sweep whose name is not one path component, a group with an empty axis and a group
+    /// that repeats a seed are refused when the file is read, each naming what is wrong.
+    #[test]
+    fn bad_names_empty_axes_and_repeated_seeds_are_refused() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("s.yaml");
+        let load = |text: &str| {
+            std::fs::write(&p, text).unwrap();
+            load_spec(&p).map(|_| ()).map_err(|e| e.to_string())
+        };
+        let group = "groups:\n  - {algos: [darl], tasks: [hopper-random-gen-v2], seeds: [0, 1]}\n";
+        assert!(load(&format!("name: ok-name\n{group}")).is_ok());
+        for bad in ["../../escape", "a/b", "..", "."] {
+            let e = load(&format!("name: '{bad}'\n{group}")).unwrap_err();
+            assert!(e.contains("one plain path component") && e.contains(bad), "{e}");
+        }
+        for (axis, line) in [
+            ("algos", "  - {algos: [], tasks: [t], seeds: [0]}"),
+            ("tasks", "  - {algos: [darl], tasks: [], seeds: [0]}"),
+            ("seeds", "  - {algos: [darl], tasks: [t], seeds: []}"),
+        ] {
+            let e = load(&format!("name: x\ngroups:\n  - {{algos: [darl], tasks: [t]}}\n{line}\n")).unwrap_err();
+            assert!(e.contains(&format!("groups[1].{axis}: empty")), "{e}");
+        }
+        let e = load("name: x\ngroups:\n  - {algos: [darl], tasks: [t], seeds: [0, 3, 0]}\n").unwrap_err();
+        assert!(e.contains("groups[0].seeds: seed 0 is listed twice"), "{e}");
+    }
 
     #[test]
     fn grid_expands_in_order_with_stable_names() {

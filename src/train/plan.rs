@@ -73,6 +73,8 @@ pub enum PlanError {
         None => "give one or more distinct seeds".to_string(),
     })]
     Seeds { arg: String, part: Option<String> },
+    #[error("--seeds {arg}: more than {MAX_SEEDS} seeds in one process (each packed member holds ~270 MiB of memory on a 1M-row set and up to 3 checkpoints on disk); split the seeds over several runs or a sweep")]
+    TooManySeeds { arg: String },
     #[error("{} and {} would train the same config with the same seed ({label} s{seed}): each (config, seed) trains once", first.display(), second.display())]
     SameRun { first: PathBuf, second: PathBuf, label: String, seed: u64 },
     #[error("{} and {} cannot train in one process: their configs differ in {keys} (packing allows seed, label, truncation.eta/c_min/c_max, the uncertainty settings and darl/tqc/n-darl)", first.display(), other.display())]
@@ -92,9 +94,15 @@ pub enum PlanError {
     Train(#[from] TrainError),
 }
 
-/// `--seeds 0,1,2` or `--seeds 0-5` (or a mix: `0-2,7`): the seeds in order, each once.
+/// The most seeds one `--seeds` trains in one process: a packed member holds about 270 MiB on
+/// a 1M-row set (`results/bench-memory-1M-x4.json`), so 64 fill ~17 GiB of a 24 GiB machine.
+pub const MAX_SEEDS: usize = 64;
+
+/// `--seeds 0,1,2` or `--seeds 0-5` (or a mix: `0-2,7`): the seeds in order, each once, at
+/// most [`MAX_SEEDS`] (counted before they are listed, so a huge range is refused at once).
 pub fn parse_seeds(s: &str) -> Result<Vec<u64>, PlanError> {
     let mut out = Vec::new();
+    let too_many = || PlanError::TooManySeeds { arg: s.to_string() };
     for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
         let bad = || PlanError::Seeds { arg: s.to_string(), part: Some(part.to_string()) };
         match part.split_once('-') {
@@ -104,9 +112,16 @@ pub fn parse_seeds(s: &str) -> Result<Vec<u64>, PlanError> {
                 if hi < lo {
                     return Err(bad());
                 }
+                // Counted before anything is allocated: `0-18446744073709551615` is refused here.
+                if (hi - lo) as u128 + 1 + out.len() as u128 > MAX_SEEDS as u128 {
+                    return Err(too_many());
+                }
                 out.extend(lo..=hi);
             }
             None => out.push(part.parse().map_err(|_| bad())?),
+        }
+        if out.len() > MAX_SEEDS {
+            return Err(too_many());
         }
     }
     let mut sorted = out.clone();
@@ -182,16 +197,18 @@ fn runs_of(req: &TrainRequest) -> Result<Vec<(Config, PathBuf, bool)>, PlanError
     for (c, d) in &req.members {
         runs.push((config_of(Some(c), req)?, d.clone(), true));
     }
-    // One (config, seed) trains once, as `--seeds 0,0` is refused.
+    // One (config, seed) trains once, as `--seeds 0,0` is refused (one pass: linear in S).
+    let mut seen: std::collections::HashMap<String, usize> = std::collections::HashMap::with_capacity(runs.len());
     for (i, (cfg, dir, _)) in runs.iter().enumerate() {
-        if let Some((_, other, _)) = runs[..i].iter().find(|r| r.0.to_yaml() == cfg.to_yaml()) {
+        if let Some(&j) = seen.get(&cfg.to_yaml()) {
             return Err(PlanError::SameRun {
-                first: other.clone(),
+                first: runs[j].1.clone(),
                 second: dir.clone(),
                 label: cfg.label().to_string(),
                 seed: cfg.seed,
             });
         }
+        seen.insert(cfg.to_yaml(), i);
     }
     Ok(runs)
 }
@@ -374,5 +391,20 @@ mod tests {
         assert_eq!(msg("3-1"), "--seeds 3-1: `3-1` is not a seed or a range like 0-5");
         assert_eq!(msg("1-0x"), "--seeds 1-0x: `1-0x` is not a seed or a range like 0-5");
         assert!(matches!(parse_seeds("a"), Err(PlanError::Seeds { part: Some(p), .. }) if p == "a"));
+    }
+
+    /// A seed list past the cap is refused in one line naming the cap, at once and without
+    /// allocating the range (these used to panic, abort on a 44.8 GB allocation, or hang).
+    #[test]
+    fn seed_lists_past_the_cap_are_refused_at_once() {
+        let t0 = std::time::Instant::now();
+        for arg in ["0-18446744073709551615", "0-99999999", "0-9999", "0-63,64", "5,0-63"] {
+            let e = parse_seeds(arg).unwrap_err();
+            assert!(matches!(e, PlanError::TooManySeeds { .. }), "{arg}: {e}");
+            let m = e.to_string();
+            assert!(m.contains("more than 64 seeds") && m.contains(arg) && !m.contains('\n'), "{m}");
+        }
+        assert!(t0.elapsed().as_secs_f64() < 1.0);
+        assert_eq!(parse_seeds("0-63").unwrap().len(), super::MAX_SEEDS);
     }
 }

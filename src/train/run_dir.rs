@@ -106,6 +106,10 @@ pub fn prepare(cfg: &Config, run_dir: &Path, resume: bool, force: bool) -> Resul
                     keys.join(", ")
                 ));
             }
+            // The check `eval` runs: a checkpoint with NaN or inf weights is refused here,
+            // before anything of the run is written (it would train on, diverge and call itself
+            // intact).
+            check_finite(&load_checkpoint_tensors(&dir)?, &dir.join("model.pt"))?;
             plan.checkpoint = Some(Resume { step, dir, state: st });
         }
         Err(e) => {

@@ -171,6 +171,10 @@ fn recipe_makes_missing_sets_once_and_records_them() {
     assert_eq!(again.code, 0, "{}", again.stderr);
     assert!(again.stderr.contains("exists"), "{}", again.stderr);
     assert_eq!(read()[0]["wall_s"].as_f64(), Some(wall));
+    // --force has no meaning in recipe mode (it used to be accepted and ignored): refused.
+    let forced = darl(&[&args[..], &["--force"]].concat());
+    assert_eq!(forced.code, 2, "{}", forced.stderr);
+    assert!(forced.stderr.contains("--force") && forced.stderr.contains("--recipe"), "{}", forced.stderr);
     // The record names the recipe file it came from (and datasets.md says so) and keeps the
     // set's content hash; the same set found again raises no warning.
     assert_eq!(read()[0]["recipe_file"], recipe.to_str().unwrap());

@@ -304,7 +304,8 @@ fn calibrate_measures_under_another_feature_net_and_refuses_other_keys() {
 
 /// Every `--checkpoint` form checks the seal: a `checkpoints/step-N` directory given directly,
 /// with a bit flipped in model.pt, is refused by eval, rollout and calibrate (exit 1, naming the
-/// file and the manifest); with +inf weights under a valid seal, each names the tensor.
+/// file and the manifest); with +inf weights under a valid seal, each names the tensor, and so
+/// does `train --resume`, before it writes anything.
 #[test]
 fn a_step_directory_is_verified_and_non_finite_weights_are_refused() {
     let out = scratch("rel").join("step-dir");
@@ -354,6 +355,18 @@ fn a_step_directory_is_verified_and_non_finite_weights_are_refused() {
         let r = darl(f);
         assert_eq!(r.code, 1, "{f:?} on +inf weights: {}", r.stdout);
         assert!(r.stderr.contains(key) && r.stderr.contains("non-finite"), "{f:?}: {}", r.stderr);
+    }
+    // `train --resume` runs the same check before it writes anything (it used to train on from
+    // the infinite weights and then call that checkpoint intact).
+    let before: Vec<(std::path::PathBuf, Vec<u8>)> = ["config.yaml", "metrics.csv"]
+        .iter()
+        .map(|f| (out.join(f), std::fs::read(out.join(f)).unwrap_or_default()))
+        .collect();
+    let r = darl(&["train", "--resume", out.to_str().unwrap()]);
+    assert_eq!(r.code, 1, "resume on +inf weights: {} {}", r.stdout, r.stderr);
+    assert!(r.stderr.contains(key) && r.stderr.contains("non-finite"), "{}", r.stderr);
+    for (f, b) in before {
+        assert_eq!(std::fs::read(&f).unwrap_or_default(), b, "{} was changed by a refused resume", f.display());
     }
 }
 
