@@ -12,7 +12,7 @@ export PYO3_PYTHON := $(abspath $(PY))
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: setup build run test test-slurm bench bench-real results lint clean-venv
+.PHONY: setup build run test test-slurm bench bench-real bench-bf16 results lint clean-venv
 
 setup: $(STAMP) build
 
@@ -113,3 +113,17 @@ lint: $(STAMP)
 
 clean-venv:
 	rm -rf $(VENV)
+
+# bf16 against fp32 in one run (issue 57): darl's updates and the compiled peer's DARL update under
+# bf16 autocast, one thread, on the real set and 1M synthetic rows. Only where bf16 is native
+# (`darl info`'s bf16 line; emulated bf16 is ~20× slower).
+bench-bf16: setup
+	$(BIN) collect --task hopper --level random --size 1000000 --seed 0
+	@for p in fp32 bf16; do \
+	  $(PY) bench/peer_pytorch.py --real-suite $(REAL) --threads 1 --compile --algos darl $$([ $$p = bf16 ] && echo --bf16) \
+	    > results/bench-bf16-peer-compiled-$$p.json && \
+	  $(BIN) bench --case real --dataset $(REAL) --threads 1 --precision $$p --peer-compiled results/bench-bf16-peer-compiled-$$p.json \
+	    --out results/bench-bf16-$$p.md > /dev/null || exit 1; \
+	done
+	@{ echo "# darl bench: bf16 against fp32, one thread"; echo; echo "Written by \`make bench-bf16\` (the peer: torch.compile, forward passes under bf16 autocast in the bf16 table)."; echo; \
+	  echo "### fp32"; echo; cat results/bench-bf16-fp32.md; echo; echo "### bf16"; echo; cat results/bench-bf16-bf16.md; } > results/bench-bf16.md

@@ -15,6 +15,7 @@ Only the k-NN query (SciPy) and the random draws stay eager. Compile time is mea
 (`extra.compile_s`, the warm-up) and not counted in steps/s.
 """
 import argparse
+import contextlib
 import copy
 import json
 import math
@@ -37,6 +38,8 @@ DEFAULTS = {
 }
 # SciPy's k-NN workers: all cores, or --threads.
 WORKERS = -1
+# --bf16: the forward passes under torch.autocast(bfloat16).
+BF16 = False
 GAMMA, TAU, POLICY_NOISE, NOISE_CLIP, POLICY_FREQ, ALPHA, LR, KAPPA, ETA, K = (
     0.99, 0.005, 0.2, 0.5, 2, 2.5, 3e-4, 1.0, 100.0, 5)
 
@@ -215,18 +218,26 @@ class Agent:
     def actor_step(self):
         self.actor_opt.step()
 
+    def amp(self):
+        """bf16 autocast for the networks' forward passes under --bf16 (how a PyTorch user asks
+        for bf16 on CPU), else nothing."""
+        return torch.autocast("cpu", dtype=torch.bfloat16) if BF16 else contextlib.nullcontext()
+
     def update(self, s, a, r, s2, not_done):
         self.it += 1
-        with torch.no_grad():
+        with torch.no_grad(), self.amp():
             noise = (torch.randn_like(a) * POLICY_NOISE).clamp(-NOISE_CLIP, NOISE_CLIP)
-            a2 = (self.actor_target(s2) + noise).clamp(-1.0, 1.0)
+            a2 = (self.actor_target(s2) + noise).clamp(-1.0, 1.0).float()
+        with torch.no_grad():
             drop = self.drops(s2, a2) if self.algo != "td3bc" else None
-        loss = self.critic_loss(s, a, r, s2, a2, not_done, drop)
+        with self.amp():
+            loss = self.critic_loss(s, a, r, s2, a2, not_done, drop)
         self.critic_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.critic_step()
         if self.it % POLICY_FREQ == 0:
-            actor_loss = self.actor_loss(s, a)
+            with self.amp():
+                actor_loss = self.actor_loss(s, a)
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_step()
@@ -283,7 +294,7 @@ def update_case(name, algo, args, od, ad):
     rates_sorted = sorted(rates)
     return {"case": name, "steps_per_s": rates_sorted[len(rates) // 2],
             "extra": {"repeats": [round(r, 1) for r in rates], "threads": torch.get_num_threads(),
-                      "peer": "compiled" if args.compile else "eager", "compile_s": compile_s,
+                      "peer": "compiled" if args.compile else "eager", "bf16_autocast": BF16, "compile_s": compile_s,
                       "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, **cfg}}
 
 
@@ -486,11 +497,14 @@ def main():
     ap.add_argument("--compile", action="store_true", help="torch.compile the update (see the module doc)")
     ap.add_argument("--dataset", help="a D4RL-layout file for the update cases (its dims win)")
     ap.add_argument("--threads", type=int, help="torch intra-op threads and SciPy workers (default: all cores)")
+    ap.add_argument("--bf16", action="store_true", help="run the forward passes under bf16 autocast")
+    ap.add_argument("--algos", default="darl,tqc,td3bc", help="with --real-suite: which updates")
     ap.add_argument("--real-suite", metavar="PATH",
                     help="darl bench --case real's rows: darl, tqc, td3bc on PATH and on 1M synthetic rows, "
                          "named <algo>-<data>-<threads>t")
     args = ap.parse_args()
-    global WORKERS
+    global WORKERS, BF16
+    BF16 = args.bf16
     if args.threads:
         torch.set_num_threads(args.threads)
         WORKERS = args.threads
@@ -499,7 +513,7 @@ def main():
         label = os.path.basename(args.real_suite).rsplit(".", 1)[0].replace("-v2", "")
         for data, path in [(label, args.real_suite), ("synthetic-1M", None)]:
             args.dataset, args.dataset_size = path, 1_000_000
-            for algo in ["darl", "tqc", "td3bc"]:
+            for algo in args.algos.split(","):
                 out.append(update_case(f"{algo}-{data}-{t}t", algo, args, 11, 3))
                 print(json.dumps(out[-1]), file=sys.stderr)
         print(json.dumps(out, indent=2))

@@ -164,13 +164,15 @@ fn real_cmd(a: &BenchArgs, s: &Sizes) -> Result<()> {
     let read = |p: &Option<PathBuf>| p.as_ref().map_or(Ok(Vec::new()), |p| bench::read_results(p));
     let (peer, compiled) = (read(&a.peer)?, read(&a.peer_compiled)?);
     let md = format!(
-        "## The campaigns' workload, {} thread(s)\n\nMachine: {} ({}); measured {}. Rows `<algo>-<data>-<threads>t`: \
+        "## The campaigns' workload, {} thread(s), {}\n\nMachine: {} ({}); measured {}. Rows `<algo>-<data>-<threads>t`: \
          the update on the real generated set named and on 1M synthetic rows at Hopper sizes, batch 256, the shipped \
-         networks, fp32, median of {} windows.\n\n{}{}",
+         networks, {} precision, median of {} windows.\n\n{}{}",
         tch::get_num_threads(),
+        a.precision,
         bench::cpu_line(),
         bench::cpu_flags(),
         bench::today(),
+        a.precision,
         a.repeats,
         bench::compare_markdown(&results, &peer, &compiled),
         bench::darl_vs_tqc_markdown(&results)
