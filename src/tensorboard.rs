@@ -33,6 +33,30 @@ impl EventWriter {
         Ok(w)
     }
 
+    /// Whether `name` is an event file darl wrote (`events.out.tfevents.<secs>.<host>.<pid>.darl`).
+    pub fn is_darl_stream(name: &str) -> bool {
+        name.starts_with("events.out.tfevents.") && name.ends_with(".darl")
+    }
+
+    /// Removes darl's own event files from `dir` (a missing dir holds none), leaving anything
+    /// else there alone; returns how many it removed.
+    pub fn remove_darl_streams(dir: &Path) -> std::io::Result<usize> {
+        let entries = match std::fs::read_dir(dir) {
+            Ok(e) => e,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+            Err(e) => return Err(e),
+        };
+        let mut n = 0;
+        for e in entries {
+            let e = e?;
+            if e.file_type()?.is_file() && Self::is_darl_stream(&e.file_name().to_string_lossy()) {
+                std::fs::remove_file(e.path())?;
+                n += 1;
+            }
+        }
+        Ok(n)
+    }
+
     pub fn path(&self) -> &Path {
         &self.path
     }

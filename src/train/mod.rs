@@ -329,7 +329,10 @@ fn open_members<'m>(
         })?;
         let tb = match cfg.train.tensorboard {
             true => Some(tensorboard::open(run_dir, &cfg_yaml, &metrics_path, device, cfg.train.precision)?),
-            false => None,
+            false => {
+                tensorboard::remove_stale(run_dir)?;
+                None
+            }
         };
         members.push(Member { cfg, run_dir, rng, evals, metrics, cfg_yaml, cfg_sha, wall_before, tb });
     }

@@ -16,8 +16,9 @@ pub(super) fn err(run_dir: &Path, e: std::io::Error) -> TrainError {
     TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: format!("tb/: {e}") }
 }
 
-/// A fresh `RUN_DIR/tb/` holding the resolved config and the provenance as text (step 0) and
-/// every line of `metrics` (already cut back to the start step).
+/// A fresh darl stream in `RUN_DIR/tb/` holding the resolved config and the provenance as text
+/// (step 0) and every line of `metrics` (already cut back to the start step). darl's earlier
+/// event files there are replaced; any other file in `tb/` is left alone.
 pub(super) fn open(
     run_dir: &Path,
     cfg_yaml: &str,
@@ -26,10 +27,7 @@ pub(super) fn open(
     precision: Precision,
 ) -> Result<EventWriter, TrainError> {
     let dir = run_dir.join("tb");
-    match std::fs::remove_dir_all(&dir) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(err(run_dir, e)),
-        _ => {}
-    }
+    EventWriter::remove_darl_streams(&dir).map_err(|e| err(run_dir, e))?;
     let mut tb = EventWriter::create(&dir).map_err(|e| err(run_dir, e))?;
     let prov = crate::provenance::Provenance::here(device, precision).with_config(cfg_yaml);
     let prov = serde_json::to_string_pretty(&prov).unwrap_or_default();
@@ -52,4 +50,18 @@ pub(super) fn open(
 /// The scalars of one `metrics.csv` line (columns of [`metrics_header`]), then a flush.
 pub(super) fn mirror_line(tb: &mut EventWriter, line: &str) -> std::io::Result<()> {
     crate::tensorboard::mirror_csv_line(tb, metrics_header(), line)
+}
+
+/// With TensorBoard off (`--no-tensorboard`), a stream an earlier session left in `RUN_DIR/tb/`
+/// would stop at an earlier step while the run goes on: it is removed, and said.
+pub(super) fn remove_stale(run_dir: &Path) -> Result<(), TrainError> {
+    let dir = run_dir.join("tb");
+    let n = EventWriter::remove_darl_streams(&dir).map_err(|e| err(run_dir, e))?;
+    if n > 0 {
+        eprintln!(
+            "darl: TensorBoard is off for this run: removed its stale stream in {} ({n} event file(s) that stopped at an earlier step)",
+            dir.display()
+        );
+    }
+    Ok(())
 }

@@ -176,6 +176,41 @@ fn tensorboard_can_be_turned_off_and_on_at_resume() {
     assert!(tb["points"].as_u64().unwrap() > 0, "{tb}");
 }
 
+/// A resume replaces only darl's own event files in `tb/` (a user's file there stays), and a
+/// resume with `--no-tensorboard` removes the stream that would otherwise stop at an earlier
+/// step while the run goes on, and says so.
+#[test]
+fn a_resume_touches_only_darls_own_tensorboard_files() {
+    reference();
+    let (out, code, stderr) = interrupt_n("tb-own", "TERM", clock_rand(13, 150), 1, &[]);
+    assert_eq!(code, Some(130), "{stderr}");
+    let tb = out.join("tb");
+    let mine = tb.join("my-notes.txt");
+    std::fs::write(&mine, "a user's file").unwrap();
+    let darl_files = || -> Vec<String> {
+        std::fs::read_dir(&tb)
+            .unwrap()
+            .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+            .filter(|n| n.ends_with(".darl"))
+            .collect()
+    };
+    assert_eq!(darl_files().len(), 1, "{:?}", darl_files());
+    let r = darl(&["train", "--resume", out.to_str().unwrap(), "--no-tensorboard"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(darl_files().is_empty(), "the stale stream is still there: {:?}", darl_files());
+    assert!(r.stderr.contains("removed its stale stream"), "{}", r.stderr);
+    assert_eq!(std::fs::read_to_string(&mine).unwrap(), "a user's file", "the user's file was touched");
+    // With TensorBoard on again, the stream is rebuilt beside the user's file.
+    let (out2, code, stderr) = interrupt_n("tb-own-2", "TERM", clock_rand(14, 150), 1, &[]);
+    assert_eq!(code, Some(130), "{stderr}");
+    std::fs::write(out2.join("tb/my-notes.txt"), "kept").unwrap();
+    let r = darl(&["train", "--resume", out2.to_str().unwrap()]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(std::fs::read_to_string(out2.join("tb/my-notes.txt")).unwrap(), "kept");
+    let tbv = read_tensorboard(&out2);
+    assert_eq!(tbv["dups"], serde_json::json!({}), "{tbv}");
+}
+
 #[test]
 fn sigterm_writes_a_checkpoint_and_says_how_to_resume() {
     reference();
