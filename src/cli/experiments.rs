@@ -147,10 +147,11 @@ pub(super) fn calibrate_cmd(a: &CalibrateArgs) -> Result<()> {
         match json {
             true => println!("{}", serde_json::to_string_pretty(&r)?),
             false => print!(
-                "{} at step {}: {} transitions sampled\n{}",
+                "{} at step {}: {} transitions sampled\n{}{}",
                 ck.display(),
                 st.step,
                 r.samples,
+                calibration::non_adaptive_note(cfg.algo, "drop tables"),
                 calibration::distances_text(&r)
             ),
         }

@@ -317,6 +317,18 @@ impl DropRow {
     }
 }
 
+/// The line that says a run of `algo` never truncated adaptively, so `what` (drop counts it
+/// is shown) describe darl's rule on its policy, not anything the run did; empty for darl.
+pub fn non_adaptive_note(algo: Algo, what: &str) -> String {
+    if algo == Algo::Darl {
+        return String::new();
+    }
+    format!(
+        "note: a {} run has no adaptive truncation: the {what} below apply darl's rule to this run's policy, which this run never used\n",
+        algo.name()
+    )
+}
+
 /// The report for a person: the sample and drop range, a note where the run (`algo`) never
 /// truncated adaptively, each reference's R values, then the rows ([`to_text`]). `source` is
 /// the checkpoint as named, `step` its step.

@@ -33,7 +33,20 @@ pub fn lines_for(
         let names: Vec<String> = runs_dirs.iter().map(|d| d.display().to_string()).collect();
         return Err(super::ReportError::Empty(format!("no eval.json under {}", names.join(", "))));
     }
-    let campaign = campaign.map(|c| super::find_runs(&[c.to_path_buf()])).transpose()?;
+    let campaign = match campaign {
+        Some(c) => {
+            let found = super::find_runs(&[c.to_path_buf()])?;
+            // A campaign with no finished run cannot give the budget and seeds its line quotes.
+            if found.is_empty() {
+                return Err(super::ReportError::Empty(format!(
+                    "--campaign {}: no eval.json under it (no finished run); name the campaign's sweep directory",
+                    c.display()
+                )));
+            }
+            Some(found)
+        }
+        None => None,
+    };
     lines(&runs, &Sources { full_config, verdicts, campaign: campaign.as_deref(), curves })
 }
 

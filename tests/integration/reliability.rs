@@ -337,6 +337,29 @@ fn calibrate_measures_under_another_feature_net_and_refuses_other_keys() {
     assert!(r.code == 1 && r.stderr.contains("uncertainty.* and truncation.*"), "{}: {}", r.code, r.stderr);
 }
 
+/// `calibrate` on a run that never truncated adaptively (bc) says so above its drop tables,
+/// `--distances` included (it printed them with no note); a darl run's report has no note.
+#[test]
+fn calibrate_notes_a_run_without_adaptive_truncation() {
+    let out = scratch("rel").join("bc-run");
+    let _ = std::fs::remove_dir_all(&out);
+    let cfg = write_config("bc.yaml", &config_text("").replace("algo: darl", "algo: bc"));
+    let args = train_args(&cfg, out.to_str().unwrap());
+    let r = darl(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let run = out.to_str().unwrap();
+    for extra in [&[][..], &["--distances"][..]] {
+        let mut a = vec!["calibrate", "--checkpoint", run, "--samples", "50"];
+        a.extend_from_slice(extra);
+        let r = darl(&a);
+        assert_eq!(r.code, 0, "{extra:?}: {}", r.stderr);
+        assert!(r.stdout.contains("note: a bc run has no adaptive truncation"), "{extra:?}: {}", r.stdout);
+    }
+    let r = darl(&["calibrate", "--checkpoint", reference().to_str().unwrap(), "--samples", "50", "--distances"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(!r.stdout.contains("note:"), "{}", r.stdout);
+}
+
 /// Every `--checkpoint` form checks the seal: a `checkpoints/step-N` directory given directly,
 /// with a bit flipped in model.pt, is refused by eval, rollout and calibrate (exit 1, naming the
 /// file and the manifest); with +inf weights under a valid seal, each names the tensor, and so

@@ -220,4 +220,19 @@ fn context_lines_come_from_the_committed_files() {
     std::fs::write(&copy, "| task | tqc vs bc |\n| --- | --- |\n| x | ties |\n").unwrap();
     let r = darl(&["context", &s(&d), &s(&t), "--full-config", &s(&full), "--verdicts", &s(&copy)]);
     assert!(r.code != 0 && r.stderr.contains("compare.md") && r.stderr.contains("td3bc, darl"), "{}", r.stderr);
+    // A --campaign directory with no finished run is refused, naming it (it was taken silently).
+    let empty = dir.join("empty-campaign");
+    std::fs::create_dir_all(&empty).unwrap();
+    let r = darl(&[
+        "context",
+        &s(&d),
+        &s(&t),
+        "--full-config",
+        &s(&full),
+        "--verdicts",
+        &s(&compare),
+        "--campaign",
+        &s(&empty),
+    ]);
+    assert!(r.code != 0 && r.stderr.contains("--campaign") && r.stderr.contains("empty-campaign"), "{}", r.stderr);
 }
