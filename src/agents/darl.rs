@@ -235,29 +235,60 @@ mod equivalence {
     use super::*;
     use std::collections::BTreeMap;
 
-    /// The floored k-NN query is an optimisation only: an agent that queries every R_k exactly
-    /// ends up with bit-identical parameters.
-    #[test]
-    fn training_with_the_floored_query_is_bit_identical() {
+    /// The small DARL these tests train, seeded: its config and a dataset whose narrow behaviour
+    /// actions leave a fresh policy's actions partly out of distribution.
+    fn setup(seed: i64) -> (Config, Tensor, Tensor) {
         let yaml = "algo: darl\ntask: hopper-medium-v2\nseed: 0\n\
             train: {steps: 40, batch_size: 64}\n\
             actor: {hidden: [32, 32]}\ncritic: {n_critics: 3, n_quantiles: 5, hidden: [32, 32]}\n\
             truncation: {eta: 10.0, c_min: 2, c_max: 12}\n";
         let cfg = Config::from_yaml(yaml, std::path::Path::new("t.yaml")).unwrap();
+        tch::manual_seed(seed);
+        let s = Tensor::randn([4000, 5], (Kind::Float, Device::Cpu));
+        let a = Tensor::randn([4000, 2], (Kind::Float, Device::Cpu)) * 0.1;
+        (cfg, s, a)
+    }
+
+    /// 64 dataset pairs with random rewards, no terminals, smoothing noise; next states are the
+    /// drawn states shifted by one.
+    fn batch(s: &Tensor, a: &Tensor) -> Batch {
         let cpu = (Kind::Float, Device::Cpu);
-        tch::manual_seed(9);
-        let (m, od, ad) = (4000, 5, 2);
-        let s = Tensor::randn([m, od], cpu);
-        // Narrow behaviour actions, so a fresh policy's actions are partly out of distribution.
-        let a = Tensor::randn([m, ad], cpu) * 0.1;
-        let make = || {
-            let u = DistanceUncertainty::fit(&s, &a, &cfg.uncertainty, 0).unwrap();
-            let nets = ActorCritic::new(&cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
-            Darl::new(std::slice::from_ref(&cfg), nets, vec![Some(Rc::new(u))], Device::Cpu)
-        };
+        let idx = Tensor::randint(s.size()[0], [64], (Kind::Int64, Device::Cpu));
+        Batch {
+            obs: s.index_select(0, &idx),
+            actions: a.index_select(0, &idx),
+            reward: Tensor::randn([64], cpu),
+            next_obs: s.index_select(0, &idx.roll([1], [0])),
+            terminal: Tensor::zeros([64], cpu),
+            noise: Tensor::randn([64, a.size()[1]], cpu),
+        }
+    }
+
+    /// An agent on (s, a), its estimator optionally also on a [`crate::uncertainty::DeviceKnn`].
+    fn agent(cfg: &Config, s: &Tensor, a: &Tensor, device_index: bool) -> Darl {
+        let mut u = DistanceUncertainty::fit(s, a, &cfg.uncertainty, 0).unwrap();
+        if device_index {
+            let pts = u.features(s, a);
+            u = u.with_device_index(&pts, Device::Cpu).unwrap();
+        }
+        let nets = ActorCritic::new(cfg, 1, s.size()[1], a.size()[1], 1.0, cfg.critic.n_quantiles, Device::Cpu);
+        Darl::new(std::slice::from_ref(cfg), nets, vec![Some(Rc::new(u))], Device::Cpu)
+    }
+
+    fn assert_same_state(x: &Darl, y: &Darl) {
+        for ((name, a), (_, b)) in x.state(0).iter().zip(y.state(0).iter()) {
+            assert!(a.equal(b), "{name} differs");
+        }
+    }
+
+    /// The floored k-NN query is an optimisation only: an agent that queries every R_k exactly
+    /// ends up with bit-identical parameters.
+    #[test]
+    fn training_with_the_floored_query_is_bit_identical() {
+        let (cfg, s, a) = setup(9);
         // Same start: the second agent loads the first one's state (the global libtorch
         // generator is shared with tests running on other threads).
-        let (mut fast, mut exact) = (make(), make());
+        let (mut fast, mut exact) = (agent(&cfg, &s, &a, false), agent(&cfg, &s, &a, false));
         let start: BTreeMap<String, Tensor> = fast.state(0).into_iter().collect();
         exact.load_state(0, &start).unwrap();
         assert!(fast.members[0].floor_sq > 0.0 && fast.members[0].ceil_sq.is_finite());
@@ -265,82 +296,38 @@ mod equivalence {
         exact.members[0].ceil_sq = f32::INFINITY;
         let mut drops = Vec::new();
         for step in 0..40u64 {
-            let idx = Tensor::randint(m, [64], (Kind::Int64, Device::Cpu));
-            let batch = Batch {
-                obs: s.index_select(0, &idx),
-                actions: a.index_select(0, &idx),
-                reward: Tensor::randn([64], cpu),
-                next_obs: s.index_select(0, &idx.roll([1], [0])),
-                terminal: Tensor::zeros([64], cpu),
-                noise: Tensor::randn([64, ad], cpu),
-            };
-            let _ = fast.update(&batch, step, false);
-            if let Some(st) = exact.update(&batch, step, step % 5 == 0) {
+            let b = batch(&s, &a);
+            let _ = fast.update(&b, step, false);
+            if let Some(st) = exact.update(&b, step, step % 5 == 0) {
                 drops.push((st[0].drop_mean, st[0].u_p50, st[0].drop_at_max));
             }
         }
-        for ((name, x), (_, y)) in fast.state(0).iter().zip(exact.state(0).iter()) {
-            assert!(x.equal(y), "{name} differs");
-        }
+        assert_same_state(&fast, &exact);
         // Not vacuous: in one batch, most targets at C_min (U_c below (C_min + ½)/η: floor hits)
         // and some above it (full searches).
         assert!(drops.iter().any(|(d, p50, _)| *d > 2.0 && *p50 < 0.25), "(drop mean, U_c median, at C_max) {drops:?}");
         // ... and some at C_max (ceiling hits).
         assert!(drops.iter().any(|(_, _, m)| *m > 0.0), "{drops:?}");
     }
-}
-
-#[cfg(test)]
-mod device_knn {
-    use super::*;
-    use std::collections::BTreeMap;
 
     /// A step that queries the device k-NN (what a CUDA run does) trains exactly as one that
     /// queries the tree, here on CPU: R_k only sets the drop counts, and they agree (40 steps,
     /// the floored-and-ceiled tree query against the device's exact one).
     #[test]
     fn training_through_the_device_knn_is_bit_identical() {
-        let yaml = "algo: darl\ntask: hopper-medium-v2\nseed: 0\n\
-            train: {steps: 40, batch_size: 64}\n\
-            actor: {hidden: [32, 32]}\ncritic: {n_critics: 3, n_quantiles: 5, hidden: [32, 32]}\n\
-            truncation: {eta: 10.0, c_min: 2, c_max: 12}\n";
-        let cfg = Config::from_yaml(yaml, std::path::Path::new("t.yaml")).unwrap();
-        let cpu = (Kind::Float, Device::Cpu);
-        tch::manual_seed(10);
-        let (m, od, ad) = (4000, 5, 2);
-        let s = Tensor::randn([m, od], cpu);
-        let a = Tensor::randn([m, ad], cpu) * 0.1;
-        let make = |device_index: bool| {
-            let mut u = DistanceUncertainty::fit(&s, &a, &cfg.uncertainty, 0).unwrap();
-            if device_index {
-                let pts = u.features(&s, &a);
-                u = u.with_device_index(&pts, Device::Cpu).unwrap();
-            }
-            let nets = ActorCritic::new(&cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
-            Darl::new(std::slice::from_ref(&cfg), nets, vec![Some(Rc::new(u))], Device::Cpu)
-        };
-        let (mut tree, mut dev) = (make(false), make(true));
+        let (cfg, s, a) = setup(10);
+        let (mut tree, mut dev) = (agent(&cfg, &s, &a, false), agent(&cfg, &s, &a, true));
         let start: BTreeMap<String, Tensor> = tree.state(0).into_iter().collect();
         dev.load_state(0, &start).unwrap();
         let mut spread = false;
         for step in 0..40u64 {
-            let idx = Tensor::randint(m, [64], (Kind::Int64, Device::Cpu));
-            let batch = Batch {
-                obs: s.index_select(0, &idx),
-                actions: a.index_select(0, &idx),
-                reward: Tensor::randn([64], cpu),
-                next_obs: s.index_select(0, &idx.roll([1], [0])),
-                terminal: Tensor::zeros([64], cpu),
-                noise: Tensor::randn([64, ad], cpu),
-            };
-            let _ = tree.update(&batch, step, false);
-            if let Some(st) = dev.update(&batch, step, step % 5 == 0) {
+            let b = batch(&s, &a);
+            let _ = tree.update(&b, step, false);
+            if let Some(st) = dev.update(&b, step, step % 5 == 0) {
                 spread |= st[0].drop_mean > 2.0 && st[0].drop_at_max < 1.0;
             }
         }
-        for ((name, x), (_, y)) in tree.state(0).iter().zip(dev.state(0).iter()) {
-            assert!(x.equal(y), "{name} differs");
-        }
+        assert_same_state(&tree, &dev);
         assert!(spread, "no logged step had drop counts above C_min: the comparison is vacuous");
     }
 }
