@@ -82,12 +82,10 @@ impl Agent for Darl {
         let next_atoms = stage("target critics", || {
             tch::no_grad(|| n.critic_target.forward_members(&Tensor::cat(&[&batch.next_obs, &next_a], 1), s))
         }); // [S·B, N_C, N_A]
-        let pred = stage("critic forward", || {
-            n.critic.forward_members(&Tensor::cat(&[&batch.obs, &batch.actions], 1), s)
-        }); // [S·B, N_C, N_A]
-        let (drop, unc) = stage("drop counts", || {
-            tch::no_grad(|| member_drops(members, &dist, b, total, batch.obs.device()))
-        }); // [S·B]
+        let pred =
+            stage("critic forward", || n.critic.forward_members(&Tensor::cat(&[&batch.obs, &batch.actions], 1), s)); // [S·B, N_C, N_A]
+        let (drop, unc) =
+            stage("drop counts", || tch::no_grad(|| member_drops(members, &dist, b, total, batch.obs.device()))); // [S·B]
         let c_min_all = members.iter().map(|m| m.truncation.range().0).min().unwrap_or(0);
         let (target, mask) = stage("sort and truncation", || {
             tch::no_grad(|| truncated_target(&next_atoms, &drop, &batch.reward, &batch.terminal, c.gamma, c_min_all))

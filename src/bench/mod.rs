@@ -11,8 +11,8 @@ pub use markdown::{bound_markdown, compare_markdown};
 pub use packing::{cpu_has_amx_bf16, packing_table};
 pub use profile::{profile_case, profile_markdown};
 pub use suite::{
-    cpu_flags, cpu_line, darl_vs_tqc_markdown, human, machine_facts, machine_header, one_case, real_suite, suite, today,
-    CaseRequest,
+    cpu_flags, cpu_line, darl_vs_tqc_markdown, human, machine_facts, machine_header, one_case, real_suite, suite,
+    today, CaseRequest,
 };
 
 use std::time::Instant;
@@ -314,11 +314,21 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
     let floor_sq = crate::agents::truncation::drop_floor_sq(&u, tr.eta, tr.c_min, tr.c_max);
     let ceil_sq = crate::agents::truncation::drop_ceil_sq(&u, tr.eta, tr.c_min, tr.c_max);
     // The device k-NN on this CPU (what a CUDA step queries instead), for the crossover.
-    let dk = crate::uncertainty::DeviceKnn::new(&u.features(&data.obs, &data.actions), cfg.uncertainty.k, sizes.device)?;
+    let dk =
+        crate::uncertainty::DeviceKnn::new(&u.features(&data.obs, &data.actions), cfg.uncertainty.k, sizes.device)?;
     // The feature net on the device too, so the device path is timed as a CUDA step runs it.
-    let u_dev = sizes.device.is_cuda().then(|| {
-        crate::uncertainty::DistanceUncertainty::fit(&data.obs.to_device(sizes.device), &data.actions.to_device(sizes.device), &cfg.uncertainty, 0)
-    }).transpose()?;
+    let u_dev = sizes
+        .device
+        .is_cuda()
+        .then(|| {
+            crate::uncertainty::DistanceUncertainty::fit(
+                &data.obs.to_device(sizes.device),
+                &data.actions.to_device(sizes.device),
+                &cfg.uncertainty,
+                0,
+            )
+        })
+        .transpose()?;
     let mut dev_times = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let (mut times, mut train_times, mut searched, mut queried) = (Vec::new(), Vec::new(), 0usize, 0usize);

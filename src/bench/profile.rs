@@ -22,7 +22,8 @@ pub fn profile_case(name: &str, algo: Algo, sizes: &Sizes, steps: u64, warmup: u
     let (od, ad) = (t.obs.dim as i64, t.actions.dim as i64);
     let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
     let data = DeviceData::new(&t, &norm, sizes.device);
-    let mut agent = crate::agents::build(std::slice::from_ref(&cfg), od, ad, 1.0, &data.obs, &data.actions, sizes.device)?;
+    let mut agent =
+        crate::agents::build(std::slice::from_ref(&cfg), od, ad, 1.0, &data.obs, &data.actions, sizes.device)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let log_every = cfg.train.log_every.max(1);
     let mut run = |agent: &mut Box<dyn crate::agents::Agent>, from: u64, n: u64| {
@@ -99,8 +100,20 @@ mod tests {
             device: tch::Device::Cpu,
         };
         let r = profile_case("p", Algo::Darl, &sizes, 30, 2).unwrap();
-        let stages: Vec<String> = r.extra["stages"].as_array().unwrap().iter().map(|p| p[0].as_str().unwrap().to_string()).collect();
-        let want = ["sampling", "target action", "features", "k-NN", "target critics", "critic forward", "drop counts", "sort and truncation", "critic loss", "critic backward + Adam"];
+        let stages: Vec<String> =
+            r.extra["stages"].as_array().unwrap().iter().map(|p| p[0].as_str().unwrap().to_string()).collect();
+        let want = [
+            "sampling",
+            "target action",
+            "features",
+            "k-NN",
+            "target critics",
+            "critic forward",
+            "drop counts",
+            "sort and truncation",
+            "critic loss",
+            "critic backward + Adam",
+        ];
         assert_eq!(&stages[..want.len()], &want, "{stages:?}");
         assert!(stages.iter().any(|s| s == "Polyak") && stages.iter().any(|s| s.starts_with("actor")), "{stages:?}");
         let (other, step) = (r.extra["other_ms"].as_f64().unwrap(), r.extra["step_ms"].as_f64().unwrap());

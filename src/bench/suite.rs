@@ -31,7 +31,11 @@ pub fn one_case(r: &CaseRequest, invocation: &str) -> Result<(BenchResult, Optio
         "loss-check" => loss_check_case()?,
         "gemm" => gemm_case()?,
         "profile" | "profile-tqc" => {
-            let (algo, label) = if r.case == "profile" { (crate::config::Algo::Darl, "darl") } else { (crate::config::Algo::Tqc, "tqc") };
+            let (algo, label) = if r.case == "profile" {
+                (crate::config::Algo::Darl, "darl")
+            } else {
+                (crate::config::Algo::Tqc, "tqc")
+            };
             let steps = (r.seconds * 40.0).max(200.0) as u64;
             let res = super::profile_case(&format!("profile-{label}"), algo, s, steps, 200)?;
             let md = format!(
@@ -167,7 +171,13 @@ pub fn cpu_flags() -> String {
     let has = |f: &str| flags.contains(f);
     format!(
         "{}, {}, {}",
-        if has("avx512f") { "AVX-512" } else if has("avx2") { "AVX2 (no AVX-512)" } else { "no AVX2" },
+        if has("avx512f") {
+            "AVX-512"
+        } else if has("avx2") {
+            "AVX2 (no AVX-512)"
+        } else {
+            "no AVX2"
+        },
         if has("avx512_bf16") || has("amx_bf16") { "native bf16" } else { "bf16 emulated" },
         if has("amx_bf16") { "AMX-BF16" } else { "no AMX" }
     )
@@ -175,7 +185,8 @@ pub fn cpu_flags() -> String {
 
 /// Today's date (UTC), `YYYY-MM-DD`.
 pub fn today() -> String {
-    let days = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs() / 86_400) as i64;
+    let days =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs() / 86_400) as i64;
     // Civil from days (H. Hinnant's algorithm).
     let z = days + 719_468;
     let era = z.div_euclid(146_097);

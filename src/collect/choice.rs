@@ -197,6 +197,18 @@ pub fn check_set_score(set: &str, score: f64, target: f64) -> std::result::Resul
     }
 }
 
+/// The first candidate whose rolled-out set is at the medium level ([`first_in_band`]).
+#[derive(Debug)]
+pub struct InBand<T> {
+    pub chosen: Candidate,
+    /// The set's own mean score.
+    pub set_score: f64,
+    /// What `make` gave for it (the rows to write).
+    pub rows: T,
+    /// Candidates tried before it whose sets missed the band: (step, the set's score).
+    pub rejected: Vec<(u64, f64)>,
+}
+
 /// Tries the candidates in order: `make(step)` rolls out a set and gives its own score and
 /// rows; the first whose score passes [`check_set_score`] is returned with the rejected ones
 /// (their rows are dropped, never written). All missing is an error naming each.
@@ -205,12 +217,12 @@ pub fn first_in_band<T>(
     order: &[Candidate],
     target: f64,
     mut make: impl FnMut(&Candidate) -> Result<(f64, T)>,
-) -> Result<(Candidate, f64, T, Vec<(u64, f64)>)> {
+) -> Result<InBand<T>> {
     let mut rejected = Vec::new();
     for c in order {
         let (score, rows) = make(c)?;
         match check_set_score(set, score, target) {
-            Ok(()) => return Ok((c.clone(), score, rows, rejected)),
+            Ok(()) => return Ok(InBand { chosen: c.clone(), set_score: score, rows, rejected }),
             Err(line) => {
                 eprintln!("darl collect: {line}; not recorded (policy of env step {})", c.step);
                 rejected.push((c.step, score));
@@ -292,10 +304,11 @@ mod tests {
         assert_eq!(steps, vec![55_000, 60_000]);
         // What 50 episodes say of them: the 60k policy is at 66.3, the 55k one at 41.
         let truth = |step: u64| if step == 60_000 { 66.3 } else { 41.0 };
-        let cands: Vec<Candidate> = idx.iter().map(|&i| cand(evals[i].step, evals[i].score_mean.unwrap(), truth(evals[i].step))).collect();
+        let cands: Vec<Candidate> =
+            idx.iter().map(|&i| cand(evals[i].step, evals[i].score_mean.unwrap(), truth(evals[i].step))).collect();
         let order = medium_order(&cands, target);
         assert_eq!(order[0].step, 55_000);
-        let (chosen, score, _, rejected) =
+        let InBand { chosen, set_score: score, rejected, .. } =
             first_in_band("hopper-medium-gen-v2", &order, target, |c| Ok((truth(c.step), ()))).unwrap();
         assert_eq!(chosen.step, 55_000);
         assert!((score - target).abs() <= SET_BAND, "{score}");
@@ -308,7 +321,8 @@ mod tests {
         let order = vec![cand(60_000, 53.9, 50.0), cand(55_000, 34.9, 38.0)];
         // The closest by evaluation rolls out a set at 66.3: refused; the next gives 40.2.
         let sets = |c: &Candidate| if c.step == 60_000 { 66.3 } else { 40.2 };
-        let (chosen, score, _, rejected) = first_in_band("s", &order, target, |c| Ok((sets(c), ()))).unwrap();
+        let InBand { chosen, set_score: score, rejected, .. } =
+            first_in_band("s", &order, target, |c| Ok((sets(c), ()))).unwrap();
         assert_eq!((chosen.step, score), (55_000, 40.2));
         assert_eq!(rejected, vec![(60_000, 66.3)]);
         // Every set missing: refused, naming the set, the band and each try.
@@ -359,6 +373,11 @@ mod tests {
         c.write(&p).unwrap();
         assert_eq!(PolicyChoice::read(&p).unwrap(), Some(c.clone()));
         let l = c.line();
-        assert!(l.contains("55k: quick 34.9 → 41.0 over 50 ep.") && l.contains("set score 42.5") && l.contains("60k's set scored 66.3"), "{l}");
+        assert!(
+            l.contains("55k: quick 34.9 → 41.0 over 50 ep.")
+                && l.contains("set score 42.5")
+                && l.contains("60k's set scored 66.3"),
+            "{l}"
+        );
     }
 }

@@ -42,8 +42,8 @@ fn io_err(path: &Path, message: impl std::fmt::Display) -> CollectError {
     CollectError::Io { path: path.to_path_buf(), message: message.to_string() }
 }
 
-pub use rows::{rollouts, Behaviour, Rows, SacBehaviour, Uniform};
 pub use choice::PolicyChoice;
+pub use rows::{rollouts, Behaviour, Rows, SacBehaviour, Uniform};
 pub use sac_run::{EvalPoint, SacRun};
 
 use crate::agents::sac::SacConfig;
@@ -187,7 +187,9 @@ fn check_reuse(o: &CollectOptions, out: &std::path::Path) -> Result<()> {
     // A medium set is at the medium level or not a medium set (files made before the check).
     if let (Level::Medium, Some(target)) = (o.level, o.task.family.and_then(medium_target_score)) {
         let score = crate::scores::summarize(&ds.episodes().iter().map(|e| e.ret).collect::<Vec<_>>(), o.task.family);
-        if let Err(line) = choice::check_set_score(&out.display().to_string(), score.score_mean.unwrap_or(f64::NAN), target) {
+        if let Err(line) =
+            choice::check_set_score(&out.display().to_string(), score.score_mean.unwrap_or(f64::NAN), target)
+        {
             diff.push(line);
         }
     }
@@ -295,12 +297,16 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
                     let crossing = medium_point(&run.evals, family, false).ok_or_else(|| not_medium(o, &run))?;
                     let idx = choice::medium_candidates(&run.evals, target, crossing);
                     let order = choice::medium_order(&evaluate_snapshots(o, &run, &idx, scale)?, target);
-                    let (chosen, set_score, rows, rejected) = choice::first_in_band(&set, &order, target, |c| {
-                        let rows = rollout_policy(o, &run, c.step, scale)?;
-                        let score = crate::scores::summarize(&rows.episode_returns(), family).score_mean;
-                        Ok((score.unwrap_or(f64::NAN), rows))
-                    })?;
-                    eprintln!("darl collect: {set}: the policy of env step {} gives a set scoring {set_score:.1}", chosen.step);
+                    let choice::InBand { chosen, set_score, rows, rejected } =
+                        choice::first_in_band(&set, &order, target, |c| {
+                            let rows = rollout_policy(o, &run, c.step, scale)?;
+                            let score = crate::scores::summarize(&rows.episode_returns(), family).score_mean;
+                            Ok((score.unwrap_or(f64::NAN), rows))
+                        })?;
+                    eprintln!(
+                        "darl collect: {set}: the policy of env step {} gives a set scoring {set_score:.1}",
+                        chosen.step
+                    );
                     write_policy_set(o, &run, &out, chosen.step, Level::Medium, rows)?;
                     PolicyChoice {
                         level: Level::Medium.name().into(),
@@ -344,7 +350,8 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
                 // evaluation at a third of the best return.
                 _ => {
                     run.run(o, o.steps, &|_| false)?;
-                    let i = medium_point(&run.evals, family, run.step() >= o.steps).ok_or_else(|| not_medium(o, &run))?;
+                    let i =
+                        medium_point(&run.evals, family, run.step() >= o.steps).ok_or_else(|| not_medium(o, &run))?;
                     let p = run.evals[i].clone();
                     if o.level == Level::MediumReplay {
                         let mut rows = Rows::new(spec.obs_dim, spec.act_dim);
@@ -402,7 +409,10 @@ fn not_medium(o: &CollectOptions, run: &SacRun) -> CollectError {
 /// The run's evaluation point at `step`.
 fn eval_at(run: &SacRun, step: u64) -> Result<EvalPoint> {
     run.evals.iter().find(|e| e.step == step).cloned().ok_or_else(|| {
-        CollectError::Refused(format!("{}: the SAC run has no evaluated snapshot at env step {step}", run.dir.display()))
+        CollectError::Refused(format!(
+            "{}: the SAC run has no evaluated snapshot at env step {step}",
+            run.dir.display()
+        ))
     })
 }
 
@@ -448,7 +458,10 @@ fn evaluate_snapshots(o: &CollectOptions, run: &SacRun, idx: &[usize], scale: f3
             "darl collect: candidate policy of env step {}: quick evaluation {} → {} over {} episodes",
             c.step,
             c.quick_score.map_or("n/a".into(), |v| format!("{v:.1}")),
-            c.score_mean.map_or(format!("return {:.0}", c.return_mean), |v| format!("{v:.1} ± {:.1}", c.score_se.unwrap_or(0.0))),
+            c.score_mean.map_or(format!("return {:.0}", c.return_mean), |v| format!(
+                "{v:.1} ± {:.1}",
+                c.score_se.unwrap_or(0.0)
+            )),
             c.episodes
         );
         kept.push(c.clone());

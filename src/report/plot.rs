@@ -128,9 +128,11 @@ pub fn plot_curves(runs: &[(PathBuf, EvalSummary)], out_dir: &Path) -> Result<Ve
             let mut mesh = chart.configure_mesh();
             let steps = |x: &f64| step_label(*x);
             if text {
-                mesh.x_desc("gradient steps")
-                    .x_label_formatter(&steps)
-                    .y_desc(if normalized { "normalised score" } else { "return" });
+                mesh.x_desc("gradient steps").x_label_formatter(&steps).y_desc(if normalized {
+                    "normalised score"
+                } else {
+                    "return"
+                });
             } else {
                 mesh.disable_x_axis().disable_y_axis();
             }
@@ -229,7 +231,8 @@ mod tests {
 
     #[test]
     fn step_labels_are_whole_with_units() {
-        let got: Vec<String> = [0.0, 500.0, 2500.0, 20000.0, 100000.0, 1e6, 1.5e6].iter().map(|&x| step_label(x)).collect();
+        let got: Vec<String> =
+            [0.0, 500.0, 2500.0, 20000.0, 100000.0, 1e6, 1.5e6].iter().map(|&x| step_label(x)).collect();
         assert_eq!(got, ["0", "500", "2.5k", "20k", "100k", "1M", "1.5M"]);
     }
 }

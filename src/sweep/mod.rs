@@ -152,12 +152,20 @@ pub fn load_spec(path: &Path) -> Result<SweepSpec, SweepError> {
     // The name becomes results/sweeps/<name>: one plain path component, nothing that climbs.
     let n = spec.name.as_str();
     if n.is_empty() || n == "." || n == ".." || n.contains(['/', '\\']) || n.contains('\0') {
-        return Err(spec_err(path, format!("name: {n:?} must be one plain path component (e.g. table3-gen): it names results/sweeps/<name>")));
+        return Err(spec_err(
+            path,
+            format!("name: {n:?} must be one plain path component (e.g. table3-gen): it names results/sweeps/<name>"),
+        ));
     }
     for (gi, g) in spec.groups.iter().enumerate() {
-        for (axis, empty) in [("algos", g.algos.is_empty()), ("tasks", g.tasks.is_empty()), ("seeds", g.seeds.is_empty())] {
+        for (axis, empty) in
+            [("algos", g.algos.is_empty()), ("tasks", g.tasks.is_empty()), ("seeds", g.seeds.is_empty())]
+        {
             if empty {
-                return Err(spec_err(path, format!("groups[{gi}].{axis}: empty, so the group has no runs; list at least one")));
+                return Err(spec_err(
+                    path,
+                    format!("groups[{gi}].{axis}: empty, so the group has no runs; list at least one"),
+                ));
             }
         }
         let mut seen = std::collections::BTreeSet::new();

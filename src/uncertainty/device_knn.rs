@@ -71,7 +71,7 @@ impl DeviceKnn {
         while start < m {
             let len = chunk.min(m - start);
             let p = self.points.narrow(0, start, len); // [len, D]
-            // |x|² + |p|² − 2 x·pᵀ: one broadcast sum, one addmm into it, clamped in place.
+                                                       // |x|² + |p|² − 2 x·pᵀ: one broadcast sum, one addmm into it, clamped in place.
             let base = &x_sq + self.sq_norms.narrow(0, start, len).unsqueeze(0); // [q, len]
             let mut d2 = base.addmm(&x_neg2, &p.transpose(0, 1));
             let _ = d2.clamp_min_(0.0);
@@ -119,7 +119,8 @@ mod tests {
     fn equals_the_tree_on_random_points_across_chunks() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         // More rows than one chunk, so the k-smallest merge across chunks runs.
-        let pts: Vec<Point> = (0..CHUNK as usize + 5_000).map(|_| std::array::from_fn(|_| rng.random_range(-2.0..2.0))).collect();
+        let pts: Vec<Point> =
+            (0..CHUNK as usize + 5_000).map(|_| std::array::from_fn(|_| rng.random_range(-2.0..2.0))).collect();
         let qs: Vec<Point> = (0..256).map(|_| std::array::from_fn(|_| rng.random_range(-3.0..3.0))).collect();
         for k in [1usize, 5, 10] {
             assert_agree(&pts, &qs, k);
@@ -132,7 +133,8 @@ mod tests {
     fn equals_the_tree_with_duplicates_and_ties() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let base: Vec<Point> = (0..500).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0))).collect();
-        let mut pts: Vec<Point> = base.iter().enumerate().flat_map(|(i, p)| std::iter::repeat_n(*p, 1 + i % 4)).collect();
+        let mut pts: Vec<Point> =
+            base.iter().enumerate().flat_map(|(i, p)| std::iter::repeat_n(*p, 1 + i % 4)).collect();
         // A lattice: many exactly equal distances from its centre.
         for i in 0..6 {
             for j in 0..6 {
@@ -164,19 +166,24 @@ mod tests {
         let (s, a) = match crate::data::load(&path) {
             Ok(d) => {
                 let n = 40_000usize.min(d.rows());
-                let s = Tensor::from_slice(&d.observations.data[..n * d.obs_dim()]).view([n as i64, d.obs_dim() as i64]);
+                let s =
+                    Tensor::from_slice(&d.observations.data[..n * d.obs_dim()]).view([n as i64, d.obs_dim() as i64]);
                 let a = Tensor::from_slice(&d.actions.data[..n * d.act_dim()]).view([n as i64, d.act_dim() as i64]);
                 (s, a)
             }
             Err(_) => {
                 tch::manual_seed(5);
-                (Tensor::randn([40_000, 11], (Kind::Float, Device::Cpu)), Tensor::rand([40_000, 3], (Kind::Float, Device::Cpu)) * 2.0 - 1.0)
+                (
+                    Tensor::randn([40_000, 11], (Kind::Float, Device::Cpu)),
+                    Tensor::rand([40_000, 3], (Kind::Float, Device::Cpu)) * 2.0 - 1.0,
+                )
             }
         };
         let cfg = crate::config::UncertaintyConfig::default();
         let u = crate::uncertainty::DistanceUncertainty::fit(&s, &a, &cfg, 0).unwrap();
         let pts = u.features(&s, &a);
-        let noisy = (a.narrow(0, 0, 256) + Tensor::randn([256, a.size()[1]], (Kind::Float, Device::Cpu)) * 0.3).clamp(-1.0, 1.0);
+        let noisy = (a.narrow(0, 0, 256) + Tensor::randn([256, a.size()[1]], (Kind::Float, Device::Cpu)) * 0.3)
+            .clamp(-1.0, 1.0);
         let qs = u.features(&s.narrow(0, 0, 256), &noisy);
         assert_agree(&pts, &qs, cfg.k);
     }

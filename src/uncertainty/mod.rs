@@ -12,8 +12,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use tch::{Device, Kind, Tensor};
 
-pub use features::{AuthorsFeatureNet, FeatureNet, Features};
 pub use device_knn::DeviceKnn;
+pub use features::{AuthorsFeatureNet, FeatureNet, Features};
 pub use index::{KnnIndex, Point};
 
 use crate::config::FEATURE_DIM;
