@@ -130,18 +130,23 @@ pub fn colour(t: f64) -> plotters::style::RGBColor {
     plotters::style::RGBColor(c(0), c(1), c(2))
 }
 
-/// A 1-D float tensor as f64 values.
-pub fn to_vec(t: &Tensor) -> Vec<f64> {
-    Vec::<f32>::try_from(t.to_kind(tch::Kind::Float).contiguous())
-        .unwrap_or_default()
-        .into_iter()
-        .map(f64::from)
-        .collect()
+/// A 1-D float tensor as f64 values; a tensor that does not convert (another device, a
+/// non-1-D shape) is an error, never an empty list (which would feed an empty AUROC).
+pub fn to_vec(t: &Tensor) -> Result<Vec<f64>, ExperimentError> {
+    let v = Vec::<f32>::try_from(t.to_device(tch::Device::Cpu).to_kind(tch::Kind::Float).contiguous())?;
+    Ok(v.into_iter().map(f64::from).collect())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A tensor that does not convert is an error, not an empty list for the AUROC.
+    #[test]
+    fn to_vec_refuses_what_does_not_convert() {
+        assert_eq!(to_vec(&Tensor::from_slice(&[1.0f32, 2.5])).unwrap(), vec![1.0, 2.5]);
+        assert!(to_vec(&Tensor::ones([2, 3], (tch::Kind::Float, tch::Device::Cpu))).is_err());
+    }
 
     #[test]
     fn auroc_matches_brute_force_pair_counts() {

@@ -107,7 +107,7 @@ pub fn run(ds: &Dataset, opt: &NoiseOptions, out: &Path) -> Result<NoiseReport> 
         let mut base = f64::NAN;
         for &b in &SCALES {
             let ahat = &a + &noise * b;
-            let u = to_vec(&e.score(&s, &ahat));
+            let u = to_vec(&e.score(&s, &ahat))?;
             let med = median(u);
             // DARL's U = l_H·log R_k is a log-distance (can be negative): its rescaled value is
             // the ratio of median R_k, exp((U_b − U_0.01) / l_H); the others are ratios.

@@ -152,8 +152,10 @@ pub fn run(opt: &ToyOptions, out: &Path) -> Result<ToyReport> {
         }
     }
     let (gst, gat) = (norm(&cs), col(&ca));
-    let scores: Vec<(String, Vec<f64>)> =
-        estimators.iter().map(|e| (e.name().to_string(), to_vec(&e.score(&gst, &gat)))).collect();
+    let scores: Vec<(String, Vec<f64>)> = estimators
+        .iter()
+        .map(|e| Ok((e.name().to_string(), to_vec(&e.score(&gst, &gat))?)))
+        .collect::<Result<_, super::ExperimentError>>()?;
     // AUROC of "far" (positive) against "near" cells.
     let region: Vec<Option<bool>> = ca
         .iter()

@@ -8,7 +8,7 @@ use super::{project_path, reusable, slurm, status, Layout, RunSpec, RunStatus, S
 /// sweep was submitted there), pending but reusable from a `reuse:` sweep, or the run dir's
 /// own state.
 pub fn status_rows(spec: &SweepSpec, layout: &Layout, runs: &[RunSpec]) -> Result<Vec<(String, String)>, SweepError> {
-    let queued = if slurm::submissions(layout).is_empty() { Default::default() } else { slurm::queued(layout)? };
+    let queued = if slurm::submissions(layout)?.is_empty() { Default::default() } else { slurm::queued(layout)? };
     // Pending runs that the next `darl sweep` copies from a `reuse:` sweep instead of training.
     let reuse: Vec<PathBuf> = spec.reuse.iter().map(|d| project_path(d)).collect();
     let reusable: HashMap<String, PathBuf> =

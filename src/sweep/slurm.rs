@@ -31,8 +31,22 @@ fn jobs_path(layout: &Layout) -> PathBuf {
     layout.out.join("slurm/jobs.json")
 }
 
-pub fn submissions(layout: &Layout) -> Vec<Submission> {
-    std::fs::read_to_string(jobs_path(layout)).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default()
+/// The sweep's Slurm submissions (`slurm/jobs.json`; none when the file does not exist). A file
+/// that cannot be read or parsed is an error naming it: read as "no jobs", the next submission
+/// would overwrite the record of every earlier one.
+pub fn submissions(layout: &Layout) -> Result<Vec<Submission>, SweepError> {
+    let path = jobs_path(layout);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(SweepError::Io { path, message: format!("cannot read: {e}") }),
+    };
+    serde_json::from_str(&text).map_err(|e| SweepError::Io {
+        path,
+        message: format!(
+            "not a list of Slurm submissions ({e}); fix or remove it (it records the jobs already submitted)"
+        ),
+    })
 }
 
 fn sh_quote(s: &str) -> String {
@@ -79,7 +93,7 @@ pub fn script(layout: &Layout, sweep: &str, names: &[String], opt: &SlurmOptions
 
 /// Run names of a sweep that Slurm still has queued or running (from `squeue`).
 pub fn queued(layout: &Layout) -> Result<BTreeMap<String, String>, SweepError> {
-    let subs = submissions(layout);
+    let subs = submissions(layout)?;
     let mut out = BTreeMap::new();
     if subs.is_empty() {
         return Ok(out);
@@ -134,7 +148,7 @@ pub fn submit(
     }
     let dir = layout.out.join("slurm");
     crate::fsx::create_dir_all(&dir)?;
-    let n = submissions(layout).len();
+    let n = submissions(layout)?.len();
     let path = dir.join(format!("array-{n}.sh"));
     crate::fsx::write(&path, script(layout, sweep, &todo, opt)?)?;
     let o = Command::new("sbatch")
@@ -149,7 +163,7 @@ pub fn submit(
         });
     }
     let job_id = String::from_utf8_lossy(&o.stdout).trim().split(';').next().unwrap_or("").to_string();
-    let mut subs = submissions(layout);
+    let mut subs = submissions(layout)?;
     subs.push(Submission { job_id: job_id.clone(), runs: todo.clone(), script: path.clone() });
     let json = serde_json::to_string_pretty(&subs)
         .map_err(|e| SweepError::Io { path: jobs_path(layout), message: e.to_string() })?;
@@ -164,4 +178,25 @@ pub fn submit(
         path.display()
     );
     Ok(Some(job_id))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// No jobs.json is no submission; an unreadable or unparsable one is an error naming the
+    /// file (it used to read as "no jobs", and the next submission overwrote the record).
+    #[test]
+    fn an_unreadable_jobs_file_is_an_error_not_an_empty_list() {
+        let d = tempfile::tempdir().unwrap();
+        let layout = Layout { out: d.path().to_path_buf() };
+        assert!(submissions(&layout).unwrap().is_empty());
+        std::fs::create_dir_all(d.path().join("slurm")).unwrap();
+        std::fs::write(jobs_path(&layout), "[{\"job_id\": \"12\"").unwrap();
+        let e = submissions(&layout).unwrap_err().to_string();
+        assert!(e.contains("slurm/jobs.json") && e.contains("not a list of Slurm submissions"), "{e}");
+        let ok = Submission { job_id: "7".into(), runs: vec!["a".into()], script: "s.sh".into() };
+        std::fs::write(jobs_path(&layout), serde_json::to_string(&vec![ok]).unwrap()).unwrap();
+        assert_eq!(submissions(&layout).unwrap()[0].job_id, "7");
+    }
 }
