@@ -267,8 +267,9 @@ fn config_of(path: Option<&Path>, req: &TrainRequest) -> Result<Config, PlanErro
 }
 
 /// A config error caused by a `--set KEY=VALUE` names that argument, not a line of the YAML
-/// the value was merged into (which holds a valid value).
-fn set_error(e: ConfigError, sets: &[String]) -> PlanError {
+/// the value was merged into (which holds a valid value). Used by every command that takes
+/// `--set` (train, calibrate).
+pub fn set_error(e: ConfigError, sets: &[String]) -> PlanError {
     let key_of = |kv: &str| kv.split_once('=').map(|(k, _)| k.trim().to_string()).unwrap_or_default();
     let (key, message) = match &e {
         ConfigError::Parse { message, .. } => {

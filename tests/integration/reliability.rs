@@ -335,6 +335,10 @@ fn calibrate_measures_under_another_feature_net_and_refuses_other_keys() {
     assert_ne!(own["quantiles"], authors["quantiles"], "the override must change the feature net");
     let r = darl(&["calibrate", "--checkpoint", run, "--set", "actor.lr=1"]);
     assert!(r.code == 1 && r.stderr.contains("uncertainty.* and truncation.*"), "{}: {}", r.code, r.stderr);
+    // A bad value names the --set argument, not a line past the end of the run's config.yaml.
+    let r = darl(&["calibrate", "--checkpoint", run, "--set", "uncertainty.k=lots"]);
+    assert!(r.code == 1 && r.stderr.contains("--set uncertainty.k=lots"), "{}: {}", r.code, r.stderr);
+    assert!(!r.stderr.contains(" at line "), "{}", r.stderr);
 }
 
 /// `calibrate` on a run that never truncated adaptively (bc) says so above its drop tables,
