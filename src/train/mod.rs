@@ -289,6 +289,11 @@ fn open_members<'m>(
             runs.iter().zip(&starts).map(|(m, s)| format!("{} at step {s}", m.run_dir.display())).collect();
         return Err(TrainError::PackedStart { at: at.join(", ") });
     }
+    // Every member's tb/ must take a new stream before any member's files are rewritten: a
+    // refusal after config.yaml was rewritten would make the next plain --resume refuse too.
+    for m in runs.iter().filter(|m| m.cfg.train.tensorboard) {
+        tensorboard::check_writable(&m.run_dir)?;
+    }
     let mut members = Vec::new();
     for (i, m) in runs.iter().enumerate() {
         let cfg = &m.cfg;

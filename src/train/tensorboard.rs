@@ -65,3 +65,16 @@ pub(super) fn remove_stale(run_dir: &Path) -> Result<(), TrainError> {
     }
     Ok(())
 }
+
+/// Whether `RUN_DIR/tb/` can take a new event file (made if missing), checked by writing and
+/// removing a probe file; the error names tb/ and the cause.
+pub(super) fn check_writable(run_dir: &Path) -> Result<(), TrainError> {
+    let dir = run_dir.join("tb");
+    let probe = dir.join(format!(".darl-probe-{}", std::process::id()));
+    (|| {
+        std::fs::create_dir_all(&dir)?;
+        std::fs::write(&probe, b"")?;
+        std::fs::remove_file(&probe)
+    })()
+    .map_err(|e| err(run_dir, e))
+}

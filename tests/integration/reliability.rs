@@ -209,6 +209,21 @@ fn a_resume_touches_only_darls_own_tensorboard_files() {
     assert_eq!(std::fs::read_to_string(out2.join("tb/my-notes.txt")).unwrap(), "kept");
     let tbv = read_tensorboard(&out2);
     assert_eq!(tbv["dups"], serde_json::json!({}), "{tbv}");
+    // A tb/ that cannot take a stream (here a file where the directory should be) is refused
+    // before config.yaml is rewritten (it used to be refused after, so the next plain --resume
+    // refused too).
+    let (out3, code, stderr) = interrupt_n("tb-own-3", "TERM", clock_rand(13, 150), 1, &[]);
+    assert_eq!(code, Some(130), "{stderr}");
+    std::fs::remove_dir_all(out3.join("tb")).unwrap();
+    std::fs::write(out3.join("tb"), "not a directory").unwrap();
+    let cfg_before = std::fs::read(out3.join("config.yaml")).unwrap();
+    let r = darl(&["train", "--resume", out3.to_str().unwrap(), "--force", "--set", "train.eval_episodes=1"]);
+    assert!(r.code != 0 && r.stderr.contains("tb/"), "{}: {}", r.code, r.stderr);
+    assert_eq!(
+        std::fs::read(out3.join("config.yaml")).unwrap(),
+        cfg_before,
+        "config.yaml rewritten by a refused resume"
+    );
 }
 
 #[test]
