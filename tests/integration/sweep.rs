@@ -161,18 +161,16 @@ fn context_lines_come_from_the_committed_files() {
     let compare = root.join("results/table3-gen/compare.md");
     let full = root.join("configs/darl/hopper-random-gen-v2.yaml");
     let s = |p: &Path| p.display().to_string();
+    // `darl context` on the two runs with these verdicts and extra flags.
+    let run_ctx = |verdicts: &Path, extra: &[&str]| {
+        let (d, t, full, v) = (s(&d), s(&t), s(&full), s(verdicts));
+        let mut a = vec!["context", &d, &t, "--full-config", &full, "--verdicts", &v];
+        a.extend_from_slice(extra);
+        darl(&a)
+    };
+    let curves = s(&root.join("results/table3-gen"));
     let ctx = |verdicts: &Path| {
-        let r = darl(&[
-            "context",
-            &s(&d),
-            &s(&t),
-            "--full-config",
-            &s(&full),
-            "--verdicts",
-            &s(verdicts),
-            "--curves",
-            &s(&root.join("results/table3-gen")),
-        ]);
+        let r = run_ctx(verdicts, &["--curves", &curves]);
         assert_eq!(r.code, 0, "{}", r.stderr);
         r.stdout
     };
@@ -218,21 +216,11 @@ fn context_lines_come_from_the_committed_files() {
     assert!(line(&out2).unwrap().contains("loses (Δ -8.3"), "{out2}");
     // A table with no column pairing the runs' algorithms is one clear error naming the file.
     std::fs::write(&copy, "| task | tqc vs bc |\n| --- | --- |\n| x | ties |\n").unwrap();
-    let r = darl(&["context", &s(&d), &s(&t), "--full-config", &s(&full), "--verdicts", &s(&copy)]);
+    let r = run_ctx(&copy, &[]);
     assert!(r.code != 0 && r.stderr.contains("compare.md") && r.stderr.contains("td3bc, darl"), "{}", r.stderr);
     // A --campaign directory with no finished run is refused, naming it (it was taken silently).
     let empty = dir.join("empty-campaign");
     std::fs::create_dir_all(&empty).unwrap();
-    let r = darl(&[
-        "context",
-        &s(&d),
-        &s(&t),
-        "--full-config",
-        &s(&full),
-        "--verdicts",
-        &s(&compare),
-        "--campaign",
-        &s(&empty),
-    ]);
+    let r = run_ctx(&compare, &["--campaign", &s(&empty)]);
     assert!(r.code != 0 && r.stderr.contains("--campaign") && r.stderr.contains("empty-campaign"), "{}", r.stderr);
 }
