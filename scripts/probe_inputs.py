@@ -189,10 +189,41 @@ def main():
     case("table row whose columns trained on different data", ["table", run0, other], "refuse", ["--mixed"])
     case("the same with --mixed (marked)", ["table", run0, other, "--mixed"], "ok", ["--mixed"])
 
+    # --- issue 61: seed grids, sweeps, ignored settings, recipes, calibrate ---
+    for arg in ["0-18446744073709551615", "0-99999999", "0-9999"]:
+        case(f"--seeds {arg}", ["train", "--config", dcfg, "--dataset", ds, "--seeds", arg, "--out", os.path.join(W, "many")],
+             "refuse", ["more than 64 seeds"], watch=W)
+    def sweep_file(name, body):
+        p = os.path.join(W, f"{name}.yaml")
+        open(p, "w").write(body)
+        return p
+    grp = f"groups:\n  - {{algos: [darl], tasks: [{TASK}], seeds: [0]}}\n"
+    case("sweep name ../../escape", ["sweep", "status", sweep_file("esc", "name: ../../escape\n" + grp)], "refuse",
+         ["one plain path component"], watch=W)
+    for axis, g in [("algos", f"{{algos: [], tasks: [{TASK}]}}"), ("tasks", "{algos: [darl], tasks: []}"),
+                    ("seeds", f"{{algos: [darl], tasks: [{TASK}], seeds: []}}")]:
+        case(f"sweep group with {axis}: []", ["sweep", "status", sweep_file(f"empty-{axis}", f"name: e\ngroups:\n  - {g}\n")],
+             "refuse", [f"groups[0].{axis}: empty"], watch=W)
+    case("sweep seeds: [0, 0]", ["sweep", "status", sweep_file("dup", f"name: d\ngroups:\n  - {{algos: [darl], tasks: [{TASK}], seeds: [0, 0]}}\n")],
+         "refuse", ["seed 0 is listed twice"], watch=W)
+    ncfg = cfg("n-darl")
+    for algo, c in [("n-darl", ncfg), ("bc", bcfg)]:
+        case(f"--set truncation.rule=linear-distance for {algo}",
+             ["train", "--config", c, "--dataset", ds, "--set", "truncation.rule=linear-distance", "--out", os.path.join(W, f"lin-{algo}")],
+             "refuse", [f"{algo} does not read truncation.rule"], watch=W)
+    case("calibrate --distances on a bc run", ["calibrate", "--checkpoint", brun, "--samples", "50", "--distances"], "ok",
+         ["no adaptive truncation"])
+    case("calibrate --set with a bad value", ["calibrate", "--checkpoint", run0, "--set", "uncertainty.k=lots"], "refuse",
+         ["--set uncertainty.k=lots"])
+    case("collect --recipe FILE --force", ["collect", "--recipe", rec, "--force"], "refuse", ["--force"])
+    # (TensorBoard on resume, a resume from +inf weights and `context --campaign` on an empty
+    # directory: integration tests a_resume_touches_only_darls_own_tensorboard_files,
+    # a_step_directory_is_verified_and_non_finite_weights_are_refused, context_lines_come_from_the_committed_files.)
+
     # --- precision ---
-    native = subprocess.run([BIN, "info", "--json"], capture_output=True, text=True)
-    bf = json.loads(native.stdout).get("bf16_matmuls", "")
-    if "no AMX" in bf:
+    # bf16 is emulated where the CPU has neither AMX-BF16 nor AVX-512-BF16 (darl then refuses it).
+    flags = open("/proc/cpuinfo").read()
+    if "amx_bf16" not in flags and "avx512_bf16" not in flags:
         case("bf16 on a CPU that emulates it",
              ["train", "--config", dcfg, "--dataset", ds, "--out", os.path.join(W, "bf"), "--set", "train.precision=bf16"],
              "refuse", ["--allow-slow-bf16"], watch=W)

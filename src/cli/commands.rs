@@ -145,6 +145,9 @@ pub(super) fn eval_checkpoint(a: EvalArgs) -> Result<()> {
 
 pub(super) fn collect_cmd(a: CollectArgs) -> Result<()> {
     if let Some(r) = &a.recipe {
+        if a.force {
+            bail!("--force has no meaning with --recipe (a recipe makes only the sets that are missing): remove a set's file to make it again");
+        }
         return recipe_cmd(r, &a);
     }
     let (Some(task), Some(level)) = (&a.task, a.level) else {

@@ -220,7 +220,7 @@ pub struct CollectArgs {
     /// Make every missing set of a dataset recipe (configs/datasets.yaml) with its own settings,
     /// reusing finished SAC runs and resuming interrupted ones; records them in
     /// results/datasets.json and results/datasets.md. Rerun it until every set exists.
-    #[arg(long, conflicts_with_all = ["task", "level", "out", "force"])]
+    #[arg(long, conflicts_with_all = ["task", "level", "out"])]
     pub recipe: Option<PathBuf>,
     /// With --recipe: only these sets (repeatable).
     #[arg(long, requires = "recipe")]

@@ -173,7 +173,8 @@ fn recipe_makes_missing_sets_once_and_records_them() {
     assert_eq!(read()[0]["wall_s"].as_f64(), Some(wall));
     // --force has no meaning in recipe mode (it used to be accepted and ignored): refused.
     let forced = darl(&[&args[..], &["--force"]].concat());
-    assert_eq!(forced.code, 2, "{}", forced.stderr);
+    assert_eq!(forced.code, 1, "{}", forced.stderr);
+    assert_eq!(forced.stderr.trim().lines().count(), 1, "one line: {}", forced.stderr);
     assert!(forced.stderr.contains("--force") && forced.stderr.contains("--recipe"), "{}", forced.stderr);
     // The record names the recipe file it came from (and datasets.md says so) and keeps the
     // set's content hash; the same set found again raises no warning.
