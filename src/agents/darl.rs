@@ -333,6 +333,7 @@ mod equivalence {
 #[cfg(test)]
 mod pytorch {
     use super::*;
+    use crate::agents::golden::{assert_updates_match, push_batch, random_batch, run_peer};
     use crate::agents::truncation::{drop_counts, linear_drop_counts};
     use std::collections::BTreeMap;
 
@@ -371,81 +372,14 @@ mod pytorch {
             agent.update(&batch, step, false);
         }
         assert!(above_min > 5, "only {above_min} targets above C_min: the adaptive part is not exercised");
-        let peer = run_peer("--check-update", &npz);
+        let peer = run_peer("peer_pytorch.py", "--check-update", &npz);
         assert_updates_match(&start, &weights(&agent), &peer);
-    }
-
-    /// A minibatch of `b` dataset pairs with random rewards, 20 % terminals and smoothing
-    /// noise; next states are the drawn states shifted by one.
-    fn random_batch(s: &Tensor, a: &Tensor, b: i64) -> Batch {
-        let cpu = (Kind::Float, Device::Cpu);
-        let idx = Tensor::randint(s.size()[0], [b], (Kind::Int64, Device::Cpu));
-        Batch {
-            obs: s.index_select(0, &idx),
-            actions: a.index_select(0, &idx),
-            reward: Tensor::randn([b], cpu),
-            next_obs: s.index_select(0, &idx.roll([1], [0])),
-            terminal: Tensor::rand([b], cpu).lt(0.2).to_kind(Kind::Float),
-            noise: Tensor::randn([b, a.size()[1]], cpu),
-        }
-    }
-
-    /// Appends update `step`'s minibatch (and `extra` tensors) to the peer's input as
-    /// `b{step}.{field}`.
-    fn push_batch(npz: &mut Vec<(String, Tensor)>, step: u64, batch: &Batch, extra: &[(&str, &Tensor)]) {
-        let fields = [
-            ("obs", &batch.obs),
-            ("actions", &batch.actions),
-            ("reward", &batch.reward),
-            ("next_obs", &batch.next_obs),
-            ("terminal", &batch.terminal),
-        ];
-        for (f, t) in fields.iter().chain(extra) {
-            npz.push((format!("b{step}.{f}"), t.copy()));
-        }
     }
 
     /// The weights (no optimiser state, no stats) of a single-run agent, as copies.
     fn weights(ag: &Darl) -> BTreeMap<String, Tensor> {
         let is_weight = |k: &str| !k.contains("_opt.") && !k.starts_with("stats.");
         ag.state(0).into_iter().filter(|(k, _)| is_weight(k)).map(|(k, t)| (k, t.copy())).collect()
-    }
-
-    /// Runs `bench/peer_pytorch.py MODE IN OUT` on the tensors and returns its weights.
-    fn run_peer(mode: &str, npz: &[(String, Tensor)]) -> BTreeMap<String, Tensor> {
-        let dir = tempfile::tempdir().unwrap();
-        let (inp, out) = (dir.path().join("in.npz"), dir.path().join("out.npz"));
-        Tensor::write_npz(&npz.iter().map(|(k, t)| (k.as_str(), t)).collect::<Vec<_>>(), &inp).unwrap();
-        let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/peer_pytorch.py");
-        let o = std::process::Command::new(crate::python::interpreter())
-            .arg(&script)
-            .arg(mode)
-            .args([&inp, &out])
-            .output()
-            .expect("run the .venv interpreter");
-        assert!(o.status.success(), "peer {mode}: {}", String::from_utf8_lossy(&o.stderr));
-        Tensor::read_npz(&out).unwrap().into_iter().collect()
-    }
-
-    /// Every weight's total update (end − start) equals the peer's within 0.1 % of the step plus
-    /// 4 float32 ulps of the weight, and every weight moved.
-    fn assert_updates_match(
-        start: &BTreeMap<String, Tensor>,
-        end: &BTreeMap<String, Tensor>,
-        peer: &BTreeMap<String, Tensor>,
-    ) {
-        assert_eq!(peer.keys().collect::<Vec<_>>(), end.keys().collect::<Vec<_>>());
-        for (k, ours) in end {
-            // Compare the updates themselves (end − start), so the check is as tight as the
-            // steps are small: Adam moves a weight by ~lr per step.
-            let (d_ours, d_peer) = (ours - &start[k], &peer[k] - &start[k]);
-            let moved = d_ours.abs().max().double_value(&[]);
-            let diff = (&d_ours - &d_peer).abs().max().double_value(&[]);
-            // Tolerance: 0.1 % of the step, plus a few float32 ulps of the weights themselves.
-            let ulps = 4.0 * f32::EPSILON as f64 * ours.abs().max().double_value(&[]);
-            assert!(moved > 0.0, "{k} did not move");
-            assert!(diff <= 1e-3 * moved + ulps, "{k}: update differs from PyTorch's by {diff:e} (moved {moved:e})");
-        }
     }
 
     /// Golden check of the DARL authors' rule (issue 37's reading of their code) against PyTorch
@@ -497,7 +431,7 @@ mod pytorch {
             agent.update(&batch, step, false);
         }
         assert!(between > 20, "only {between} targets strictly between C_min and C_max: the rule is not exercised");
-        let peer = run_peer("--check-update-authors", &npz);
+        let peer = run_peer("peer_pytorch.py", "--check-update-authors", &npz);
         assert_updates_match(&start, &weights(&agent), &peer);
     }
 }

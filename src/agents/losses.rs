@@ -187,6 +187,28 @@ pub fn twin_min_target(q_next: &Tensor, reward: &Tensor, terminal: &Tensor, gamm
     reward + (terminal.neg() + 1.0) * min * gamma
 }
 
+/// IQL's expectile loss of V: mean |τ − 1(u < 0)|·u², with u = Q̄ − V `[batch]` → scalar.
+pub fn expectile_loss(u: &Tensor, tau: f64) -> Tensor {
+    let weight = (u.lt(0.0).to_kind(Kind::Float) - tau).abs();
+    (weight * u.square()).mean(Kind::Float)
+}
+
+/// Σ over the action dims of log N(a; μ, σ²), σ = exp(log σ): `[batch]`. `mean`/`actions`
+/// `[batch, act_dim]`, `log_std` `[act_dim]` or `[batch, act_dim]`.
+pub fn gaussian_log_prob(mean: &Tensor, log_std: &Tensor, actions: &Tensor) -> Tensor {
+    let z = (actions - mean) / log_std.exp();
+    let per_dim = z.square() * -0.5 - log_std - 0.5 * (2.0 * std::f64::consts::PI).ln();
+    per_dim.sum_dim_intlist([1i64].as_slice(), false, Kind::Float)
+}
+
+/// CQL's conservative term of one critic: mean over the batch of
+/// T·logsumexp(q_ood / T) − Q(s, a), with `q_ood` `[batch, n]` (the sampled actions' Q, each less
+/// its log density when importance-sampled) and `q_data` `[batch]`.
+pub fn cql_penalty(q_ood: &Tensor, q_data: &Tensor, temperature: f64) -> Tensor {
+    let lse = (q_ood / temperature).logsumexp([1i64].as_slice(), false) * temperature;
+    (lse - q_data).mean(Kind::Float)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

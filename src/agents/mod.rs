@@ -1,7 +1,11 @@
-//! Offline agents: DARL (and its n-darl / tqc variants), TD3+BC and BC, behind one `Agent`
+//! Offline agents: DARL (and its n-darl / tqc variants), TD3+BC, BC, IQL and CQL, behind one `Agent`
 //! trait; the shared deterministic actor; checkpoint state as named tensors.
 pub mod bc;
+pub mod cql;
 pub mod darl;
+#[cfg(test)]
+pub(crate) mod golden;
+pub mod iql;
 pub mod losses;
 pub mod policy;
 pub mod sac;
@@ -326,8 +330,8 @@ pub enum AgentError {
     Empty,
     #[error("runs {a} and {b} cannot be packed: they differ in {keys}")]
     Pack { a: String, b: String, keys: String },
-    #[error("bc runs cannot be packed (train them one at a time)")]
-    BcPack,
+    #[error("{0} runs cannot be packed (train them one at a time: --pack 1)")]
+    NoPacking(&'static str),
     #[error(transparent)]
     Uncertainty(#[from] crate::uncertainty::UncertaintyError),
     #[error(transparent)]
@@ -409,7 +413,15 @@ pub fn build(
             tch::manual_seed(first.seed as i64);
             Box::new(bc::Bc::new(first, obs_dim, act_dim, max_action, device))
         }
-        Algo::Bc => return Err(AgentError::BcPack),
+        Algo::Iql if s == 1 => {
+            tch::manual_seed(first.seed as i64);
+            Box::new(iql::Iql::new(first, obs_dim, act_dim, max_action, device))
+        }
+        Algo::Cql if s == 1 => {
+            tch::manual_seed(first.seed as i64);
+            Box::new(cql::Cql::new(first, obs_dim, act_dim, max_action, device))
+        }
+        Algo::Bc | Algo::Iql | Algo::Cql => return Err(AgentError::NoPacking(first.algo.name())),
     })
 }
 

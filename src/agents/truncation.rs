@@ -22,7 +22,7 @@ impl Truncation {
         match cfg.algo {
             Algo::Darl => Truncation::Adaptive { rule: t.rule, eta: t.eta, c_min: t.c_min, c_max: t.c_max },
             Algo::Tqc => Truncation::Fixed(t.c_min),
-            Algo::NDarl | Algo::Td3bc | Algo::Bc => Truncation::None,
+            Algo::NDarl | Algo::Td3bc | Algo::Bc | Algo::Iql | Algo::Cql => Truncation::None,
         }
     }
 

@@ -49,7 +49,7 @@ pub enum BenchError {
     #[error("{}: {message}", path.display())]
     Io { path: std::path::PathBuf, message: String },
     #[error(
-        "unknown bench case '{0}': darl, n-darl, tqc, td3bc, bc, uncertainty, gemm, kd-build, env, eval, train-memory"
+        "unknown bench case '{0}': darl, n-darl, tqc, td3bc, bc, iql, cql, uncertainty, gemm, kd-build, env, eval, train-memory"
     )]
     UnknownCase(String),
     #[error("darl's and the peer's losses differ: {0}")]
@@ -201,7 +201,9 @@ pub fn update_case(
     };
     let fit_s = tf.elapsed().as_secs_f64();
     let mut rngs: Vec<ChaCha8Rng> = (0..cfgs.len() as u64).map(ChaCha8Rng::seed_from_u64).collect();
-    let mut sample = || crate::data::Batch::concat(rngs.iter_mut().map(|r| data.sample(r, sizes.batch, ad)).collect());
+    let width = cfg.noise_width(ad);
+    let mut sample =
+        || crate::data::Batch::concat(rngs.iter_mut().map(|r| data.sample(r, sizes.batch, width)).collect());
     let mut step = 0u64;
     let warm = Instant::now();
     while warm.elapsed().as_secs_f64() < (seconds * 0.1).max(0.5) || step < 10 {
@@ -577,6 +579,8 @@ pub fn algo_of(case: &str) -> Result<Algo> {
         "tqc" => Algo::Tqc,
         "td3bc" => Algo::Td3bc,
         "bc" => Algo::Bc,
+        "iql" => Algo::Iql,
+        "cql" => Algo::Cql,
         other => return Err(BenchError::UnknownCase(other.into())),
     })
 }

@@ -62,6 +62,12 @@ pub enum Algo {
     Td3bc,
     /// Behaviour cloning.
     Bc,
+    /// Implicit Q-learning (Kostrikov et al. 2022): expectile V, twin Q on r + γV(s'),
+    /// advantage-weighted regression of a Gaussian actor (`iql:`).
+    Iql,
+    /// Conservative Q-learning (Kumar et al. 2020) on SAC: the logsumexp penalty over sampled
+    /// actions minus the data actions' Q, a tanh-Gaussian actor (`cql:`).
+    Cql,
 }
 
 impl Algo {
@@ -72,6 +78,8 @@ impl Algo {
             Algo::Tqc => "tqc",
             Algo::Td3bc => "td3bc",
             Algo::Bc => "bc",
+            Algo::Iql => "iql",
+            Algo::Cql => "cql",
         }
     }
     pub fn distributional(self) -> bool {
@@ -407,6 +415,103 @@ pub struct Config {
     pub truncation: TruncationConfig,
     #[serde(default)]
     pub uncertainty: UncertaintyConfig,
+    /// IQL's own settings: present exactly when `algo: iql` (filled with the defaults when the
+    /// file leaves it out; refused on any other algorithm).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub iql: Option<IqlConfig>,
+    /// CQL's own settings: present exactly when `algo: cql`, as `iql:` is for IQL.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cql: Option<CqlConfig>,
+}
+
+/// `iql:` — Implicit Q-learning's settings beyond the shared sections (`actor.hidden`/`lr` are
+/// the Gaussian actor's, `critic.hidden`/`lr`/`gamma`/`tau` the twin Q's and V's). Defaults:
+/// the IQL paper's MuJoCo settings, as CORL's `iql.py` ships them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IqlConfig {
+    /// τ of the expectile loss of V on min(Q'_1, Q'_2).
+    pub expectile: f64,
+    /// β, the inverse temperature of the advantage weight exp(β·A).
+    pub beta: f64,
+    /// The advantage weight's clip: min(exp(β·A), max_weight).
+    pub max_weight: f64,
+    /// V's learning rate.
+    pub value_lr: f64,
+    /// The actor's learning rate follows a cosine from `actor.lr` to 0 over `train.steps`.
+    pub cosine_actor_lr: bool,
+    /// Rewards × 1000 / (max − min episode return of the dataset), the paper's MuJoCo rule.
+    pub normalize_reward: bool,
+    /// Clamp of the actor's state-independent log σ.
+    pub log_std_min: f64,
+    pub log_std_max: f64,
+}
+
+impl Default for IqlConfig {
+    fn default() -> Self {
+        IqlConfig {
+            expectile: 0.7,
+            beta: 3.0,
+            max_weight: 100.0,
+            value_lr: 3e-4,
+            cosine_actor_lr: true,
+            normalize_reward: true,
+            log_std_min: -20.0,
+            log_std_max: 2.0,
+        }
+    }
+}
+
+/// `cql:` — Conservative Q-learning's settings beyond the shared sections (`actor.hidden`/`lr`
+/// are the tanh-Gaussian actor's and the entropy temperature's, `critic.*` the twin Q's).
+/// Defaults: CORL's MuJoCo configs (`configs/offline/cql/*`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CqlConfig {
+    /// α of the conservative term (its fixed weight; with `lagrange`, the scale of α′).
+    pub alpha: f64,
+    /// Sampled actions per state and kind (uniform, π(·|s), π(·|s')).
+    pub n_actions: i64,
+    /// Temperature of the logsumexp.
+    pub temperature: f64,
+    /// Subtract each sample's log density (uniform: log 0.5^|A|; policy: log π) inside the
+    /// logsumexp, as CQL(H) with importance sampling does.
+    pub importance_sample: bool,
+    /// Tune α′ by dual gradient descent towards `target_action_gap` (the Lagrange variant).
+    pub lagrange: bool,
+    pub target_action_gap: f64,
+    /// Learning rate of log α′ (Lagrange variant).
+    pub alpha_prime_lr: f64,
+    /// Automatic entropy tuning towards −|A| (else α_SAC = `alpha_multiplier`).
+    pub auto_entropy: bool,
+    pub alpha_multiplier: f64,
+    /// Subtract α_SAC·log π(a'|s') in the TD target.
+    pub backup_entropy: bool,
+    /// Orthogonal init of the Q networks (gain √2, bias 0; last layer gain 0.01).
+    pub orthogonal_init: bool,
+    /// The actor's log σ = multiplier·raw + offset, then clamped to [−20, 2].
+    pub log_std_multiplier: f64,
+    pub log_std_offset: f64,
+}
+
+impl Default for CqlConfig {
+    fn default() -> Self {
+        CqlConfig {
+            alpha: 10.0,
+            n_actions: 10,
+            temperature: 1.0,
+            importance_sample: true,
+            lagrange: false,
+            target_action_gap: -1.0,
+            alpha_prime_lr: 3e-4,
+            auto_entropy: true,
+            alpha_multiplier: 1.0,
+            backup_entropy: false,
+            orthogonal_init: true,
+            log_std_multiplier: 1.0,
+            log_std_offset: -1.0,
+        }
+    }
 }
 
 impl Config {
@@ -431,10 +536,36 @@ impl Config {
     }
 
     pub fn from_yaml(text: &str, path: &Path) -> Result<Config, ConfigError> {
-        let cfg: Config = serde_yaml::from_str(text)
+        let mut cfg: Config = serde_yaml::from_str(text)
             .map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: with_suggestion(&e.to_string()) })?;
         cfg.validate(path)?;
+        // An algorithm's own section is always resolved in full, so the run's config.yaml
+        // shows every value it trains with.
+        match cfg.algo {
+            Algo::Iql => _ = cfg.iql.get_or_insert_with(IqlConfig::default),
+            Algo::Cql => _ = cfg.cql.get_or_insert_with(CqlConfig::default),
+            _ => {}
+        }
         Ok(cfg)
+    }
+
+    /// Standard normals per minibatch row that this algorithm's update reads (the `noise` of a
+    /// minibatch): |A| for TD3-style target smoothing, (2 + 3n)·|A| for CQL (see `agents::cql`).
+    pub fn noise_width(&self, act_dim: i64) -> i64 {
+        match self.algo {
+            Algo::Cql => (2 + 3 * self.cql().n_actions) * act_dim,
+            _ => act_dim,
+        }
+    }
+
+    /// IQL's settings (the defaults for a config that has none).
+    pub fn iql(&self) -> IqlConfig {
+        self.iql.clone().unwrap_or_default()
+    }
+
+    /// CQL's settings (the defaults for a config that has none).
+    pub fn cql(&self) -> CqlConfig {
+        self.cql.clone().unwrap_or_default()
     }
 
     pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
@@ -517,6 +648,53 @@ impl Config {
                 "critic",
                 format!("td3bc needs n_quantiles = 1 and n_critics ≥ 2, got {} × {}", c.n_critics, c.n_quantiles),
             );
+        }
+        // An algorithm's own section is refused on every other algorithm (it would be ignored).
+        for (section, owner, present) in
+            [("iql", Algo::Iql, self.iql.is_some()), ("cql", Algo::Cql, self.cql.is_some())]
+        {
+            if present && self.algo != owner {
+                return bad(
+                    section,
+                    format!("{} does not read `{section}:` (only algo: {section} does): remove it", self.algo.name()),
+                );
+            }
+        }
+        if matches!(self.algo, Algo::Iql | Algo::Cql) && (c.n_quantiles != 1 || c.n_critics != 2) {
+            return bad(
+                "critic",
+                format!(
+                    "{} uses twin scalar critics: n_critics = 2 and n_quantiles = 1, got {} × {}",
+                    self.algo.name(),
+                    c.n_critics,
+                    c.n_quantiles
+                ),
+            );
+        }
+        if let Some(q) = &self.iql {
+            if !(q.expectile > 0.0 && q.expectile < 1.0) {
+                return bad("iql.expectile", format!("must be in (0, 1), got {}", q.expectile));
+            }
+            if !(q.beta >= 0.0 && q.beta.is_finite()) || !(q.max_weight > 0.0) || !(q.value_lr > 0.0) {
+                return bad("iql", "beta ≥ 0 (finite), max_weight > 0 and value_lr > 0 are required".into());
+            }
+            if !(q.log_std_min < q.log_std_max) {
+                return bad(
+                    "iql.log_std_min",
+                    format!("must be < log_std_max, got {} and {}", q.log_std_min, q.log_std_max),
+                );
+            }
+        }
+        if let Some(q) = &self.cql {
+            if q.n_actions < 1 {
+                return bad("cql.n_actions", format!("must be ≥ 1, got {}", q.n_actions));
+            }
+            if !(q.alpha >= 0.0 && q.alpha.is_finite()) || !(q.temperature > 0.0) || !(q.alpha_prime_lr > 0.0) {
+                return bad("cql", "alpha ≥ 0 (finite), temperature > 0 and alpha_prime_lr > 0 are required".into());
+            }
+            if !(q.alpha_multiplier >= 0.0) {
+                return bad("cql.alpha_multiplier", format!("must be ≥ 0, got {}", q.alpha_multiplier));
+            }
         }
         let tr = &self.truncation;
         let atoms = c.n_critics * c.n_quantiles;
@@ -608,6 +786,56 @@ mod tests {
             assert!(e.contains(&format!("{algo} does not read truncation.rule")), "{algo}: {e}");
         }
         assert!(with_rule("darl").is_ok());
+    }
+
+    /// Every shipped per-task config parses and validates, and each IQL / CQL one trains with
+    /// exactly its preset's settings (`darl train --algo A --task T` = `--config configs/A/T.yaml`)
+    /// but for the budget and the dataset path.
+    #[test]
+    fn shipped_configs_parse_and_the_new_algorithms_match_their_presets() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let mut seen = 0;
+        for algo in ["darl", "n-darl", "tqc", "td3bc", "bc", "iql", "cql"] {
+            for e in std::fs::read_dir(root.join(algo)).unwrap().flatten() {
+                let path = e.path();
+                let c = Config::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+                seen += 1;
+                if matches!(algo, "iql" | "cql") {
+                    let mut preset = Config::from_yaml(&Config::defaults_yaml(algo, &c.task).unwrap(), &path).unwrap();
+                    preset.train.steps = c.train.steps;
+                    preset.dataset = c.dataset.clone();
+                    assert_eq!(c, preset, "{}", path.display());
+                }
+            }
+        }
+        assert!(seen >= 60 + 2 * 30, "{seen} configs");
+    }
+
+    /// An algorithm's own section is refused on the others, filled in full on its own, and
+    /// IQL / CQL need the twin scalar critics.
+    #[test]
+    fn algorithm_sections_are_refused_elsewhere_and_resolved_in_full() {
+        let e = parse("algo: td3bc\ntask: t\ncritic: {n_critics: 2, n_quantiles: 1}\niql: {beta: 1}\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("td3bc does not read `iql:`"), "{e}");
+        let e = parse("algo: iql\ntask: t\ncritic: {n_critics: 2, n_quantiles: 1}\ncql: {}\n").unwrap_err().to_string();
+        assert!(e.contains("iql does not read `cql:`"), "{e}");
+        let e = parse("algo: cql\ntask: t\n").unwrap_err().to_string();
+        assert!(e.contains("twin scalar critics"), "{e}");
+        let c = parse("algo: iql\ntask: t\ncritic: {n_critics: 2, n_quantiles: 1}\n").unwrap();
+        assert_eq!(c.iql, Some(IqlConfig::default()));
+        assert!(c.to_yaml().contains("expectile: 0.7"), "{}", c.to_yaml());
+        assert_eq!(parse(&c.to_yaml()).unwrap(), c);
+        let e = parse("algo: iql\ntask: t\ncritic: {n_critics: 2, n_quantiles: 1}\niql: {expectile: 1.0}\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("iql.expectile"), "{e}");
+        let d = parse("algo: darl\ntask: t\n").unwrap();
+        assert!(!d.to_yaml().contains("iql") && !d.to_yaml().contains("cql"), "{}", d.to_yaml());
+        let q = parse("algo: cql\ntask: t\ncritic: {n_critics: 2, n_quantiles: 1}\ncql: {n_actions: 4}\n").unwrap();
+        assert_eq!(q.noise_width(3), (2 + 3 * 4) * 3);
+        assert_eq!(d.noise_width(3), 3);
     }
 
     #[test]

@@ -36,6 +36,15 @@ impl Config {
             "darl" | "n-darl" | "bc" => (algo, String::new()),
             "tqc" => (algo, "truncation: {eta: 0.0, c_min: 10, c_max: 10}\n".to_string()),
             "td3bc" => (algo, "critic: {n_critics: 2, n_quantiles: 1, hidden: [256, 256]}\n".to_string()),
+            // IQL as its paper runs MuJoCo (CORL `iql.py`): 2 × 256 networks, lr 3e-4.
+            "iql" => (algo, "critic: {n_critics: 2, n_quantiles: 1, hidden: [256, 256]}\niql: {}\n".to_string()),
+            // CQL as CORL's MuJoCo configs: 3 × 256 actor at lr 3e-5, 3 × 256 twin Q at 3e-4.
+            "cql" => (
+                algo,
+                "actor: {hidden: [256, 256, 256], lr: 3.0e-5}\n\
+                 critic: {n_critics: 2, n_quantiles: 1, hidden: [256, 256, 256], lr: 3.0e-4}\ncql: {}\n"
+                    .to_string(),
+            ),
             "darl-authors" => (Self::preset_base(algo), authors(algo, 10, 512, 50, 150)),
             "darl-authors-s" => (Self::preset_base(algo), authors(algo, 5, 256, 25, 75)),
             other => {
@@ -43,7 +52,7 @@ impl Config {
                     path: PathBuf::from("--algo"),
                     key: "algo".into(),
                     message: format!(
-                        "unknown algorithm `{other}` (darl, n-darl, tqc, td3bc, bc, or the presets darl-authors, darl-authors-s)"
+                        "unknown algorithm `{other}` (darl, n-darl, tqc, td3bc, bc, iql, cql, or the presets darl-authors, darl-authors-s)"
                     ),
                 })
             }

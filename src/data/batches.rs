@@ -80,12 +80,21 @@ impl DeviceData {
         }
     }
 
-    /// A minibatch drawn uniformly with replacement from `rng` (indices and smoothing noise
-    /// both come from it, so a run is a function of the seed alone).
-    pub fn sample(&self, rng: &mut ChaCha8Rng, batch: i64, act_dim: i64) -> Batch {
+    /// Rewards multiplied by `k` (IQL's reward normalisation).
+    pub fn scale_rewards(mut self, k: f64) -> Self {
+        if k != 1.0 {
+            self.reward = &self.reward * k;
+        }
+        self
+    }
+
+    /// A minibatch drawn uniformly with replacement from `rng` (indices and noise both come from
+    /// it, so a run is a function of the seed alone), with `noise_width` standard normals per
+    /// row (the action dimension for target smoothing; see `Config::noise_width`).
+    pub fn sample(&self, rng: &mut ChaCha8Rng, batch: i64, noise_width: i64) -> Batch {
         let device = self.obs.device();
         let idx: Vec<i64> = (0..batch).map(|_| rng.random_range(0..self.n as i64)).collect();
-        let noise: Vec<f32> = (0..batch * act_dim).map(|_| rng.sample(StandardNormal)).collect();
+        let noise: Vec<f32> = (0..batch * noise_width).map(|_| rng.sample(StandardNormal)).collect();
         let idx = Tensor::from_slice(&idx).to_device(device);
         Batch {
             obs: self.obs.index_select(0, &idx),
@@ -93,7 +102,7 @@ impl DeviceData {
             reward: self.reward.index_select(0, &idx),
             next_obs: self.next_obs.index_select(0, &idx),
             terminal: self.terminal.index_select(0, &idx),
-            noise: Tensor::from_slice(&noise).view([batch, act_dim]).to_device(device),
+            noise: Tensor::from_slice(&noise).view([batch, noise_width]).to_device(device),
         }
     }
 }

@@ -174,7 +174,7 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     set_threads(first.train.threads);
     let device = inp.device;
     let norm = StateNorm::fit(&tr, first.train.normalize_states, first.train.state_norm_eps);
-    let data = DeviceData::new(&tr, &norm, device);
+    let data = DeviceData::new(&tr, &norm, device).scale_rewards(reward_scale(first, inp.dataset));
     let (od, ad) = (spec.obs_dim as i64, spec.act_dim as i64);
     let max_action = spec.act_high.iter().fold(0.0f32, |m, v| m.max(v.abs())) as f64;
     // Same seed, same initial networks and estimator (build seeds each member) — on resume they
@@ -195,7 +195,8 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
         PlainProgress::new(format!("darl train {name}"), start, !std::io::IsTerminal::is_terminal(&std::io::stderr()));
     for step in start + 1..=steps {
         // Member-major rows: member i owns rows i·B .. (i+1)·B, drawn from its own stream.
-        let batch = Batch::concat(members.iter_mut().map(|m| data.sample(&mut m.rng, t.batch_size, ad)).collect());
+        let width = first.noise_width(ad);
+        let batch = Batch::concat(members.iter_mut().map(|m| data.sample(&mut m.rng, t.batch_size, width)).collect());
         let is_eval = step % t.eval_every == 0 || step == steps;
         let stats = agent.update(&batch, step, is_eval || step % t.log_every == 0);
         for (m, s) in members.iter().zip(stats.iter().flatten()) {
@@ -494,6 +495,18 @@ pub fn load_and_train(
         progress: true,
         stop,
     })
+}
+
+/// The factor rewards are trained at: IQL's 1000 / (max − min episode return) when
+/// `iql.normalize_reward`, else 1 (said on stderr, since it is read off the dataset).
+fn reward_scale(cfg: &Config, dataset: &Dataset) -> f64 {
+    if cfg.algo != crate::config::Algo::Iql || !cfg.iql().normalize_reward {
+        return 1.0;
+    }
+    let returns: Vec<f64> = dataset.episodes().iter().map(|e| e.ret).collect();
+    let k = agents::iql::reward_scale(&returns);
+    eprintln!("iql: rewards × {k:.6} (1000 / the range of {} episode returns)", returns.len());
+    k
 }
 
 /// A logged update whose watched loss or mean Q is not finite ends the run (nothing is saved
