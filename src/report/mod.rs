@@ -59,6 +59,10 @@ pub struct Cell {
     pub seeds: usize,
     /// Normalised scores (true) or raw returns (tasks without D4RL references).
     pub normalized: bool,
+    /// How far one evaluation scatters around its run's level: the root mean over seeds of
+    /// the std of each seed's last 10 evaluations (the per-evaluation standard error, as far
+    /// as `eval.json` shows it: episode returns are not stored). The verdict's floor.
+    pub eval_noise: f64,
 }
 
 /// rows = tasks, columns = algorithms.
@@ -100,16 +104,36 @@ pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
         let best: Vec<f64> = v.iter().map(|s| pick(s, false)).collect();
         let (lm, ls) = mean_std(&last);
         let (bm, bs) = mean_std(&best);
+        let eval_noise = eval_noise(&v, normalized);
         rows.entry(task).or_default().insert(
             algo,
-            Cell { last_mean: lm, last_std: ls, best_mean: bm, best_std: bs, seeds: v.len(), normalized },
+            Cell { last_mean: lm, last_std: ls, best_mean: bm, best_std: bs, seeds: v.len(), normalized, eval_noise },
         );
     }
     Table { algos, rows, d4rl_rows }
 }
 
+/// [`Cell::eval_noise`]: sqrt of the mean over seeds of the variance of each seed's last 10
+/// evaluations (0 where no seed has two).
+fn eval_noise(v: &[&EvalSummary], normalized: bool) -> f64 {
+    let vars: Vec<f64> = v
+        .iter()
+        .filter_map(|s| {
+            let xs: Vec<f64> =
+                s.evals.iter().filter_map(|e| if normalized { e.score_mean } else { Some(e.return_mean) }).collect();
+            let tail = &xs[xs.len().saturating_sub(10)..];
+            (tail.len() >= 2).then(|| mean_std(tail).1.powi(2))
+        })
+        .collect();
+    if vars.is_empty() {
+        0.0
+    } else {
+        (vars.iter().sum::<f64>() / vars.len() as f64).sqrt()
+    }
+}
+
 fn algo_order(a: &str) -> usize {
-    ["bc", "td3bc", "tqc", "n-darl", "darl"].iter().position(|x| *x == a).unwrap_or(99)
+    ["bc", "td3bc", "cql", "iql", "tqc", "n-darl", "darl"].iter().position(|x| *x == a).unwrap_or(99)
 }
 
 /// The paper's published numbers: (column, value) per task of Table 3 and Table 4.
@@ -367,6 +391,26 @@ mod tests {
         let (kept, notes) = dedupe(rs);
         assert_eq!((kept.len(), notes.len()), (4, 1), "{notes:?}");
         assert_eq!(build_table(&kept).rows["hopper-medium-v2"]["darl"].seeds, 2);
+    }
+
+    /// The noise a cell carries: the root mean over seeds of each seed's last-10 std.
+    #[test]
+    fn eval_noise_is_the_rms_of_the_seeds_last_10_stds() {
+        let with = |seed: u64, scores: &[f64]| {
+            let mut r = run("t", "a", seed, 0.0, 0.0);
+            r.1.evals = scores
+                .iter()
+                .enumerate()
+                .map(|(i, &s)| EvalRecord { step: i as u64, return_mean: s * 10.0, score_mean: Some(s) })
+                .collect();
+            r
+        };
+        // Seed 0: 12 evals, the first two outside the last 10 (which alternate 1, 3: std 1).
+        // Seed 1: 10 evals alternating 5, 8: std 1.5. RMS = sqrt((1 + 2.25) / 2).
+        let s0 = with(0, &[100.0, -50.0, 1.0, 3.0, 1.0, 3.0, 1.0, 3.0, 1.0, 3.0, 1.0, 3.0]);
+        let s1 = with(1, &[5.0, 8.0, 5.0, 8.0, 5.0, 8.0, 5.0, 8.0, 5.0, 8.0]);
+        let c = &build_table(&[s0, s1]).rows["t"]["a"];
+        assert!((c.eval_noise - (3.25f64 / 2.0).sqrt()).abs() < 1e-12, "{}", c.eval_noise);
     }
 
     #[test]
