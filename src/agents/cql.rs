@@ -27,7 +27,7 @@ use tch::{Device, Kind, Tensor};
 
 use super::losses::{cql_penalty, twin_mse_loss};
 use super::sac::tanh_gaussian;
-use super::{collect_state, Actor, Agent, Batch, UpdateStats};
+use super::{collect_state, with_policy, Actor, Agent, Batch, UpdateStats};
 use crate::config::{Config, CqlConfig};
 use crate::nets::{self, load_named, polyak, Adam, Ensemble, PackedMlp, StateError};
 
@@ -260,7 +260,7 @@ impl Agent for Cql {
     }
 
     fn state(&self, _member: usize) -> Vec<(String, Tensor)> {
-        collect_state(
+        let state = collect_state(
             &[
                 ("actor", &self.actor_vs),
                 ("critic", &self.critic_vs),
@@ -274,7 +274,8 @@ impl Agent for Cql {
                 ("alpha_opt", &self.alpha_opt),
                 ("alpha_prime_opt", &self.prime_opt),
             ],
-        )
+        );
+        with_policy(state, &self.actor(0))
     }
 
     fn load_state(&mut self, _member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), StateError> {

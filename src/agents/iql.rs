@@ -17,7 +17,7 @@ use tch::nn::{self, Init};
 use tch::{Device, Kind, Tensor};
 
 use super::losses::{expectile_loss, gaussian_log_prob, twin_mse_loss};
-use super::{collect_state, Actor, Agent, Batch, PackedActor, UpdateStats};
+use super::{collect_state, with_policy, Actor, Agent, Batch, PackedActor, UpdateStats};
 use crate::config::{Config, IqlConfig};
 use crate::nets::{self, load_named, polyak, Adam, Ensemble, StateError};
 
@@ -150,7 +150,7 @@ impl Agent for Iql {
     }
 
     fn state(&self, _member: usize) -> Vec<(String, Tensor)> {
-        collect_state(
+        let state = collect_state(
             &[
                 ("actor", &self.actor.vs),
                 ("critic", &self.critic_vs),
@@ -158,7 +158,8 @@ impl Agent for Iql {
                 ("value", &self.value_vs),
             ],
             &[("actor_opt", &self.actor_opt), ("critic_opt", &self.critic_opt), ("value_opt", &self.value_opt)],
-        )
+        );
+        with_policy(state, &self.actor(0))
     }
 
     fn load_state(&mut self, _member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), StateError> {

@@ -463,6 +463,17 @@ fn load_last_actor(last: &mut Option<(Tensor, Tensor)>, members: i64, s: i64, t:
 }
 
 /// Collects the state of stores and optimisers under stable names.
+/// The checkpoint prefix of the evaluation policy, for agents whose trained actor is not a
+/// plain [`Actor`] (IQL's Gaussian, CQL's tanh-Gaussian): `policy.actor.l0.weight`, … hold the
+/// deterministic actor that `darl eval` loads; agents without it are evaluated from `actor.*`.
+pub const POLICY_PREFIX: &str = "policy";
+
+/// `state` with the evaluation policy `actor` added under [`POLICY_PREFIX`].
+pub(crate) fn with_policy(mut state: Vec<(String, Tensor)>, actor: &Actor) -> Vec<(String, Tensor)> {
+    state.extend(nets::named(&actor.vs, POLICY_PREFIX));
+    state
+}
+
 pub(crate) fn collect_state(stores: &[(&str, &nn::VarStore)], opts: &[(&str, &nets::Adam)]) -> Vec<(String, Tensor)> {
     let mut out = Vec::new();
     for (p, vs) in stores {

@@ -221,7 +221,13 @@ impl LoadedActor {
         let device = pick_device(cfg.device).unwrap_or(Device::Cpu);
         let (obs, act) = (state.obs_dim as i64, state.act_dim as i64);
         let actor = agents::Actor::new(obs, act, &cfg.actor.hidden, state.max_action, device);
-        crate::nets::load_named(&actor.vs, "actor", &tensors).map_err(|e| checkpoint_err(&dir.join("model.pt"), e))?;
+        // The evaluation policy where the agent stores one apart from its trained actor (IQL, CQL).
+        let prefix = if tensors.keys().any(|k| k.starts_with(&format!("{}.", agents::POLICY_PREFIX))) {
+            agents::POLICY_PREFIX
+        } else {
+            "actor"
+        };
+        crate::nets::load_named(&actor.vs, prefix, &tensors).map_err(|e| checkpoint_err(&dir.join("model.pt"), e))?;
         Ok(LoadedActor { dir, cfg, state, actor, device })
     }
 

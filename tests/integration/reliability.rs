@@ -64,10 +64,22 @@ fn interrupt(name: &str, signal: &str, rows: usize) -> (PathBuf, Option<i32>, St
 
 /// [`interrupt`] with `times` signals 5 ms apart, and `extra` arguments to `darl train`.
 fn interrupt_n(name: &str, signal: &str, rows: usize, times: usize, extra: &[&str]) -> (PathBuf, Option<i32>, String) {
-    let out = scratch("rel").join(name);
     let cfg = write_config("ref.yaml", &config_text(""));
+    interrupt_cfg(name, &cfg, signal, rows, times, extra)
+}
+
+/// [`interrupt_n`] of the run the config file `cfg` describes.
+fn interrupt_cfg(
+    name: &str,
+    cfg: &str,
+    signal: &str,
+    rows: usize,
+    times: usize,
+    extra: &[&str],
+) -> (PathBuf, Option<i32>, String) {
+    let out = scratch("rel").join(name);
     let mut c = Command::new(bin());
-    c.args(train_args(&cfg, out.to_str().unwrap())).args(extra).stdout(Stdio::null()).stderr(Stdio::piped());
+    c.args(train_args(cfg, out.to_str().unwrap())).args(extra).stdout(Stdio::null()).stderr(Stdio::piped());
     c.env("PATH", "/usr/bin:/bin").env_remove("PYTHONPATH").env_remove("LD_LIBRARY_PATH");
     let mut child = c.spawn().expect("spawn darl train");
     let t0 = Instant::now();
@@ -139,6 +151,37 @@ fn sigkill_at_a_random_step_then_resume_is_byte_identical() {
     let metrics = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
     let header: Vec<&str> = metrics.lines().next().unwrap().split(',').collect();
     assert!(header.contains(&"eval_score") && header.contains(&"critic_loss") && header.contains(&"drop_mean"));
+}
+
+/// IQL and CQL resume exactly too: each killed (SIGKILL) at a random row after its first
+/// checkpoint and resumed gives the uninterrupted run's metrics.csv and final weights, byte for
+/// byte (their extra state: IQL's value net, its optimiser and the cosine schedule's step;
+/// CQL's entropy temperature and, with `lagrange`, α′ and their optimisers).
+#[test]
+fn iql_and_cql_resume_exactly_after_sigkill() {
+    for (algo, extra) in [("iql", "iql: {expectile: 0.8}\n"), ("cql", "cql: {lagrange: true, n_actions: 4}\n")] {
+        let text = format!(
+            "algo: {algo}\ntask: darl/PointMass-v0\nseed: 5\n\
+             train: {{steps: {STEPS}, batch_size: 32, eval_every: 1000, eval_episodes: 2, log_every: 10, checkpoint_every: 100}}\n\
+             actor: {{hidden: [32, 32]}}\ncritic: {{n_critics: 2, n_quantiles: 1, hidden: [32, 32]}}\n{extra}"
+        );
+        let cfg = write_config(&format!("{algo}.yaml"), &text);
+        let reference = scratch("rel").join(format!("{algo}-reference"));
+        let args = train_args(&cfg, reference.to_str().unwrap());
+        let r = darl(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        assert_eq!(r.code, 0, "{algo}: {}", r.stderr);
+        let (out, code, _) = interrupt_cfg(&format!("{algo}-kill9"), &cfg, "KILL", clock_rand(11, 250), 1, &[]);
+        assert_eq!(code, None, "{algo}: killed by a signal");
+        let r = darl(&["train", "--resume", out.to_str().unwrap()]);
+        assert_eq!(r.code, 0, "{algo} resume: {}", r.stderr);
+        assert!(r.stderr.contains("resuming from step "), "{algo}: {}", r.stderr);
+        assert_eq!(
+            std::fs::read(out.join("metrics.csv")).unwrap(),
+            std::fs::read(reference.join("metrics.csv")).unwrap(),
+            "{algo}: metrics.csv differs from the uninterrupted run"
+        );
+        assert!(final_model(&out) == final_model(&reference), "{algo}: final weights differ");
+    }
 }
 
 /// `tests/fixtures/read_tb.py` on a run dir: its TensorBoard events against its metrics.csv.

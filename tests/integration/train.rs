@@ -32,7 +32,7 @@ fn config(algo: &str) -> String {
 /// written into `dir`; returns its path.
 fn config_with(algo: &str, hidden: usize, train: &str, dir: &std::path::Path) -> String {
     let critic = match algo {
-        "td3bc" => format!("critic: {{n_critics: 2, n_quantiles: 1, hidden: [{hidden}, {hidden}]}}\n"),
+        "td3bc" | "iql" | "cql" => format!("critic: {{n_critics: 2, n_quantiles: 1, hidden: [{hidden}, {hidden}]}}\n"),
         "bc" => String::new(),
         _ => format!("critic: {{n_critics: 3, n_quantiles: 5, hidden: [{hidden}, {hidden}]}}\n"),
     };
@@ -59,7 +59,7 @@ fn train(algo: &str, out: &str, extra: &[&str]) -> Run {
 
 #[test]
 fn every_algorithm_trains_and_writes_a_complete_run_dir() {
-    for algo in ["darl", "n-darl", "tqc", "td3bc", "bc"] {
+    for algo in ["darl", "n-darl", "tqc", "td3bc", "bc", "iql", "cql"] {
         let out = scratch("runs").join(algo).display().to_string();
         let r = train(algo, &out, &[]);
         assert_eq!(r.code, 0, "{algo}: {}", r.stderr);
