@@ -12,7 +12,7 @@ export PYO3_PYTHON := $(abspath $(PY))
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: setup build run test test-slurm bench bench-real bench-bf16 results lint clean-venv
+.PHONY: setup build run test test-slurm bench bench-real bench-bf16 bench-offline results lint clean-venv
 
 setup: $(STAMP) build
 
@@ -75,7 +75,16 @@ bench: setup
 	  --out results/bench.md > results/bench-darl.json
 	$(BIN) bench --case packing --out results/bench-packing.md > /dev/null
 	$(MAKE) --no-print-directory bench-real
-	@cat results/bench.md results/bench-packing.md results/bench-real.md
+	$(MAKE) --no-print-directory bench-offline
+	@cat results/bench.md results/bench-packing.md results/bench-real.md results/bench-offline.md
+
+# The IQL and CQL updates (issue 59) at one thread, against an eager and a compiled PyTorch peer
+# of the same update (bench/peer_offline.py), Hopper sizes, 200,000 synthetic rows.
+bench-offline: setup
+	$(PY) bench/peer_offline.py --case offline --threads 1 --json > results/bench-offline-peer.json
+	$(PY) bench/peer_offline.py --case offline --threads 1 --compile --json > results/bench-offline-peer-compiled.json
+	$(BIN) bench --case offline --threads 1 --dataset-size 200000 --peer results/bench-offline-peer.json \
+	  --peer-compiled results/bench-offline-peer-compiled.json --out results/bench-offline.md > /dev/null
 
 # The campaigns' workload (issue 57): darl, tqc and td3bc on the real generated hopper random set
 # and on 1M synthetic rows, at one thread and at two, against both peers; then the stage profile

@@ -8,7 +8,9 @@ from darl's weights, minibatches and noise; the resulting weights go back in dar
     .venv/bin/python bench/peer_offline.py --check-cql IN.npz OUT.npz
 
 Speed (`make bench`): the same update at the shipped sizes on synthetic data, eager or under
-`torch.compile` (each loss and its backward; the optimiser steps stay eager), as JSON.
+`torch.compile` (each network compiled, forward and backward through AOTAutograd; the update's
+glue and the optimiser steps stay eager: compiling the whole update, which steps three
+optimisers, fails in torch 2.13 with "backward through the graph a second time"), as JSON.
 
     .venv/bin/python bench/peer_offline.py --case iql --threads 1 --json
     .venv/bin/python bench/peer_offline.py --case cql --threads 1 --compile --json
@@ -330,7 +332,9 @@ def speed(args):
     compile_s = None
     update = ag.update
     if args.compile:
-        update = torch.compile(ag.update)
+        for name in ("actor", "q", "q_target", "v"):
+            if hasattr(ag, name):
+                setattr(ag, name, torch.compile(getattr(ag, name)))
         t0 = time.perf_counter()
         for k in range(1, 4):
             update(k, batch())

@@ -9,6 +9,8 @@
 # whose set exists while the missing sets are made. `--pack 3` would train each algorithm × task's
 # 3 seeds as one model (darl, td3bc and bc cannot share one), but gains little on 2 CPU cores.
 # Rerunning continues: finished runs are skipped, interrupted ones resume from their checkpoints.
+# The third group is the baselines of issue 59, IQL and CQL (their papers' MuJoCo settings), on the
+# rows darl's cells sit in, in the same precision; a CQL step costs ~20x an IQL step (results/bench-offline.md).
 name: table3-gen
 out: results/sweeps/table3-gen
 groups:
@@ -21,5 +23,11 @@ groups:
   - config: configs/{algo}/{task}.yaml
     algos: [darl, td3bc, bc]
     tasks: [hopper-medium-gen-v2, halfcheetah-medium-gen-v2, walker2d-medium-gen-v2]
+    seeds: [0, 1, 2]
+    set: {train.steps: 100000, train.eval_every: 5000, train.checkpoint_every: 5000, train.precision: bf16}
+  - config: configs/{algo}/{task}.yaml
+    algos: [iql, cql]
+    tasks: [hopper-random-gen-v2, halfcheetah-random-gen-v2, walker2d-random-gen-v2,
+            hopper-medium-replay-gen-v2, halfcheetah-medium-replay-gen-v2, walker2d-medium-replay-gen-v2]
     seeds: [0, 1, 2]
     set: {train.steps: 100000, train.eval_every: 5000, train.checkpoint_every: 5000, train.precision: bf16}

@@ -8,7 +8,7 @@ use crate::bench::{self, human, machine_header, BenchResult, Sizes};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
-    /// One case: darl, n-darl, tqc, td3bc, bc (an update), uncertainty, gemm, kd-build, env, eval,
+    /// One case: darl, n-darl, tqc, td3bc, bc, iql, cql (an update), uncertainty, gemm, kd-build, env, eval,
     /// train-memory, packing (darl at S = 1, 2, 4, 8 members × fp32/bf16; --out writes the
     /// table). Without it: the whole suite at Hopper and HalfCheetah sizes.
     #[arg(long)]
@@ -63,7 +63,7 @@ pub struct BenchArgs {
     /// packed steps and `member_steps_per_s` = N × that.
     #[arg(long, default_value_t = 1)]
     pub members: usize,
-    /// Device of the update cases (darl, n-darl, tqc, td3bc, bc, packing): cpu or cuda.
+    /// Device of the update cases (darl, n-darl, tqc, td3bc, bc, iql, cql, packing): cpu or cuda.
     #[arg(long, default_value = "cpu", value_parser = ["cpu", "cuda"])]
     pub device: String,
     /// Matmul precision of the update cases: fp32 or bf16 (train.precision).
@@ -130,6 +130,9 @@ fn case_cmd(a: &BenchArgs, case: String, s: Sizes) -> Result<()> {
     if case == "real" {
         return real_cmd(a, &s);
     }
+    if case == "offline" {
+        return offline_cmd(a, &s);
+    }
     if a.device == "cuda" {
         crate::train::pick_device(crate::config::DeviceChoice::Cuda)?;
     }
@@ -152,6 +155,45 @@ fn case_cmd(a: &BenchArgs, case: String, s: Sizes) -> Result<()> {
     }
     if a.json {
         println!("{json}");
+    }
+    Ok(())
+}
+
+/// `--case offline`: the IQL and CQL updates (issue 59) at these sizes, against the peers of
+/// `bench/peer_offline.py --case offline`; `--out` writes the markdown table.
+fn offline_cmd(a: &BenchArgs, s: &Sizes) -> Result<()> {
+    let mut results = Vec::new();
+    for algo in ["iql", "cql"] {
+        let r = bench::update_case(algo, bench::algo_of(algo)?, s, a.seconds, a.repeats, 1)?;
+        eprintln!("{}", human(&r));
+        results.push(stamped(r, s));
+    }
+    let read = |p: &Option<PathBuf>| p.as_ref().map_or(Ok(Vec::new()), |p| bench::read_results(p));
+    let (peer, compiled) = (read(&a.peer)?, read(&a.peer_compiled)?);
+    let md = format!(
+        "## IQL and CQL updates, {} thread(s), {}\n\nMachine: {} ({}); measured {}. Hopper sizes ({} × {}), batch {}, \
+         {} synthetic rows, the shipped networks (IQL: actor, value and twin critics of 2 × 256; CQL: actor and twin \
+         critics of 3 × 256, 10 sampled actions of each of 3 kinds), median of {} windows. The peers: \
+         `bench/peer_offline.py --case offline`, the same update in PyTorch (eager, and under `torch.compile`).\n\n{}",
+        tch::get_num_threads(),
+        a.precision,
+        bench::cpu_line(),
+        bench::cpu_flags(),
+        bench::today(),
+        s.obs_dim,
+        s.act_dim,
+        s.batch,
+        s.dataset_size,
+        a.repeats,
+        bench::compare_markdown(&results, &peer, &compiled),
+    );
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&results)?);
+    } else {
+        print!("{md}");
+    }
+    if let Some(p) = &a.out {
+        crate::fsx::write(p, &md)?;
     }
     Ok(())
 }

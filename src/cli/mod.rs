@@ -51,7 +51,7 @@ pub enum Command {
         override_usage = "darl eval --task TASK [--policy random|zero] [OPTIONS]\n       darl eval --checkpoint RUN_OR_CHECKPOINT_DIR [--task TASK] [OPTIONS]"
     )]
     Eval(EvalArgs),
-    /// Train an offline agent (darl, n-darl, tqc, td3bc, bc) from a YAML config.
+    /// Train an offline agent (darl, n-darl, tqc, td3bc, bc, iql, cql) from a YAML config.
     Train(TrainArgs),
     /// Roll a trained checkpoint out episode by episode; optionally record a video.
     Rollout {
@@ -274,7 +274,7 @@ pub struct TrainArgs {
     /// YAML config (see configs/). With --resume it defaults to the run's own config.yaml.
     #[arg(long, required_unless_present_any = ["resume", "member", "algo"], conflicts_with = "algo")]
     pub config: Option<PathBuf>,
-    /// Train without a YAML: this algorithm's defaults (darl, n-darl, tqc, td3bc, bc, or the
+    /// Train without a YAML: this algorithm's defaults (darl, n-darl, tqc, td3bc, bc, iql, cql, or the
     /// presets darl-authors and darl-authors-s: DARL as its authors' code runs it) plus
     /// --task (and --dataset, --set, …); the resolved config is saved as always.
     #[arg(long, requires = "task")]
