@@ -173,6 +173,51 @@ impl Agent for Iql {
     }
 }
 
+/// Learning, not plumbing: a one-step bandit (every transition terminal) whose reward is the
+/// first action coordinate, from uniform-random actions. Behaviour cloning (β = 0) stays at a
+/// mean action near 0; IQL's advantage weights must move the first coordinate's mean well
+/// towards +1 and leave the second (which pays nothing) near 0. Flipping the advantage's sign,
+/// or the expectile's asymmetry with it, sends the mean the other way and fails this test.
+#[cfg(test)]
+mod learning {
+    use super::*;
+
+    fn mean_action(beta: f64) -> (f64, f64) {
+        let yaml = format!(
+            "algo: iql\ntask: hopper-medium-v2\nseed: 0\ntrain: {{steps: 1500, batch_size: 128}}\n\
+             actor: {{hidden: [32, 32]}}\ncritic: {{n_critics: 2, n_quantiles: 1, hidden: [32, 32]}}\n\
+             iql: {{beta: {beta}}}\n"
+        );
+        let cfg = Config::from_yaml(&yaml, std::path::Path::new("t.yaml")).unwrap();
+        tch::manual_seed(1);
+        let cpu = (Kind::Float, Device::Cpu);
+        let mut agent = Iql::new(&cfg, 3, 2, 1.0, Device::Cpu);
+        for step in 1..=cfg.train.steps {
+            let actions = Tensor::rand([128, 2], cpu) * 2.0 - 1.0;
+            let batch = Batch {
+                obs: Tensor::randn([128, 3], cpu),
+                reward: actions.select(1, 0),
+                actions,
+                next_obs: Tensor::randn([128, 3], cpu),
+                terminal: Tensor::ones([128], cpu),
+                noise: Tensor::zeros([128, 2], cpu),
+            };
+            agent.update(&batch, step, false);
+        }
+        let a = tch::no_grad(|| agent.actor(0).forward(&Tensor::randn([256, 3], cpu)));
+        (a.select(1, 0).mean(Kind::Float).double_value(&[]), a.select(1, 1).mean(Kind::Float).double_value(&[]))
+    }
+
+    #[test]
+    fn advantage_weights_move_the_policy_towards_the_paying_action() {
+        let (bc0, bc1) = mean_action(0.0);
+        let (a0, a1) = mean_action(3.0);
+        assert!(bc0.abs() < 0.15 && bc1.abs() < 0.15, "β = 0 is behaviour cloning: mean ({bc0:.2}, {bc1:.2})");
+        assert!(a0 > 0.4 && a0 > bc0 + 0.3, "IQL's mean first action {a0:.2} (BC {bc0:.2})");
+        assert!(a1.abs() < 0.2, "the second action pays nothing: mean {a1:.2}");
+    }
+}
+
 #[cfg(test)]
 mod pytorch {
     use super::*;

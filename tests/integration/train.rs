@@ -264,9 +264,12 @@ fn table_refuses_cells_that_mix_budgets() {
 
 /// Learning, not plumbing: on the point mass, from a uniform-random behaviour dataset (20,000
 /// rows; its episodes average a return of about 0, and cloning it stays near the start), td3bc,
-/// tqc and darl trained 3,000 steps must each beat bc's evaluation return by at least 15 (here
-/// they reach ~44 against bc's ~10 of a maximum near 50). Checked by hand: flipping the sign
-/// of the TD target, or of λ in the actor loss, makes this test fail.
+/// tqc, darl and cql trained 3,000 steps must each beat bc's evaluation return by at least 15 (here
+/// they reach ~44 against bc's ~10 of a maximum near 50; cql ~37). Checked by hand: flipping
+/// the sign of the TD target, or of λ in the actor loss, makes this test fail. IQL is not in
+/// the list: on this uniform-random set it ends below bc (return about −15 against 11 after
+/// 3,000 steps, and the same in the PyTorch peer of `bench/peer_offline.py`, so it is the
+/// method, not darl's code); its learning test is the bandit in `src/agents/iql.rs`.
 #[test]
 fn offline_rl_beats_behaviour_cloning_on_the_point_mass() {
     let dir = scratch("learn");
@@ -283,7 +286,7 @@ fn offline_rl_beats_behaviour_cloning_on_the_point_mass() {
         r.json()["final_return"].as_f64().unwrap()
     };
     let bc = final_return("bc");
-    for algo in ["td3bc", "tqc", "darl"] {
+    for algo in ["td3bc", "tqc", "darl", "cql"] {
         let ret = final_return(algo);
         assert!(ret > bc + 15.0, "{algo}: return {ret:.1} does not beat bc's {bc:.1} by 15");
     }
