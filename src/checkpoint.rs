@@ -8,8 +8,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use tch::Tensor;
+
+use crate::hash::sha256_hex;
 
 /// Checkpoints kept in `checkpoints/` (older ones are removed after a new one is sealed).
 pub const KEEP: usize = 2;
@@ -35,15 +36,6 @@ struct Manifest {
     step: u64,
     /// File name → hex SHA-256.
     sha256: BTreeMap<String, String>,
-}
-
-pub fn sha256_hex(bytes: &[u8]) -> String {
-    hex(&Sha256::digest(bytes))
-}
-
-/// Lower-case hex of a digest (the form every sha256 in this crate is written in).
-pub fn hex(digest: &[u8]) -> String {
-    digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// Writes `bytes` to `path` and fsyncs it. A failed write (a full disk) is one error naming

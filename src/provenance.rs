@@ -1,9 +1,10 @@
 //! Provenance: which code, libraries, settings and data made a result. Written into every
 //! `eval.json`, `darl bench --json` record and `results/datasets.json` entry.
-use std::io::Read;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+
+use crate::hash::file_sha256;
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Provenance {
@@ -52,7 +53,7 @@ impl Provenance {
     }
 
     pub fn with_config(mut self, yaml: &str) -> Self {
-        self.config_sha256 = Some(crate::checkpoint::sha256_hex(yaml.as_bytes()));
+        self.config_sha256 = Some(crate::hash::sha256_hex(yaml.as_bytes()));
         self
     }
 
@@ -62,40 +63,17 @@ impl Provenance {
     }
 }
 
-/// SHA-256 of a file's bytes, streamed (about 1 s per GB here).
-pub fn file_sha256(path: &Path) -> std::io::Result<String> {
-    use sha2::{Digest, Sha256};
-    let mut f = std::fs::File::open(path)?;
-    let mut h = Sha256::new();
-    let mut buf = vec![0u8; 1 << 20];
-    loop {
-        let n = f.read(&mut buf)?;
-        if n == 0 {
-            break;
-        }
-        h.update(&buf[..n]);
-    }
-    Ok(crate::checkpoint::hex(&h.finalize()))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn file_hash_matches_the_one_shot_hash() {
-        let dir = std::env::temp_dir().join(format!("darl-prov-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join("x.bin");
-        let bytes: Vec<u8> = (0..3_000_000u32).map(|i| (i % 251) as u8).collect();
-        std::fs::write(&p, &bytes).unwrap();
-        assert_eq!(file_sha256(&p).unwrap(), crate::checkpoint::sha256_hex(&bytes));
+    fn provenance_names_the_commit_and_hashes_the_config() {
         let pr = Provenance::here(tch::Device::Cpu, crate::config::Precision::Fp32).with_config("a: 1\n");
         if Path::new(env!("DARL_BUILD_ROOT")).join(".git").exists() {
             assert_eq!(pr.git_commit.len(), 40, "built from a git checkout: {pr:?}");
             assert!(pr.git_commit.chars().all(|c| c.is_ascii_hexdigit()));
         }
-        assert_eq!(pr.config_sha256.as_deref(), Some(crate::checkpoint::sha256_hex(b"a: 1\n").as_str()));
-        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(pr.config_sha256.as_deref(), Some(crate::hash::sha256_hex(b"a: 1\n").as_str()));
     }
 }

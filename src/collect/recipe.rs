@@ -398,7 +398,7 @@ fn record(
     let s = crate::scores::summarize(&rets, o.task.family);
     let sac_env_steps = ds.metadata.get("training_steps").and_then(|v| v.trim().parse().ok()).unwrap_or(0);
     let previous = found.filter(|p| p.recipe == *set);
-    let sha = crate::provenance::file_sha256(out).map_err(|e| io_err(out, format!("cannot read: {e}")))?;
+    let sha = crate::hash::file_sha256(out).map_err(|e| io_err(out, format!("cannot read: {e}")))?;
     let provenance = if existed {
         previous.filter(|p| p.dataset_sha256.as_deref() == Some(sha.as_str())).and_then(|p| p.provenance.clone())
     } else {

@@ -136,7 +136,7 @@ impl Dataset {
             head(&mut h, name, flags.len(), 1);
             h.update(flags.iter().map(|&b| b as u8).collect::<Vec<u8>>());
         }
-        crate::checkpoint::hex(&h.finalize())
+        crate::hash::hex(&h.finalize())
     }
 
     /// `darl dataset info`'s numbers: sizes, dims, flags, episode and return statistics

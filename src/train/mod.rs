@@ -300,7 +300,7 @@ fn open_members<'m>(
         let cfg = &m.cfg;
         let run_dir = m.run_dir.as_path();
         let cfg_yaml = cfg.to_yaml();
-        let cfg_sha = checkpoint::sha256_hex(cfg_yaml.as_bytes());
+        let cfg_sha = crate::hash::sha256_hex(cfg_yaml.as_bytes());
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let mut evals = Vec::new();
         let mut wall_before = (0.0, 0);
@@ -454,7 +454,7 @@ pub fn set_threads(threads: usize) {
 /// trained it) and provenance.
 fn finish(members: &[Member], dataset: &Dataset, device: Device, wall: f64, steps: u64) -> Result<Vec<EvalSummary>> {
     let mut out = Vec::new();
-    let dataset_sha = crate::provenance::file_sha256(&dataset.path).ok();
+    let dataset_sha = crate::hash::file_sha256(&dataset.path).ok();
     let content_sha = dataset.content_sha256();
     for m in members {
         let (before, from) = m.wall_before;

@@ -93,7 +93,7 @@ pub fn prepare(cfg: &Config, run_dir: &Path, resume: bool, force: bool) -> Resul
             plan.warnings.extend(warnings);
             let st = load_checkpoint_state(&dir)?;
             let cfg_yaml = cfg.to_yaml();
-            let keys = match st.config_sha256 == checkpoint::sha256_hex(cfg_yaml.as_bytes()) {
+            let keys = match st.config_sha256 == crate::hash::sha256_hex(cfg_yaml.as_bytes()) {
                 true => Vec::new(),
                 false => crate::config::differing_keys(&st.config_yaml, &cfg_yaml),
             };

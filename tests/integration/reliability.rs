@@ -469,7 +469,7 @@ fn a_step_directory_is_verified_and_non_finite_weights_are_refused() {
     tch::Tensor::save_multi(&named, &model).unwrap();
     let manifest = step.join("manifest.json");
     let mut m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
-    m["sha256"]["model.pt"] = serde_json::Value::String(darl::checkpoint::sha256_hex(&std::fs::read(&model).unwrap()));
+    m["sha256"]["model.pt"] = serde_json::Value::String(darl::hash::sha256_hex(&std::fs::read(&model).unwrap()));
     std::fs::write(&manifest, serde_json::to_string_pretty(&m).unwrap()).unwrap();
     for f in forms {
         let r = darl(f);

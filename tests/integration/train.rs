@@ -5,7 +5,7 @@ use std::sync::OnceLock;
 use super::common::*;
 
 fn sha256_hex(bytes: &[u8]) -> String {
-    darl::checkpoint::sha256_hex(bytes)
+    darl::hash::sha256_hex(bytes)
 }
 
 const TASK: &str = "darl/PointMass-v0";
