@@ -27,9 +27,9 @@ use tch::{Device, Kind, Tensor};
 
 use super::losses::{cql_penalty, twin_mse_loss};
 use super::sac::tanh_gaussian;
-use super::{collect_state, with_policy, Actor, Agent, Batch, UpdateStats};
+use super::{collect_state, with_policy, Actor, Agent, Batch, TwinCritics, UpdateStats};
 use crate::config::{Config, CqlConfig};
-use crate::nets::{self, load_named, polyak, Adam, Ensemble, PackedMlp, StateError};
+use crate::nets::{self, load_named, Adam, Ensemble, PackedMlp, StateError};
 
 /// Layouts: the actor's output `[B, 2·A]` (mean, then raw log σ), critic outputs `[B, 2, 1]`
 /// (critic c at column c); sampled actions `[B·n, A]` with state i's j-th sample at row i·n + j.
@@ -41,11 +41,7 @@ pub struct Cql {
     actor_vs: nn::VarStore,
     actor: PackedMlp,
     actor_opt: Adam,
-    critic_vs: nn::VarStore,
-    critic: Ensemble,
-    critic_target_vs: nn::VarStore,
-    critic_target: Ensemble,
-    critic_opt: Adam,
+    critics: TwinCritics,
     /// log α (entropy) and log α′ (Lagrange), each `[1]`, in one store apiece.
     alpha_vs: nn::VarStore,
     log_alpha: Tensor,
@@ -95,17 +91,12 @@ impl Cql {
         });
         actor.matmul = kind;
         let actor_opt = Adam::new(&actor_vs, a.lr);
-        let critic_vs = nn::VarStore::new(device);
-        let mut critic = Ensemble::new(critic_vs.root() / "critic", 2, obs_dim + act_dim, &c.hidden, 1);
-        if cql.orthogonal_init {
-            orthogonal_critics(&critic_vs, 2);
-        }
-        let mut critic_target_vs = nn::VarStore::new(device);
-        let mut critic_target = Ensemble::new(critic_target_vs.root() / "critic", 2, obs_dim + act_dim, &c.hidden, 1);
-        critic_target_vs.copy(&critic_vs).expect("same architecture");
-        let critic_opt = Adam::new(&critic_vs, c.lr);
-        critic.matmul = kind;
-        critic_target.matmul = kind;
+        let orthogonal = cql.orthogonal_init;
+        let critics = TwinCritics::new(obs_dim + act_dim, &c.hidden, c.lr, kind, device, |vs| {
+            if orthogonal {
+                orthogonal_critics(vs, 2);
+            }
+        });
         let alpha_vs = nn::VarStore::new(device);
         let log_alpha = alpha_vs.root().var("log_alpha", &[1], Init::Const(0.0));
         let alpha_opt = Adam::new(&alpha_vs, a.lr);
@@ -120,11 +111,7 @@ impl Cql {
             actor_vs,
             actor,
             actor_opt,
-            critic_vs,
-            critic,
-            critic_target_vs,
-            critic_target,
-            critic_opt,
+            critics,
             alpha_vs,
             log_alpha,
             alpha_opt,
@@ -174,15 +161,15 @@ impl Agent for Cql {
         } else {
             Tensor::from_slice(&[q.alpha_multiplier as f32]).to_device(batch.obs.device())
         };
-        self.critic_vs.freeze();
-        let actor_loss = (&alpha * &log_pi - Self::min_q(&self.critic, &batch.obs, &new_a)).mean(Kind::Float);
-        self.critic_vs.unfreeze();
+        self.critics.vs.freeze();
+        let actor_loss = (&alpha * &log_pi - Self::min_q(&self.critics.net, &batch.obs, &new_a)).mean(Kind::Float);
+        self.critics.vs.unfreeze();
         // --- The critic's sampled actions, from the actor before its step (no gradient) ---
         let rep = |t: &Tensor| t.repeat_interleave_self_int(n, Some(0), None); // [B·n, …]
         let (obs_n, next_n) = (rep(&batch.obs), rep(&batch.next_obs));
         let (y, cur, nxt, rand) = tch::no_grad(|| {
             let (next_a, next_logp) = self.sample(&batch.next_obs, &eps(ad, ad));
-            let mut tq = Self::min_q(&self.critic_target, &batch.next_obs, &next_a);
+            let mut tq = Self::min_q(&self.critics.target, &batch.next_obs, &next_a);
             if q.backup_entropy {
                 tq = tq - &alpha * &next_logp;
             }
@@ -198,9 +185,9 @@ impl Agent for Cql {
         }
         self.actor_opt.backward_step(&actor_loss);
         // --- 4. The critic's loss: TD error plus the conservative term, per critic ---
-        let q_data = self.critic.forward_members(&Tensor::cat(&[&batch.obs, &batch.actions], 1), 1); // [B, 2, 1]
+        let q_data = self.critics.net.forward_members(&Tensor::cat(&[&batch.obs, &batch.actions], 1), 1); // [B, 2, 1]
         let td = twin_mse_loss(&q_data, &y, 1); // [1]: Σ_c mean (Q_c − y)²
-        let q_at = |act: &Tensor| self.critic.forward_members(&Tensor::cat(&[&obs_n, act], 1), 1).view([b, n, 2]);
+        let q_at = |act: &Tensor| self.critics.net.forward_members(&Tensor::cat(&[&obs_n, act], 1), 1).view([b, n, 2]);
         let (q_rand, q_cur, q_nxt) = (q_at(&rand), q_at(&cur.0), q_at(&nxt.0));
         let q_data = q_data.view([b, 2]);
         let ood = if q.importance_sample {
@@ -225,8 +212,8 @@ impl Agent for Cql {
         let shift = if q.lagrange { q.target_action_gap } else { 0.0 };
         let conservative = (&weight * (&gap - shift)).sum(Kind::Float);
         let critic_loss = td.sum(Kind::Float) + &conservative;
-        self.critic_opt.backward_step(&critic_loss);
-        polyak(&self.critic_target_vs, &self.critic_vs, c.tau);
+        self.critics.opt.backward_step(&critic_loss);
+        self.critics.update_target(c.tau);
         log.then(|| {
             vec![UpdateStats {
                 critic_loss: critic_loss.double_value(&[]),
@@ -263,14 +250,14 @@ impl Agent for Cql {
         let state = collect_state(
             &[
                 ("actor", &self.actor_vs),
-                ("critic", &self.critic_vs),
-                ("critic_target", &self.critic_target_vs),
+                self.critics.stores()[0],
+                self.critics.stores()[1],
                 ("alpha", &self.alpha_vs),
                 ("alpha_prime", &self.prime_vs),
             ],
             &[
                 ("actor_opt", &self.actor_opt),
-                ("critic_opt", &self.critic_opt),
+                ("critic_opt", &self.critics.opt),
                 ("alpha_opt", &self.alpha_opt),
                 ("alpha_prime_opt", &self.prime_opt),
             ],
@@ -279,17 +266,11 @@ impl Agent for Cql {
     }
 
     fn load_state(&mut self, _member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), StateError> {
-        for (p, vs) in [
-            ("actor", &self.actor_vs),
-            ("critic", &self.critic_vs),
-            ("critic_target", &self.critic_target_vs),
-            ("alpha", &self.alpha_vs),
-            ("alpha_prime", &self.prime_vs),
-        ] {
+        for (p, vs) in [("actor", &self.actor_vs), ("alpha", &self.alpha_vs), ("alpha_prime", &self.prime_vs)] {
             load_named(vs, p, t)?;
         }
+        self.critics.load(t)?;
         self.actor_opt.load_state("actor_opt", t)?;
-        self.critic_opt.load_state("critic_opt", t)?;
         self.alpha_opt.load_state("alpha_opt", t)?;
         self.prime_opt.load_state("alpha_prime_opt", t)
     }

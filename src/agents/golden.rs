@@ -88,9 +88,11 @@ pub fn updates_differ(
     })
 }
 
-/// The weights of a single-run agent (no optimiser state, no stats), as copies.
+/// The weights of a single-run agent (no optimiser state, no stats, not the evaluation policy
+/// IQL and CQL derive from their actor), as copies.
 pub fn weights(agent: &dyn crate::agents::Agent) -> BTreeMap<String, Tensor> {
-    let is_weight = |k: &str| !k.contains("_opt.") && !k.starts_with("stats.");
+    let policy = format!("{}.", crate::agents::POLICY_PREFIX);
+    let is_weight = |k: &str| !k.contains("_opt.") && !k.starts_with("stats.") && !k.starts_with(&policy);
     agent.state(0).into_iter().filter(|(k, _)| is_weight(k)).map(|(k, t)| (k, t.copy())).collect()
 }
 

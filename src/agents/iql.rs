@@ -17,9 +17,9 @@ use tch::nn::{self, Init};
 use tch::{Device, Kind, Tensor};
 
 use super::losses::{expectile_loss, gaussian_log_prob, twin_mse_loss};
-use super::{collect_state, with_policy, Actor, Agent, Batch, PackedActor, UpdateStats};
+use super::{collect_state, with_policy, Actor, Agent, Batch, PackedActor, TwinCritics, UpdateStats};
 use crate::config::{Config, IqlConfig};
-use crate::nets::{self, load_named, polyak, Adam, Ensemble, StateError};
+use crate::nets::{self, load_named, Adam, Ensemble, StateError};
 
 /// Layouts: critic outputs `[B, 2, 1]` (critic c of the twin at column c), V `[B, 1, 1]`, the
 /// actor's mean `[B, act_dim]` and `log_std` `[act_dim]`.
@@ -30,11 +30,7 @@ pub struct Iql {
     actor: PackedActor,
     log_std: Tensor,
     actor_opt: Adam,
-    critic_vs: nn::VarStore,
-    critic: Ensemble,
-    critic_target_vs: nn::VarStore,
-    critic_target: Ensemble,
-    critic_opt: Adam,
+    critics: TwinCritics,
     value_vs: nn::VarStore,
     value: Ensemble,
     value_opt: Adam,
@@ -49,33 +45,12 @@ impl Iql {
         actor.net.matmul = kind;
         let log_std = actor.vs.root().var("log_std", &[act_dim], Init::Const(0.0));
         let actor_opt = Adam::new(&actor.vs, a.lr);
-        let critic_vs = nn::VarStore::new(device);
-        let mut critic = Ensemble::new(critic_vs.root() / "critic", 2, obs_dim + act_dim, &c.hidden, 1);
-        let mut critic_target_vs = nn::VarStore::new(device);
-        let mut critic_target = Ensemble::new(critic_target_vs.root() / "critic", 2, obs_dim + act_dim, &c.hidden, 1);
-        critic_target_vs.copy(&critic_vs).expect("same architecture");
-        let critic_opt = Adam::new(&critic_vs, c.lr);
+        let critics = TwinCritics::new(obs_dim + act_dim, &c.hidden, c.lr, kind, device, |_| {});
         let value_vs = nn::VarStore::new(device);
         let mut value = Ensemble::new(value_vs.root() / "value", 1, obs_dim, &c.hidden, 1);
         let value_opt = Adam::new(&value_vs, iql.value_lr);
-        critic.matmul = kind;
-        critic_target.matmul = kind;
         value.matmul = kind;
-        Iql {
-            cfg: cfg.clone(),
-            iql,
-            actor,
-            log_std,
-            actor_opt,
-            critic_vs,
-            critic,
-            critic_target_vs,
-            critic_target,
-            critic_opt,
-            value_vs,
-            value,
-            value_opt,
-        }
+        Iql { cfg: cfg.clone(), iql, actor, log_std, actor_opt, critics, value_vs, value, value_opt }
     }
 
     /// The actor's learning rate for update `step` (from 1): `actor.lr` on a cosine to 0 over
@@ -113,7 +88,7 @@ impl Agent for Iql {
         let obs_act = Tensor::cat(&[&batch.obs, &batch.actions], 1);
         // --- 1. Targets: min of the target twin at (s, a), and V(s') ---
         let (q_bar, next_v) = tch::no_grad(|| {
-            let qt = self.critic_target.forward_members(&obs_act, 1).view([b, 2]);
+            let qt = self.critics.target.forward_members(&obs_act, 1).view([b, 2]);
             (qt.min_dim(1, false).0, self.value.forward_members(&batch.next_obs, 1).view([b]))
         });
         // --- 2. V: expectile regression on the target Q ---
@@ -123,10 +98,10 @@ impl Agent for Iql {
         self.value_opt.backward_step(&value_loss);
         // --- 3. Q: twin MSE to r + γ(1 − d)·V(s'), averaged over the two; then the target ---
         let y = &batch.reward + (batch.terminal.neg() + 1.0) * &next_v * c.gamma;
-        let qs = self.critic.forward_members(&obs_act, 1); // [B, 2, 1]
+        let qs = self.critics.net.forward_members(&obs_act, 1); // [B, 2, 1]
         let critic_loss = twin_mse_loss(&qs, &y, 1) * 0.5; // [1]
-        self.critic_opt.backward_step(&critic_loss.sum(Kind::Float));
-        polyak(&self.critic_target_vs, &self.critic_vs, c.tau);
+        self.critics.opt.backward_step(&critic_loss.sum(Kind::Float));
+        self.critics.update_target(c.tau);
         // --- 4. Actor: advantage-weighted regression, weight exp(β·A) clipped at w_max ---
         let weight = (adv.detach() * q.beta).exp().clamp_max(q.max_weight);
         let mean = self.actor.forward(&batch.obs);
@@ -151,24 +126,17 @@ impl Agent for Iql {
 
     fn state(&self, _member: usize) -> Vec<(String, Tensor)> {
         let state = collect_state(
-            &[
-                ("actor", &self.actor.vs),
-                ("critic", &self.critic_vs),
-                ("critic_target", &self.critic_target_vs),
-                ("value", &self.value_vs),
-            ],
-            &[("actor_opt", &self.actor_opt), ("critic_opt", &self.critic_opt), ("value_opt", &self.value_opt)],
+            &[("actor", &self.actor.vs), self.critics.stores()[0], self.critics.stores()[1], ("value", &self.value_vs)],
+            &[("actor_opt", &self.actor_opt), ("critic_opt", &self.critics.opt), ("value_opt", &self.value_opt)],
         );
         with_policy(state, &self.actor(0))
     }
 
     fn load_state(&mut self, _member: usize, t: &BTreeMap<String, Tensor>) -> Result<(), StateError> {
         load_named(&self.actor.vs, "actor", t)?;
-        load_named(&self.critic_vs, "critic", t)?;
-        load_named(&self.critic_target_vs, "critic_target", t)?;
+        self.critics.load(t)?;
         load_named(&self.value_vs, "value", t)?;
         self.actor_opt.load_state("actor_opt", t)?;
-        self.critic_opt.load_state("critic_opt", t)?;
         self.value_opt.load_state("value_opt", t)
     }
 }
@@ -260,12 +228,20 @@ mod pytorch {
         let (m, od, ad, b) = (500i64, 5i64, 2i64, 64i64);
         let (s, a) = (Tensor::randn([m, od], cpu), (Tensor::rand([m, ad], cpu) * 1.8 - 0.9));
         let mut agent = Iql::new(&cfg, od, ad, 1.0, Device::Cpu);
+        // Whatever the random init, centre V on the data's advantages (its last bias moved by
+        // their median), so that the batches hold both signs and both sides of the clip.
+        tch::no_grad(|| {
+            let q = agent.critics.target.forward(&Tensor::cat(&[&s, &a], 1)).view([m, 2]).min_dim(1, false).0;
+            let median = (q - agent.value.forward(&s).view([m])).median().double_value(&[]);
+            let last = format!("value.b{}", cfg.critic.hidden.len());
+            let _ = agent.value_vs.variables()[&last].shallow_clone().g_add_scalar_(median);
+        });
         let start = weights(&agent);
         let (mut clipped, mut negative, mut batches) = (0, 0, Vec::new());
         for step in 1..=4u64 {
             let batch = random_batch(&s, &a, b);
             let adv = tch::no_grad(|| {
-                let qt = agent.critic_target.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)).view([b, 2]);
+                let qt = agent.critics.target.forward(&Tensor::cat(&[&batch.obs, &batch.actions], 1)).view([b, 2]);
                 qt.min_dim(1, false).0 - agent.value.forward(&batch.obs).view([b])
             });
             clipped += (adv.shallow_clone() * 3.0).exp().gt(1.05).sum(Kind::Int64).int64_value(&[]);

@@ -463,6 +463,55 @@ fn load_last_actor(last: &mut Option<(Tensor, Tensor)>, members: i64, s: i64, t:
 }
 
 /// Collects the state of stores and optimisers under stable names.
+/// A twin of scalar critics with its target and optimiser, as IQL and CQL hold it: outputs
+/// `[B, 2, 1]` (critic c at column c); checkpoint names `critic.*`, `critic_target.*`,
+/// `critic_opt.*`. `init` runs on the fresh critics before the target copies them.
+pub(crate) struct TwinCritics {
+    pub vs: nn::VarStore,
+    pub net: nets::Ensemble,
+    pub target_vs: nn::VarStore,
+    pub target: nets::Ensemble,
+    pub opt: nets::Adam,
+}
+
+impl TwinCritics {
+    pub fn new(
+        in_dim: i64,
+        hidden: &[i64],
+        lr: f64,
+        kind: tch::Kind,
+        device: Device,
+        init: impl FnOnce(&nn::VarStore),
+    ) -> Self {
+        let vs = nn::VarStore::new(device);
+        let mut net = nets::Ensemble::new(vs.root() / "critic", 2, in_dim, hidden, 1);
+        init(&vs);
+        let mut target_vs = nn::VarStore::new(device);
+        let mut target = nets::Ensemble::new(target_vs.root() / "critic", 2, in_dim, hidden, 1);
+        target_vs.copy(&vs).expect("same architecture");
+        let opt = nets::Adam::new(&vs, lr);
+        net.matmul = kind;
+        target.matmul = kind;
+        TwinCritics { vs, net, target_vs, target, opt }
+    }
+
+    /// Q' ← Polyak(Q).
+    pub fn update_target(&self, tau: f64) {
+        nets::polyak(&self.target_vs, &self.vs, tau);
+    }
+
+    /// The two stores under their checkpoint prefixes.
+    pub fn stores(&self) -> [(&'static str, &nn::VarStore); 2] {
+        [("critic", &self.vs), ("critic_target", &self.target_vs)]
+    }
+
+    pub fn load(&mut self, t: &BTreeMap<String, Tensor>) -> Result<(), StateError> {
+        nets::load_named(&self.vs, "critic", t)?;
+        nets::load_named(&self.target_vs, "critic_target", t)?;
+        self.opt.load_state("critic_opt", t)
+    }
+}
+
 /// The checkpoint prefix of the evaluation policy, for agents whose trained actor is not a
 /// plain [`Actor`] (IQL's Gaussian, CQL's tanh-Gaussian): `policy.actor.l0.weight`, … hold the
 /// deterministic actor that `darl eval` loads; agents without it are evaluated from `actor.*`.

@@ -168,8 +168,7 @@ fn offline_cmd(a: &BenchArgs, s: &Sizes) -> Result<()> {
         eprintln!("{}", human(&r));
         results.push(stamped(r, s));
     }
-    let read = |p: &Option<PathBuf>| p.as_ref().map_or(Ok(Vec::new()), |p| bench::read_results(p));
-    let (peer, compiled) = (read(&a.peer)?, read(&a.peer_compiled)?);
+    let (peer, compiled) = peers(a)?;
     let md = format!(
         "## IQL and CQL updates, {} thread(s), {}\n\nMachine: {} ({}); measured {}. Hopper sizes ({} × {}), batch {}, \
          {} synthetic rows, the shipped networks (IQL: actor, value and twin critics of 2 × 256; CQL: actor and twin \
@@ -187,13 +186,25 @@ fn offline_cmd(a: &BenchArgs, s: &Sizes) -> Result<()> {
         a.repeats,
         bench::compare_markdown(&results, &peer, &compiled),
     );
+    emit(a, &results, &md)
+}
+
+/// The eager and the compiled peer's records (`--peer`, `--peer-compiled`; empty when not given).
+fn peers(a: &BenchArgs) -> Result<(Vec<BenchResult>, Vec<BenchResult>)> {
+    let read = |p: &Option<PathBuf>| p.as_ref().map_or(Ok(Vec::new()), |p| bench::read_results(p));
+    Ok((read(&a.peer)?, read(&a.peer_compiled)?))
+}
+
+/// A table command's output: the records as JSON with `--json`, else the markdown; `--out`
+/// writes the markdown.
+fn emit(a: &BenchArgs, results: &[BenchResult], md: &str) -> Result<()> {
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&results)?);
+        println!("{}", serde_json::to_string_pretty(results)?);
     } else {
         print!("{md}");
     }
     if let Some(p) = &a.out {
-        crate::fsx::write(p, &md)?;
+        crate::fsx::write(p, md)?;
     }
     Ok(())
 }
@@ -203,8 +214,7 @@ fn offline_cmd(a: &BenchArgs, s: &Sizes) -> Result<()> {
 fn real_cmd(a: &BenchArgs, s: &Sizes) -> Result<()> {
     let results: Vec<BenchResult> =
         bench::real_suite(s, a.seconds, a.repeats)?.into_iter().map(|r| stamped(r, s)).collect();
-    let read = |p: &Option<PathBuf>| p.as_ref().map_or(Ok(Vec::new()), |p| bench::read_results(p));
-    let (peer, compiled) = (read(&a.peer)?, read(&a.peer_compiled)?);
+    let (peer, compiled) = peers(a)?;
     let md = format!(
         "## The campaigns' workload, {} thread(s), {}\n\nMachine: {} ({}); measured {}. Rows `<algo>-<data>-<threads>t`: \
          the update on the real generated set named and on 1M synthetic rows at Hopper sizes, batch 256, the shipped \
@@ -219,13 +229,5 @@ fn real_cmd(a: &BenchArgs, s: &Sizes) -> Result<()> {
         bench::compare_markdown(&results, &peer, &compiled),
         bench::darl_vs_tqc_markdown(&results)
     );
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&results)?);
-    } else {
-        print!("{md}");
-    }
-    if let Some(p) = &a.out {
-        crate::fsx::write(p, &md)?;
-    }
-    Ok(())
+    emit(a, &results, &md)
 }
