@@ -1,16 +1,23 @@
 //! Offline agents: DARL (and its n-darl / tqc variants), TD3+BC, BC, IQL and CQL, behind one `Agent`
 //! trait; the shared deterministic actor; checkpoint state as named tensors.
-pub mod bc;
-pub mod cql;
-pub mod darl;
+mod bc;
+mod cql;
+mod darl;
 #[cfg(test)]
 pub(crate) mod golden;
-pub mod iql;
-pub mod losses;
-pub mod policy;
-pub mod sac;
-pub mod td3bc;
-pub mod truncation;
+mod iql;
+mod losses;
+mod policy;
+mod sac;
+mod td3bc;
+mod truncation;
+
+pub use cql::Cql;
+pub use iql::{reward_scale, Iql};
+pub use losses::{quantile_huber_loss, quantile_midpoints, td3bc_actor_loss, truncated_target, twin_mse_loss};
+pub use policy::ActorPolicy;
+pub use sac::{GaussianActor, Sac, SacBatch, SacConfig, SacStats};
+pub use truncation::{drop_ceil_sq, drop_counts, drop_floor_sq, linear_drop_counts};
 
 use std::collections::BTreeMap;
 

@@ -17,7 +17,7 @@ impl crate::eval::Policy for ActorPolicy<'_> {
     }
     fn act(&mut self, obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>, crate::eval::EvalError> {
         let device = self.mean.device();
-        let x = crate::data::batches::tensor2(obs, episodes.len(), self.obs_dim, device);
+        let x = crate::data::tensor2(obs, episodes.len(), self.obs_dim, device);
         let a = tch::no_grad(|| self.actor.forward(&((x - &self.mean) / &self.std)));
         let a = a.to_device(tch::Device::Cpu).contiguous().flatten(0, -1);
         Vec::<f32>::try_from(&a).map_err(|e| crate::eval::EvalError::policy(&self.label, e))

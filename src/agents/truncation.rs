@@ -154,7 +154,7 @@ mod tests {
     /// sit farther than the stated tolerance from every threshold of f(U).
     #[test]
     fn the_device_knn_gives_the_trees_drop_counts() {
-        use crate::uncertainty::device_knn::{TOLERANCE_ABS, TOLERANCE_REL};
+        use crate::uncertainty::{TOLERANCE_ABS, TOLERANCE_REL};
         tch::manual_seed(6);
         let cpu = (Kind::Float, Device::Cpu);
         let s = Tensor::randn([6000, 4], cpu);

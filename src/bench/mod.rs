@@ -313,8 +313,8 @@ pub fn uncertainty_case(name: &str, sizes: &Sizes, m: usize, repeats: usize) -> 
     let u = crate::uncertainty::DistanceUncertainty::fit(&data.obs, &data.actions, &cfg.uncertainty, 0)?;
     let fit_s = tb.elapsed().as_secs_f64();
     let tr = &cfg.truncation;
-    let floor_sq = crate::agents::truncation::drop_floor_sq(&u, tr.eta, tr.c_min, tr.c_max);
-    let ceil_sq = crate::agents::truncation::drop_ceil_sq(&u, tr.eta, tr.c_min, tr.c_max);
+    let floor_sq = crate::agents::drop_floor_sq(&u, tr.eta, tr.c_min, tr.c_max);
+    let ceil_sq = crate::agents::drop_ceil_sq(&u, tr.eta, tr.c_min, tr.c_max);
     // The device k-NN on this CPU (what a CUDA step queries instead), for the crossover.
     let dk =
         crate::uncertainty::DeviceKnn::new(&u.features(&data.obs, &data.actions), cfg.uncertainty.k, sizes.device)?;
@@ -414,7 +414,7 @@ pub fn kd_build_case(m: usize) -> Result<BenchResult> {
 
 /// Env steps/s with random actions over `n` vectorised gymnasium envs.
 pub fn env_case(task: &str, n: usize, steps: usize) -> Result<BenchResult> {
-    let task_s = crate::env::gym::resolve_task(task)?;
+    let task_s = crate::env::resolve_task(task)?;
     let mut env = crate::env::make_vec(&task_s, n)?;
     let spec = env.spec().clone();
     for i in 0..n {
@@ -442,7 +442,7 @@ pub fn env_case(task: &str, n: usize, steps: usize) -> Result<BenchResult> {
 /// A 10-episode evaluation of an (untrained) actor over 10 envs, against the simulator's own
 /// time for the same number of steps (a pure-Python `env.step` loop).
 pub fn eval_case(task: &str, episodes: usize, members: usize) -> Result<BenchResult> {
-    let task_s = crate::env::gym::resolve_task(task)?;
+    let task_s = crate::env::resolve_task(task)?;
     let members = members.max(1);
     // As packed training evaluates: one block of envs per member, all stepped in one call.
     let mut env = crate::env::make_vec(&task_s, episodes.min(10) * members)?;
@@ -454,11 +454,11 @@ pub fn eval_case(task: &str, episodes: usize, members: usize) -> Result<BenchRes
         })
         .collect();
     let norm = StateNorm { mean: vec![0.0; spec.obs_dim], std: vec![1.0; spec.obs_dim] };
-    let mut policies: Vec<crate::agents::policy::ActorPolicy> = actors
+    let mut policies: Vec<crate::agents::ActorPolicy> = actors
         .iter()
         .map(|actor| {
             let (mean, std) = norm.tensors(Device::Cpu);
-            crate::agents::policy::ActorPolicy { actor, mean, std, obs_dim: spec.obs_dim, label: "bench".into() }
+            crate::agents::ActorPolicy { actor, mean, std, obs_dim: spec.obs_dim, label: "bench".into() }
         })
         .collect();
     let mut refs: Vec<&mut dyn crate::eval::Policy> =
@@ -470,7 +470,7 @@ pub fn eval_case(task: &str, episodes: usize, members: usize) -> Result<BenchRes
     let rs = crate::eval::evaluate_blocks(env.as_mut(), &mut refs, episodes, &seeds)?;
     let env_steps: usize = rs.iter().map(|r| r.env_steps).sum();
     let (wall_s, policy_s) = (rs[0].wall_s, rs[0].policy_s);
-    let sim_s = crate::env::gym::time_steps(&task_s, env_steps, task_s.max_episode_steps)?;
+    let sim_s = crate::env::time_steps(&task_s, env_steps, task_s.max_episode_steps)?;
     let mut extra = serde_json::Map::new();
     extra.insert("episodes".into(), episodes.into());
     extra.insert("members".into(), members.into());
@@ -486,7 +486,7 @@ pub fn eval_case(task: &str, episodes: usize, members: usize) -> Result<BenchRes
 /// The peer's losses on darl's inputs: quantile Huber (Eq. 4), the truncated target, the
 /// TD3+BC actor loss and the twin MSE, each compared to 1e-5 (relative).
 pub fn loss_check_case() -> Result<BenchResult> {
-    use crate::agents::losses;
+    use crate::agents::{quantile_huber_loss, quantile_midpoints, td3bc_actor_loss, truncated_target, twin_mse_loss};
     use tch::{Kind, Tensor};
     tch::manual_seed(11);
     let cpu = (Kind::Float, Device::Cpu);
@@ -495,19 +495,18 @@ pub fn loss_check_case() -> Result<BenchResult> {
     let drop = Tensor::randint_low(c_min, 60, [b], (Kind::Int64, Device::Cpu));
     let reward = Tensor::randn([b], cpu);
     let terminal = Tensor::randint(2, [b], cpu);
-    let (target, mask) = losses::truncated_target(&next_atoms, &drop, &reward, &terminal, 0.99, c_min);
+    let (target, mask) = truncated_target(&next_atoms, &drop, &reward, &terminal, 0.99, c_min);
     let pred = Tensor::randn([b, nc, na], cpu) * 3.0 + 5.0;
-    let taus = losses::quantile_midpoints(na, Device::Cpu);
-    let qh =
-        losses::quantile_huber_loss(&pred, &target, &mask, &taus, 1.0, crate::config::LossNorm::Kept).double_value(&[]);
+    let taus = quantile_midpoints(na, Device::Cpu);
+    let qh = quantile_huber_loss(&pred, &target, &mask, &taus, 1.0, crate::config::LossNorm::Kept).double_value(&[]);
     let q = Tensor::randn([b], cpu) * 10.0;
     let pi = Tensor::rand([b, 3], cpu) * 2.0 - 1.0;
     let actions = Tensor::rand([b, 3], cpu) * 2.0 - 1.0;
-    let (actor, lambda) = losses::td3bc_actor_loss(&q, &pi, &actions, 2.5, 1);
+    let (actor, lambda) = td3bc_actor_loss(&q, &pi, &actions, 2.5, 1);
     let (actor, lambda) = (actor.squeeze(), lambda.squeeze());
     let q2 = Tensor::randn([b, 2, 1], cpu);
     let y = Tensor::randn([b], cpu);
-    let twin = losses::twin_mse_loss(&q2, &y, 1).double_value(&[0]);
+    let twin = twin_mse_loss(&q2, &y, 1).double_value(&[0]);
     let dir = tempfile_dir()?;
     let npz = dir.join("loss-inputs.npz");
     let scalar = |v: f64| Tensor::from(v);

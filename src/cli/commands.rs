@@ -57,7 +57,7 @@ fn train_request(a: &TrainArgs) -> Result<crate::train::TrainRequest> {
         }
         members.push((PathBuf::from(c), PathBuf::from(d)));
     }
-    let overrides = crate::train::Overrides {
+    let overrides = crate::train::TrainOverrides {
         sets: a.set.clone(),
         seed: a.seed,
         dataset: a.dataset.clone(),
@@ -124,7 +124,7 @@ pub(super) fn rollout_cmd(ck: &Path, episodes: usize, seed: u64, video: Option<&
     }
     if let Some(path) = video {
         let (n, h, w) = r.frame_shape;
-        crate::env::gym::write_video(path, r.frames, n, h, w, fps)?;
+        crate::env::write_video(path, r.frames, n, h, w, fps)?;
         println!("wrote {n} frames to {}", path.display());
     }
     Ok(())
@@ -161,7 +161,7 @@ pub(super) fn collect_cmd(a: CollectArgs) -> Result<()> {
 }
 
 /// The library's options from the command line: the flags as a one-off recipe set (so both
-/// ways of collecting build their options in [`crate::collect::recipe::SetRecipe::options`]),
+/// ways of collecting build their options in [`crate::collect::SetRecipe::options`]),
 /// written to `--out` when given.
 fn collect_options(
     a: &CollectArgs,
@@ -171,7 +171,7 @@ fn collect_options(
     if a.size == 0 || a.eval_every == 0 || a.checkpoint_every == 0 || a.eval_episodes == 0 {
         bail!("--size, --eval-every, --checkpoint-every and --eval-episodes must be ≥ 1");
     }
-    let set = crate::collect::recipe::SetRecipe {
+    let set = crate::collect::SetRecipe {
         name: String::new(),
         task: task.to_string(),
         level,
@@ -195,7 +195,7 @@ fn collect_options(
 /// (with the recipe's settings in place of the command line's), then recorded.
 fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
     let root = PathBuf::from(env!("DARL_BUILD_ROOT"));
-    let run = crate::collect::recipe::RecipeRun {
+    let run = crate::collect::RecipeRun {
         recipe: path.to_path_buf(),
         only: a.only.clone(),
         data_dir: a.data_dir.clone().unwrap_or_else(|| root.join("data")),
@@ -204,7 +204,7 @@ fn recipe_cmd(path: &Path, a: &CollectArgs) -> Result<()> {
         threads: a.threads,
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
     };
-    let (json, md) = crate::collect::recipe::make_sets(&run, |rec| println!("{}", rec.line()))?;
+    let (json, md) = crate::collect::make_sets(&run, |rec| println!("{}", rec.line()))?;
     println!("{}\n{}", json.display(), md.display());
     Ok(())
 }

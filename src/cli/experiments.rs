@@ -136,7 +136,7 @@ pub(super) fn calibrate_cmd(a: &CalibrateArgs) -> Result<()> {
         let merged = crate::config::Config::apply_sets(&cfg.to_yaml(), sets, ck)?;
         cfg = crate::config::Config::from_yaml(&merged, ck).map_err(|e| crate::train::set_error(e, sets))?;
     }
-    let task = crate::env::gym::resolve_task(&cfg.task)?;
+    let task = crate::env::resolve_task(&cfg.task)?;
     let ds = data::load(&data::resolve_path(cfg.dataset.as_deref().unwrap_or(&cfg.task))?)?;
     let tr = ds.transitions(cfg.train.time_limits, crate::env::spec(&task)?.max_episode_steps)?;
     let d = crate::data::DeviceData::new(&tr, &st.norm, device);

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 
-use crate::env::{gym::resolve_task, GymVecEnv, VecEnv};
+use crate::env::{resolve_task, GymVecEnv, VecEnv};
 use crate::eval::{evaluate, EvalReport, Policy, RandomPolicy, ZeroPolicy};
 
 mod bench;
@@ -488,7 +488,7 @@ fn field_lines(v: &serde_json::Value, skip: &[&str]) -> String {
 }
 
 fn dataset_info(spec: &str, task: Option<&str>, keep_timeouts: bool, as_json: bool) -> Result<()> {
-    let v = crate::collect::describe::info(spec, task, keep_timeouts)?;
+    let v = crate::collect::dataset_info(spec, task, keep_timeouts)?;
     match as_json {
         true => println!("{}", serde_json::to_string_pretty(&v)?),
         false => print!("{}", field_lines(&v, &["metadata"])),
@@ -497,7 +497,7 @@ fn dataset_info(spec: &str, task: Option<&str>, keep_timeouts: bool, as_json: bo
 }
 
 fn dataset_check(spec: &str, task: &str, limit: usize, as_json: bool) -> Result<()> {
-    let (v, failed) = crate::collect::describe::check(spec, task, limit)?;
+    let (v, failed) = crate::collect::dataset_check(spec, task, limit)?;
     match as_json {
         true => println!("{}", serde_json::to_string_pretty(&v)?),
         false => print!("{}", field_lines(&v, &[])),

@@ -5,7 +5,7 @@ use serde_json::{json, Value};
 use super::Result;
 use crate::config::TimeLimits;
 use crate::data;
-use crate::env::gym::resolve_task;
+use crate::env::resolve_task;
 
 /// The set `spec` (a path or a set name) described ([`data::Dataset::summary`]), its dims
 /// checked against `task`'s env when one is given (whose time limit then counts the
@@ -35,7 +35,7 @@ pub fn check(spec: &str, task: &str, limit: usize) -> Result<(Value, Option<Stri
     let task = resolve_task(task)?;
     let env = crate::env::spec(&task)?;
     ds.check_dims(env.obs_dim, env.act_dim)?;
-    let report = crate::env::replay::replay_states(&task, &ds, limit)?;
+    let report = crate::env::replay_states(&task, &ds, limit)?;
     let failures = report.failures();
     let mut v = serde_json::to_value(&report).map_err(|e| super::CollectError::Refused(e.to_string()))?;
     v["path"] = json!(path);

@@ -1,11 +1,11 @@
 //! Dataset generation with D4RL's recipe: online SAC in Rust drives the env bridge, its
 //! policies at "medium" and "expert" level are rolled out with sampled actions, and its replay
 //! buffer up to the medium policy is the "medium-replay" set. Files use the D4RL layout.
-pub mod choice;
-pub mod describe;
-pub mod recipe;
-pub mod rows;
-pub mod sac_run;
+mod choice;
+mod describe;
+mod recipe;
+mod rows;
+mod sac_run;
 
 use std::path::{Path, PathBuf};
 
@@ -43,11 +43,13 @@ fn io_err(path: &Path, message: impl std::fmt::Display) -> CollectError {
 }
 
 pub use choice::PolicyChoice;
+pub use describe::{check as dataset_check, info as dataset_info};
+pub use recipe::{make_sets, RecipeRun, SetRecipe};
 pub use rows::{rollouts, Behaviour, Rows, SacBehaviour, Uniform};
 pub use sac_run::{EvalPoint, SacRun};
 
-use crate::agents::sac::SacConfig;
-use crate::data::hdf5::Meta;
+use crate::agents::SacConfig;
+use crate::data::Meta;
 use crate::env::{make_vec, Task};
 use crate::scores::Family;
 

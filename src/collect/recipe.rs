@@ -282,7 +282,7 @@ impl SetRecipe {
         if checkpoint_every == 0 {
             return Err(CollectError::Refused("--checkpoint-every must be ≥ 1".into()));
         }
-        let sac = crate::agents::sac::SacConfig {
+        let sac = crate::agents::SacConfig {
             warmup_steps: self.warmup,
             buffer_size: self.steps as usize,
             critic_lr: self.critic_lr,
@@ -290,7 +290,7 @@ impl SetRecipe {
             ..Default::default()
         };
         Ok(super::CollectOptions {
-            task: crate::env::gym::resolve_task(&self.task)?,
+            task: crate::env::resolve_task(&self.task)?,
             level: self.level,
             size: self.size,
             seed: self.seed,

@@ -10,8 +10,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use tch::Device;
 
-use crate::data::hdf5::{Column, Meta};
 use crate::data::{write_d4rl, Matrix};
+use crate::data::{Column, Meta};
 use crate::env::VecEnv;
 use crate::scores::{self, Family};
 
@@ -162,7 +162,7 @@ impl Behaviour for Uniform {
 
 /// A SAC actor with sampled (not mean) actions, scaled to the action box.
 pub struct SacBehaviour<'a> {
-    pub actor: &'a crate::agents::sac::GaussianActor,
+    pub actor: &'a crate::agents::GaussianActor,
     pub rng: ChaCha8Rng,
     pub act_dim: usize,
     pub obs_dim: usize,
@@ -173,8 +173,8 @@ pub struct SacBehaviour<'a> {
 impl Behaviour for SacBehaviour<'_> {
     fn act(&mut self, obs: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
         let eps: Vec<f32> = (0..n * self.act_dim).map(|_| self.rng.sample(StandardNormal)).collect();
-        let x = crate::data::batches::tensor2(obs, n, self.obs_dim, self.device);
-        let e = crate::data::batches::tensor2(&eps, n, self.act_dim, self.device);
+        let x = crate::data::tensor2(obs, n, self.obs_dim, self.device);
+        let e = crate::data::tensor2(&eps, n, self.act_dim, self.device);
         let (a, lp) = tch::no_grad(|| self.actor.sample(&x, &e));
         // CPU Float tensors convert; an empty Vec would silently record no actions.
         let a = Vec::<f32>::try_from((a * self.scale as f64).to_device(Device::Cpu).flatten(0, 1))
@@ -239,19 +239,19 @@ pub fn rollouts(env: &mut dyn VecEnv, policy: &mut dyn Behaviour, size: usize, s
 /// Returns with the mean action tanh(μ) of a SAC actor.
 pub fn deterministic_eval(
     env: &mut dyn VecEnv,
-    actor: &crate::agents::sac::GaussianActor,
+    actor: &crate::agents::GaussianActor,
     scale: f32,
     episodes: usize,
     seed: u64,
     device: Device,
 ) -> Result<Vec<f64>> {
-    struct Det<'a>(&'a crate::agents::sac::GaussianActor, f32, usize, Device);
+    struct Det<'a>(&'a crate::agents::GaussianActor, f32, usize, Device);
     impl crate::eval::Policy for Det<'_> {
         fn name(&self) -> String {
             "sac-mean".into()
         }
         fn act(&mut self, obs: &[f32], episodes: &[usize]) -> Result<Vec<f32>, crate::eval::EvalError> {
-            let x = crate::data::batches::tensor2(obs, episodes.len(), self.2, self.3);
+            let x = crate::data::tensor2(obs, episodes.len(), self.2, self.3);
             let a = tch::no_grad(|| self.0.mean_action(&x)) * self.1 as f64;
             Vec::<f32>::try_from(a.to_device(Device::Cpu).flatten(0, 1))
                 .map_err(|e| crate::eval::EvalError::policy("sac-mean", e))

@@ -15,7 +15,7 @@ use tch::{Device, Tensor};
 
 use super::rows::{deterministic_eval, sampled_eval, Behaviour, Rows, SacBehaviour, Uniform};
 use super::CollectOptions;
-use crate::agents::sac::{Sac, SacBatch, SacConfig};
+use crate::agents::{Sac, SacBatch, SacConfig};
 use crate::checkpoint;
 use crate::env::make_vec;
 use crate::scores;
@@ -37,7 +37,7 @@ pub struct EvalPoint {
     pub losses: Option<EvalLosses>,
 }
 
-/// [`crate::agents::sac::SacStats`] as kept with an evaluation point.
+/// [`crate::agents::SacStats`] as kept with an evaluation point.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct EvalLosses {
     pub critic_loss: f64,
@@ -279,8 +279,8 @@ impl SacRun {
     }
 
     /// Loads an evaluated snapshot's actor.
-    pub fn snapshot_actor(&self, step: u64, cfg: &SacConfig) -> Result<crate::agents::sac::GaussianActor> {
-        let a = crate::agents::sac::GaussianActor::new(self.obs_dim as i64, self.act_dim as i64, cfg, self.device);
+    pub fn snapshot_actor(&self, step: u64, cfg: &SacConfig) -> Result<crate::agents::GaussianActor> {
+        let a = crate::agents::GaussianActor::new(self.obs_dim as i64, self.act_dim as i64, cfg, self.device);
         let t: std::collections::BTreeMap<String, Tensor> = Tensor::load_multi(self.snapshot_path(step))
             .map_err(|e| io_err(&self.snapshot_path(step), e))?
             .into_iter()
@@ -462,13 +462,13 @@ impl SacRun {
         let eps: Vec<f32> = (0..2 * b * ad).map(|_| self.rng.sample(StandardNormal)).collect();
         let d = self.device;
         SacBatch {
-            obs: crate::data::batches::tensor2(&obs, b, od, d),
-            actions: crate::data::batches::tensor2(&act, b, ad, d),
+            obs: crate::data::tensor2(&obs, b, od, d),
+            actions: crate::data::tensor2(&act, b, ad, d),
             reward: Tensor::from_slice(&rew).to_device(d),
-            next_obs: crate::data::batches::tensor2(&next, b, od, d),
+            next_obs: crate::data::tensor2(&next, b, od, d),
             terminal: Tensor::from_slice(&term).to_device(d),
-            eps_next: crate::data::batches::tensor2(&eps[..b * ad], b, ad, d),
-            eps: crate::data::batches::tensor2(&eps[b * ad..], b, ad, d),
+            eps_next: crate::data::tensor2(&eps[..b * ad], b, ad, d),
+            eps: crate::data::tensor2(&eps[b * ad..], b, ad, d),
         }
     }
 }

@@ -1,7 +1,7 @@
 //! Offline datasets: one owned f32 `Dataset` (from D4RL or Minari HDF5), D4RL's
 //! `qlearning_dataset` transition rule, episode splitting and validation.
-pub mod batches;
-pub mod hdf5;
+mod batches;
+mod hdf5;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -68,7 +68,9 @@ pub struct Dataset {
 }
 
 use crate::config::TimeLimits;
+pub use batches::tensor2;
 pub use batches::{Batch, DeviceData, StateNorm};
+pub use hdf5::{Column, Meta};
 
 /// (s, a, r, s', terminal) rows; the bootstrap mask is `1 - terminal`.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,12 +1,13 @@
 //! Environments: the `Env`/`VecEnv` traits, task-name mapping, the pyo3 gymnasium bridge and a
 //! pure-Rust fake for tests.
-pub mod fake;
-pub mod gym;
-pub mod replay;
-pub mod tasks;
+mod fake;
+mod gym;
+mod replay;
+mod tasks;
 
 pub use fake::FakeEnv;
-pub use gym::{GymEnv, GymVecEnv};
+pub use gym::{resolve_task, time_steps, write_video, GymEnv, GymVecEnv};
+pub use replay::replay_states;
 pub use tasks::Task;
 
 use crate::python::PyEnvError;

@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tch::{Device, Kind, Tensor};
 
-use crate::agents::truncation::{drop_counts, linear_drop_counts};
+use crate::agents::{drop_counts, linear_drop_counts};
 use crate::agents::{percentile, Actor};
 use crate::config::{Algo, Calibration, Config, DropRule, TruncationConfig, UncertaintyConfig};
 use crate::uncertainty::DistanceUncertainty;
@@ -44,7 +44,7 @@ pub fn candidates(base: &UncertaintyConfig) -> Vec<Candidate> {
 }
 
 #[derive(Debug, Clone, Serialize)]
-pub struct DropRow {
+pub struct CalibrationRow {
     pub calibration: String,
     /// `data` (dataset pairs, leave-one-out), `policy` (s', π(s')) or `target` (s', a').
     pub query: String,
@@ -67,7 +67,7 @@ pub struct CalibrationReport {
     pub c_max: i64,
     /// Per candidate: R_0, the dataset's median leave-one-out R_k, R_ood (two-point), gain.
     pub references: Vec<(String, crate::uncertainty::CalibrationStats, f64)>,
-    pub rows: Vec<DropRow>,
+    pub rows: Vec<CalibrationRow>,
 }
 
 /// Inputs as training sees them: normalised states, actions and next states of the dataset's
@@ -265,7 +265,7 @@ pub fn run(
                 let d = drop_counts(&cal, eta, c_min, c_max);
                 let df = d.to_kind(Kind::Float);
                 let share = |t: Tensor| t.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
-                rows.push(DropRow {
+                rows.push(CalibrationRow {
                     calibration: c.name.clone(),
                     query: query.into(),
                     eta,
@@ -298,7 +298,7 @@ const COLUMNS: [&str; 11] = [
     "at_max",
 ];
 
-impl DropRow {
+impl CalibrationRow {
     /// The row's cells in [`COLUMNS`] order, formatted once for both outputs.
     fn cells(&self) -> [String; 11] {
         [

@@ -12,7 +12,8 @@ use tch::Tensor;
 
 use crate::config::UncertaintyConfig;
 use crate::uncertainty::baselines::{
-    ensemble::ModelEnsemble, mc_dropout::McDropout, vae::BehaviourVae, BaselinesConfig, Darl, Estimator, FitData,
+    ensemble::ModelEnsemble, mc_dropout::McDropout, vae::BehaviourVae, BaselinesConfig, DistanceEstimator, Estimator,
+    FitData,
 };
 use crate::uncertainty::DistanceUncertainty;
 
@@ -79,7 +80,7 @@ pub fn fit_all(
     let device = d.states.device();
     let darl = DistanceUncertainty::fit(&d.states, &d.actions, unc, seed)?;
     Ok(vec![
-        Box::new(Darl(darl)),
+        Box::new(DistanceEstimator(darl)),
         Box::new(McDropout::fit(d, base, device)?),
         Box::new(ModelEnsemble::fit(d, base, device)?),
         Box::new(BehaviourVae::fit(d, base, device)?),

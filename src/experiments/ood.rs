@@ -15,7 +15,7 @@ use crate::config::{Calibration, UncertaintyConfig};
 use crate::uncertainty::DistanceUncertainty;
 
 /// A labelled table: `x` row-major `[n, d]`, `y` true for anomalies.
-pub struct Table {
+pub struct OodTable {
     pub x: Vec<f32>,
     pub n: usize,
     pub d: usize,
@@ -23,9 +23,9 @@ pub struct Table {
 }
 
 /// Reads `x`/`y` (Thyroid layout) or `kdd` (label in the last column) from an `.npz`.
-pub fn load(path: &Path) -> Result<Table> {
+pub fn load(path: &Path) -> Result<OodTable> {
     let (x, n, d, y) = crate::data::read_labelled_npz(path)?;
-    Ok(Table { x, n, d, y })
+    Ok(OodTable { x, n, d, y })
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
@@ -106,7 +106,7 @@ fn column_stats(x: &[f32], d: usize, rows: &[usize], how: Scale) -> (Vec<f32>, V
     (center, scale)
 }
 
-fn gather(t: &Table, rows: &[usize], center: &[f32], scale: &[f32]) -> Tensor {
+fn gather(t: &OodTable, rows: &[usize], center: &[f32], scale: &[f32]) -> Tensor {
     let d = t.d;
     let mut v = Vec::with_capacity(rows.len() * d);
     for &r in rows {
@@ -137,7 +137,7 @@ pub fn flag_top(scores: &[f64], truth: &[bool], share: f64) -> SplitScore {
 }
 
 /// One random 50/50 split: fit on the training half's normal rows, score the test half.
-fn one_split(t: &Table, opt: &OodOptions, split: usize, share: f64) -> Result<SplitScore> {
+fn one_split(t: &OodTable, opt: &OodOptions, split: usize, share: f64) -> Result<SplitScore> {
     let mut idx: Vec<usize> = (0..t.n).collect();
     let mut rng = ChaCha8Rng::seed_from_u64(opt.seed.wrapping_add(split as u64));
     idx.shuffle(&mut rng);
@@ -299,7 +299,7 @@ mod tests {
             x.extend([off + (i as f32 * 0.37).sin(), off + (i as f32 * 0.11).cos(), (i as f32 * 0.07).sin()]);
             y.push(a);
         }
-        let t = Table { x, n: 400, d: 3, y };
+        let t = OodTable { x, n: 400, d: 3, y };
         let opt = OodOptions {
             splits: 3,
             seed: 0,

@@ -15,10 +15,10 @@ use crate::scores::mean_std;
 const COLUMNS: [&str; 6] = ["drop_p05", "drop_p50", "drop_p95", "drop_at_min", "drop_at_max", "drop_mean"];
 
 /// One logged row's drop columns: (step, [drop_p05, drop_p50, drop_p95, drop_at_min, drop_at_max, drop_mean]).
-pub type DropRow = (u64, [f64; 6]);
+pub type DropSample = (u64, [f64; 6]);
 
 /// One run's logged drop columns, row by row.
-pub fn read_drops(metrics: &Path) -> Result<Vec<DropRow>, ReportError> {
+pub fn read_drops(metrics: &Path) -> Result<Vec<DropSample>, ReportError> {
     let text = std::fs::read_to_string(metrics).map_err(|e| input_err(metrics, format!("cannot read: {e}")))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
@@ -73,7 +73,7 @@ fn metrics_of(eval_json: &Path) -> PathBuf {
 /// [`read_drops`] of a run's metrics, None for a run whose metrics.csv has no drop columns
 /// (runs from before the diagnostics): those are skipped, every other failure (unreadable
 /// file, a malformed row) is the error, naming the file.
-fn drops_of(eval_json: &Path) -> Result<Option<Vec<DropRow>>, ReportError> {
+fn drops_of(eval_json: &Path) -> Result<Option<Vec<DropSample>>, ReportError> {
     let metrics = metrics_of(eval_json);
     let header = std::fs::read_to_string(&metrics)
         .map_err(|e| input_err(&metrics, format!("cannot read: {e}")))?

@@ -130,7 +130,7 @@ pub struct RunSpec {
 
 /// Options that apply to every run of a sweep.
 #[derive(Debug, Clone, Default)]
-pub struct Overrides {
+pub struct SweepOverrides {
     pub steps: Option<u64>,
 }
 
@@ -200,7 +200,7 @@ fn safe(s: &str) -> String {
 }
 
 /// Expands the grid in file order: group → algo → task → axis values → seed.
-pub fn expand(spec: &SweepSpec, path: &Path, out: &Path, ov: &Overrides) -> Result<Vec<RunSpec>, SweepError> {
+pub fn expand(spec: &SweepSpec, path: &Path, out: &Path, ov: &SweepOverrides) -> Result<Vec<RunSpec>, SweepError> {
     let mut runs = Vec::new();
     let mut seen = BTreeMap::new();
     let outs = out.display().to_string();
@@ -569,7 +569,7 @@ mod tests {
             base.display()
         );
         let spec: SweepSpec = serde_yaml::from_str(&y).unwrap();
-        let runs = expand(&spec, Path::new("s.yaml"), d.path(), &Overrides { steps: Some(7) }).unwrap();
+        let runs = expand(&spec, Path::new("s.yaml"), d.path(), &SweepOverrides { steps: Some(7) }).unwrap();
         let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
         assert_eq!(names.len(), 8);
         assert_eq!(
@@ -584,7 +584,7 @@ mod tests {
         // A bad axis value is a spec error naming the run.
         let bad = y.replace("[1, 100]", "[-1]");
         let spec: SweepSpec = serde_yaml::from_str(&bad).unwrap();
-        let e = expand(&spec, Path::new("s.yaml"), d.path(), &Overrides::default()).unwrap_err().to_string();
+        let e = expand(&spec, Path::new("s.yaml"), d.path(), &SweepOverrides::default()).unwrap_err().to_string();
         assert!(e.contains("truncation.eta") && e.contains("darl-eta-1-hopper"), "{e}");
     }
 
@@ -596,7 +596,7 @@ mod tests {
         let y =
             "name: t\ngroups:\n  - algos: [tqc, td3bc]\n    tasks: [hopper-medium-v2]\n    set: {train.steps: 11}\n";
         let spec: SweepSpec = serde_yaml::from_str(y).unwrap();
-        let runs = expand(&spec, Path::new("s.yaml"), d.path(), &Overrides::default()).unwrap();
+        let runs = expand(&spec, Path::new("s.yaml"), d.path(), &SweepOverrides::default()).unwrap();
         for r in &runs {
             let want = Config::from_yaml(
                 &Config::defaults_yaml(r.config.algo.name(), "hopper-medium-v2").unwrap(),
@@ -619,7 +619,7 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let y = "name: t\ngroups:\n  - algos: [darl-authors-s, darl-authors]\n    tasks: [hopper-random-gen-v2]\n    seeds: [1]\n";
         let spec: SweepSpec = serde_yaml::from_str(y).unwrap();
-        let runs = expand(&spec, Path::new("s.yaml"), d.path(), &Overrides::default()).unwrap();
+        let runs = expand(&spec, Path::new("s.yaml"), d.path(), &SweepOverrides::default()).unwrap();
         let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
         assert_eq!(names, ["darl-authors-s-hopper-random-gen-v2-s1", "darl-authors-hopper-random-gen-v2-s1"]);
         for (r, (critics, hidden, c_min, c_max)) in runs.iter().zip([(5, 256, 25, 75), (10, 512, 50, 150)]) {
@@ -657,7 +657,7 @@ mod tests {
             );
             let spec: SweepSpec = serde_yaml::from_str(&y).unwrap();
             let out = d.path().join(name);
-            let runs = expand(&spec, Path::new("s.yaml"), &out, &Overrides::default()).unwrap();
+            let runs = expand(&spec, Path::new("s.yaml"), &out, &SweepOverrides::default()).unwrap();
             let layout = Layout { out };
             layout.write_configs(&runs).unwrap();
             (layout, runs)

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use super::{
     cmd_err, current_exe, expand, load_spec, name_matches, out_dir, pack_args, packs, project_path, reuse_finished,
-    Layout, Overrides, RunSpec, SweepError, SweepSpec,
+    Layout, RunSpec, SweepError, SweepOverrides, SweepSpec,
 };
 
 /// The sweep file's spec, its layout under `out` (default: the file's own, [`out_dir`]) and
@@ -19,7 +19,7 @@ pub fn load(
 ) -> Result<(SweepSpec, Layout, Vec<RunSpec>), SweepError> {
     let spec = load_spec(file)?;
     let out = out_dir(&spec, out);
-    let mut runs = expand(&spec, file, &out, &Overrides { steps })?;
+    let mut runs = expand(&spec, file, &out, &SweepOverrides { steps })?;
     if !only.is_empty() {
         runs.retain(|r| only.iter().any(|o| name_matches(o, &r.name)));
         if runs.is_empty() {

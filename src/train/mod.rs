@@ -21,7 +21,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Tensor};
 
-use crate::agents::policy::ActorPolicy;
+use crate::agents::ActorPolicy;
 use crate::agents::{self, Agent, UpdateStats};
 use crate::checkpoint;
 use crate::config::{Config, DeviceChoice};
@@ -32,7 +32,7 @@ use crate::env::VecEnv;
 use crate::eval::evaluate_blocks;
 use crate::runs::{metrics_header, metrics_line, CheckpointState, EvalRecord, EvalSummary};
 use crate::scores::{self, Family};
-pub use plan::{parse_seeds, plan, set_error, Overrides, PlanError, TrainPlan, TrainRequest};
+pub use plan::{parse_seeds, plan, set_error, PlanError, TrainOverrides, TrainPlan, TrainRequest};
 pub use progress::PlainProgress;
 use progress::{eval_message, progress_bar, run_name};
 pub use run_dir::{
@@ -481,7 +481,7 @@ pub fn load_and_train(
     stop: Option<Arc<AtomicBool>>,
 ) -> Result<Vec<EvalSummary>> {
     let first = &members.first().ok_or(TrainError::NoRuns)?.cfg;
-    let task = crate::env::gym::resolve_task(&first.task)?;
+    let task = crate::env::resolve_task(&first.task)?;
     let path = crate::data::resolve_path(first.dataset.as_deref().unwrap_or(&first.task))?;
     let dataset = crate::data::load(&path)?;
     let n_env = first.train.eval_envs.min(first.train.eval_episodes).max(1);
@@ -504,7 +504,7 @@ fn reward_scale(cfg: &Config, dataset: &Dataset) -> f64 {
         return 1.0;
     }
     let returns: Vec<f64> = dataset.episodes().iter().map(|e| e.ret).collect();
-    let k = agents::iql::reward_scale(&returns);
+    let k = agents::reward_scale(&returns);
     eprintln!("iql: rewards × {k:.6} (1000 / the range of {} episode returns)", returns.len());
     k
 }

@@ -15,7 +15,7 @@ use crate::runs::EvalSummary;
 
 /// Values the command line puts over the config's (`--set KEY=VALUE` first, then the flags).
 #[derive(Debug, Clone, Default)]
-pub struct Overrides {
+pub struct TrainOverrides {
     /// `KEY=VALUE` merged into the YAML, in order.
     pub sets: Vec<String>,
     pub seed: Option<u64>,
@@ -53,7 +53,7 @@ pub struct TrainRequest {
     pub force: bool,
     /// Train in bf16 on a CPU that emulates it.
     pub allow_slow_bf16: bool,
-    pub overrides: Overrides,
+    pub overrides: TrainOverrides,
 }
 
 /// Why a request cannot become runs.

@@ -232,9 +232,9 @@ impl LoadedActor {
     }
 
     /// The actor as an evaluation policy named `label`, states normalised as in training.
-    pub fn policy(&self, label: String) -> agents::policy::ActorPolicy<'_> {
+    pub fn policy(&self, label: String) -> agents::ActorPolicy<'_> {
         let (mean, std) = self.state.norm.tensors(self.device);
-        agents::policy::ActorPolicy { actor: &self.actor, mean, std, obs_dim: self.state.obs_dim, label }
+        agents::ActorPolicy { actor: &self.actor, mean, std, obs_dim: self.state.obs_dim, label }
     }
 
     /// Refuses an environment whose observation or action size is not the checkpoint's.

@@ -2,9 +2,9 @@
 //! U(ŷ) = l_H · log R_k(ŷ) (Eq. 3) per query, the set-level estimator of Eq. 2, and the
 //! calibrated form that drives truncation.
 pub mod baselines;
-pub mod device_knn;
-pub mod features;
-pub mod index;
+mod device_knn;
+mod features;
+mod index;
 
 use rand::seq::index::sample;
 use rand::{Rng, SeedableRng};
@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use tch::{Device, Kind, Tensor};
 
-pub use device_knn::DeviceKnn;
+pub use device_knn::{DeviceKnn, TOLERANCE_ABS, TOLERANCE_REL};
 pub use features::{AuthorsFeatureNet, FeatureNet, Features};
 pub use index::{KnnIndex, Point};
 

@@ -1,6 +1,6 @@
 //! The uncertainty estimators the paper compares DARL's against (Figs. 1–2), in one interface:
 //! fit on a dataset, score a batch of (s, a). MC Dropout (UWAC), a dynamics-model ensemble
-//! (MOPO) and a behaviour VAE (BCQ); `Darl` wraps the distance-aware estimator.
+//! (MOPO) and a behaviour VAE (BCQ); `DistanceEstimator` wraps the distance-aware estimator.
 pub mod ensemble;
 pub mod mc_dropout;
 pub mod vae;
@@ -83,9 +83,9 @@ pub trait Estimator {
 }
 
 /// DARL's estimator (Eq. 3's U = l_H log R_k) behind the common interface.
-pub struct Darl(pub DistanceUncertainty);
+pub struct DistanceEstimator(pub DistanceUncertainty);
 
-impl Estimator for Darl {
+impl Estimator for DistanceEstimator {
     fn name(&self) -> &'static str {
         "darl"
     }
