@@ -171,7 +171,7 @@ impl Agent for Cql {
             let (next_a, next_logp) = self.sample(&batch.next_obs, &eps(ad, ad));
             let mut tq = Self::min_q(&self.critics.target, &batch.next_obs, &next_a);
             if q.backup_entropy {
-                tq = tq - &alpha * &next_logp;
+                tq -= &alpha * &next_logp;
             }
             let y = &batch.reward + (batch.terminal.neg() + 1.0) * tq * c.gamma;
             let cur = self.sample(&obs_n, &eps(2 * ad, n * ad));

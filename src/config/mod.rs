@@ -675,7 +675,8 @@ impl Config {
             if !(q.expectile > 0.0 && q.expectile < 1.0) {
                 return bad("iql.expectile", format!("must be in (0, 1), got {}", q.expectile));
             }
-            if !(q.beta >= 0.0 && q.beta.is_finite()) || !(q.max_weight > 0.0) || !(q.value_lr > 0.0) {
+            let ok = q.beta >= 0.0 && q.beta.is_finite() && q.max_weight > 0.0 && q.value_lr > 0.0;
+            if !ok {
                 return bad("iql", "beta ≥ 0 (finite), max_weight > 0 and value_lr > 0 are required".into());
             }
             if !(q.log_std_min < q.log_std_max) {
@@ -689,7 +690,8 @@ impl Config {
             if q.n_actions < 1 {
                 return bad("cql.n_actions", format!("must be ≥ 1, got {}", q.n_actions));
             }
-            if !(q.alpha >= 0.0 && q.alpha.is_finite()) || !(q.temperature > 0.0) || !(q.alpha_prime_lr > 0.0) {
+            let ok = q.alpha >= 0.0 && q.alpha.is_finite() && q.temperature > 0.0 && q.alpha_prime_lr > 0.0;
+            if !ok {
                 return bad("cql", "alpha ≥ 0 (finite), temperature > 0 and alpha_prime_lr > 0 are required".into());
             }
             if !(q.alpha_multiplier >= 0.0) {
