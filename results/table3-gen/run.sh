@@ -1,6 +1,10 @@
 #!/usr/bin/env bash
 # Table 3 on the generated sets, B = 100,000 gradient steps (configs/sweeps/table3-gen.yaml).
-# Resumable: rerun it until `darl sweep status` says 81 of 81 done; the table grows as runs finish.
+# Resumable: rerun it until `darl sweep status` says 117 of 117 done; the table grows as runs finish.
+# (81 darl / td3bc / bc runs, and issue 59's 36 iql / cql runs on the random and medium-replay
+# sets. The iql cells of the random rows were made with
+#   darl sweep configs/sweeps/table3-gen.yaml --only 'iql-*-random-gen-v2-*' --pack 1 --threads 1 --jobs 1
+# about 11-15 min a run in bf16 on one thread; a cql run is about 2 h.)
 # Runs one at a time per core (--pack 1 --threads 1): on this 2-core CPU a packed run gains
 # little per member (bf16, 2 threads: 1.17x at 4 members, results/bench-packing.md; fp32 tqc,
 # one thread: 35.9 / 35.5 / 33.6 member-steps/s at 1 / 3 / 6 members, `darl bench --case tqc
