@@ -37,20 +37,20 @@ pub struct Darl {
 }
 
 impl Darl {
-    /// `cfgs[s]` and `estimators[s]` belong to member s; `nets` already holds every member's
-    /// initial weights (see [`super::build`]). The shared hyperparameters come from `cfgs[0]`.
+    /// `cfgs[s]`, `truncations[s]` (its rule, built once by [`super::build`]) and
+    /// `estimators[s]` belong to member s; `nets` already holds every member's initial weights. The shared hyperparameters come from `cfgs[0]`.
     pub fn new(
         cfgs: &[Config],
         nets: ActorCritic,
+        truncations: Vec<Truncation>,
         estimators: Vec<Option<Rc<DistanceUncertainty>>>,
         device: Device,
     ) -> Self {
         let taus = quantile_midpoints(cfgs[0].critic.n_quantiles, device);
         let members = cfgs
             .iter()
-            .zip(estimators)
-            .map(|(cfg, uncertainty)| {
-                let truncation = Truncation::from_config(cfg);
+            .zip(truncations.into_iter().zip(estimators))
+            .map(|(cfg, (truncation, uncertainty))| {
                 let (floor_sq, ceil_sq) = truncation.shortcut_bounds(uncertainty.as_deref());
                 Member { cfg: cfg.clone(), truncation, uncertainty, floor_sq, ceil_sq }
             })
@@ -270,7 +270,13 @@ mod equivalence {
             u = u.with_device_index(&pts, Device::Cpu).unwrap();
         }
         let nets = ActorCritic::new(cfg, 1, s.size()[1], a.size()[1], 1.0, cfg.critic.n_quantiles, Device::Cpu);
-        Darl::new(std::slice::from_ref(cfg), nets, vec![Some(Rc::new(u))], Device::Cpu)
+        Darl::new(
+            std::slice::from_ref(cfg),
+            nets,
+            vec![Truncation::from_config(cfg)],
+            vec![Some(Rc::new(u))],
+            Device::Cpu,
+        )
     }
 
     fn assert_same_state(x: &Darl, y: &Darl) {
@@ -355,7 +361,13 @@ mod pytorch {
         let (s, a) = (Tensor::randn([m, od], cpu), Tensor::randn([m, ad], cpu) * 0.1);
         let u = Rc::new(DistanceUncertainty::fit(&s, &a, &cfg.uncertainty, 0).unwrap());
         let nets = ActorCritic::new(&cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
-        let mut agent = Darl::new(std::slice::from_ref(&cfg), nets, vec![Some(u.clone())], Device::Cpu);
+        let mut agent = Darl::new(
+            std::slice::from_ref(&cfg),
+            nets,
+            vec![Truncation::from_config(&cfg)],
+            vec![Some(u.clone())],
+            Device::Cpu,
+        );
         let start = weights(&agent);
         let mut npz: Vec<(String, Tensor)> = start.iter().map(|(k, t)| (k.clone(), t.shallow_clone())).collect();
         npz.push(("c_min".into(), Tensor::from(2i64)));
@@ -412,7 +424,13 @@ mod pytorch {
         let eta = 0.5 / percentile(&Tensor::from_slice(&loo), 0.5);
         let cfg = Config::from_yaml(&base(eta), std::path::Path::new("t.yaml")).unwrap();
         let nets = ActorCritic::new(&cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
-        let mut agent = Darl::new(std::slice::from_ref(&cfg), nets, vec![Some(u.clone())], Device::Cpu);
+        let mut agent = Darl::new(
+            std::slice::from_ref(&cfg),
+            nets,
+            vec![Truncation::from_config(&cfg)],
+            vec![Some(u.clone())],
+            Device::Cpu,
+        );
         let start = weights(&agent);
         let mut npz: Vec<(String, Tensor)> = start.iter().map(|(k, t)| (k.clone(), t.shallow_clone())).collect();
         npz.push(("c_min".into(), Tensor::from(c_min)));

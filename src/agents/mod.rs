@@ -24,9 +24,10 @@ use std::collections::BTreeMap;
 use tch::nn::{self, Module};
 use tch::{Device, Tensor};
 
-use crate::config::{Algo, Config};
+use crate::config::{Algo, Config, Pack};
 use crate::nets::{self, Mlp, StateError};
 use crate::uncertainty::DistanceUncertainty;
+use truncation::Truncation;
 
 use crate::data::Batch;
 
@@ -333,25 +334,20 @@ impl ActorCritic {
 /// Why an agent cannot be built.
 #[derive(Debug, thiserror::Error)]
 pub enum AgentError {
-    #[error("no runs to build")]
-    Empty,
-    #[error("runs {a} and {b} cannot be packed: they differ in {keys}")]
-    Pack { a: String, b: String, keys: String },
-    #[error("{0} runs cannot be packed (train them one at a time: --pack 1)")]
-    NoPacking(&'static str),
     #[error(transparent)]
     Uncertainty(#[from] crate::uncertainty::UncertaintyError),
     #[error(transparent)]
     State(#[from] StateError),
 }
 
-/// Builds the agent for one run (`cfgs = [cfg]`) or for S packed runs (`cfgs` of one shape:
-/// see [`crate::config::Config::pack_conflicts`]). `states`/`actions` (normalised dataset
-/// pairs) are used by DARL to fit its uncertainty estimators. Each member starts exactly as a
-/// single run with its seed does: the torch seed is set to the member's, its estimator is
-/// fitted and its networks are drawn, then copied into the packed tensors.
+/// Builds the agent for one run or for S packed runs, as [`Pack`] has checked them (one
+/// shape; an algorithm that packs when S > 1). `states`/`actions` (normalised dataset pairs)
+/// are used by DARL to fit its uncertainty estimators. Each member starts exactly as a single
+/// run with its seed does: the torch seed is set to the member's, its estimator is fitted and
+/// its networks are drawn, then copied into the packed tensors. Each member's truncation rule
+/// is built here, once, and handed to [`darl::Darl::new`].
 pub fn build(
-    cfgs: &[Config],
+    pack: &Pack,
     obs_dim: i64,
     act_dim: i64,
     max_action: f64,
@@ -359,30 +355,20 @@ pub fn build(
     actions: &Tensor,
     device: Device,
 ) -> Result<Box<dyn Agent>, AgentError> {
-    let first = cfgs.first().ok_or(AgentError::Empty)?;
-    for c in &cfgs[1..] {
-        let conflicts = first.pack_conflicts(c);
-        if !conflicts.is_empty() {
-            return Err(AgentError::Pack {
-                a: format!("{} s{}", first.label(), first.seed),
-                b: format!("{} s{}", c.label(), c.seed),
-                keys: conflicts.join(", "),
-            });
-        }
-    }
+    let (cfgs, first) = (pack.configs(), pack.first());
     let s = cfgs.len() as i64;
     Ok(match first.algo {
         Algo::Darl | Algo::NDarl | Algo::Tqc => {
             let n_out = first.critic.n_quantiles;
+            let truncations: Vec<Truncation> = cfgs.iter().map(Truncation::from_config).collect();
             let mut estimators: Vec<Option<std::rc::Rc<DistanceUncertainty>>> = Vec::new();
             let mut inits = Vec::new();
-            for c in cfgs {
+            for (i, c) in cfgs.iter().enumerate() {
                 tch::manual_seed(c.seed as i64);
                 // One estimator per (seed, uncertainty settings): members that share both share it.
-                let adaptive = |c: &Config| truncation::Truncation::from_config(c).is_adaptive();
-                let unc = if adaptive(c) {
-                    let same = cfgs.iter().zip(&estimators).find(|(o, e)| {
-                        e.is_some() && o.seed == c.seed && adaptive(o) && o.uncertainty == c.uncertainty
+                let unc = if truncations[i].is_adaptive() {
+                    let same = cfgs.iter().zip(&truncations).zip(&estimators).find(|((o, t), e)| {
+                        e.is_some() && o.seed == c.seed && t.is_adaptive() && o.uncertainty == c.uncertainty
                     });
                     // (The fit draws from its own seeded stream, not torch's: skipping it leaves
                     // the networks below unchanged.)
@@ -402,7 +388,7 @@ pub fn build(
             for (i, t) in inits.into_iter().enumerate() {
                 nets.load_state(i as i64, &t.into_iter().collect())?;
             }
-            Box::new(darl::Darl::new(cfgs, nets, estimators, device))
+            Box::new(darl::Darl::new(cfgs, nets, truncations, estimators, device))
         }
         Algo::Td3bc => {
             let mut inits = Vec::new();
@@ -416,19 +402,19 @@ pub fn build(
             }
             Box::new(td3bc::Td3Bc::new(first, nets))
         }
-        Algo::Bc if s == 1 => {
+        // One member: `Pack::new` refuses several runs of an algorithm that does not pack.
+        Algo::Bc => {
             tch::manual_seed(first.seed as i64);
             Box::new(bc::Bc::new(first, obs_dim, act_dim, max_action, device))
         }
-        Algo::Iql if s == 1 => {
+        Algo::Iql => {
             tch::manual_seed(first.seed as i64);
             Box::new(iql::Iql::new(first, obs_dim, act_dim, max_action, device))
         }
-        Algo::Cql if s == 1 => {
+        Algo::Cql => {
             tch::manual_seed(first.seed as i64);
             Box::new(cql::Cql::new(first, obs_dim, act_dim, max_action, device))
         }
-        Algo::Bc | Algo::Iql | Algo::Cql => return Err(AgentError::NoPacking(first.algo.name())),
     })
 }
 
@@ -549,6 +535,10 @@ mod packing {
     /// Serialises the tests here that draw from torch's global generator after seeding it.
     static SEED_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+    fn pack(cfgs: &[Config]) -> Pack {
+        Pack::new(cfgs.to_vec()).unwrap()
+    }
+
     fn cfg(yaml: &str) -> Config {
         let mut text = format!(
             "task: hopper-medium-v2\ntrain: {{steps: 30, batch_size: 32}}\nactor: {{hidden: [16, 16]}}\n{yaml}"
@@ -571,7 +561,7 @@ mod packing {
         let s = Tensor::randn([m, od], cpu);
         let a = Tensor::randn([m, ad], cpu) * 0.1; // narrow behaviour: fresh policies are partly OOD
         let reward = Tensor::randn([m], cpu);
-        let mut packed = build(cfgs, od, ad, 1.0, &s, &a, Device::Cpu).unwrap();
+        let mut packed = build(&pack(cfgs), od, ad, 1.0, &s, &a, Device::Cpu).unwrap();
         assert_eq!(packed.members(), cfgs.len());
         // Each single run starts from its member's state (the global torch generator is
         // shared with tests on other threads; the CLI test checks the start itself).
@@ -579,7 +569,7 @@ mod packing {
             .iter()
             .enumerate()
             .map(|(i, c)| {
-                let mut one = build(std::slice::from_ref(c), od, ad, 1.0, &s, &a, Device::Cpu).unwrap();
+                let mut one = build(&Pack::single(c.clone()), od, ad, 1.0, &s, &a, Device::Cpu).unwrap();
                 one.load_state(0, &packed.state(i).into_iter().collect()).unwrap();
                 one
             })
@@ -720,10 +710,10 @@ mod packing {
         let bytes = |t: &[(String, Tensor)]| crate::checkpoint::tensors_to_bytes(t, path).unwrap();
         let seeds: Vec<Config> = (0..8).map(|i| cfg(&format!("algo: darl\nseed: {i}\n"))).collect();
         for n in [1usize, 2, 8] {
-            let packed = build(&seeds[..n], 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
+            let packed = build(&pack(&seeds[..n]), 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
             for (i, c) in seeds.iter().enumerate().take(n) {
                 let state = packed.state(i);
-                let mut single = build(std::slice::from_ref(c), 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
+                let mut single = build(&Pack::single(c.clone()), 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
                 single.load_state(0, &state.iter().map(|(k, t)| (k.clone(), t.shallow_clone())).collect()).unwrap();
                 let (member, one) = (bytes(&state), bytes(&single.state(0)));
                 let ratio = member.len() as f64 / one.len() as f64;
@@ -744,8 +734,8 @@ mod packing {
         let (s, a) = (Tensor::randn([500, 5], cpu), Tensor::randn([500, 2], cpu));
         let small = cfg("algo: tqc\nseed: 0\ncritic: {n_critics: 2, n_quantiles: 5, hidden: [16, 16]}\ntruncation: {c_min: 1, c_max: 1}\n");
         let big = cfg("algo: tqc\nseed: 0\ntruncation: {c_min: 1, c_max: 1}\n");
-        let from = build(&[small], 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
-        let mut to = build(&[big], 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
+        let from = build(&Pack::single(small), 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
+        let mut to = build(&Pack::single(big), 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
         let t: BTreeMap<String, Tensor> = from.state(0).into_iter().collect();
         match to.load_state(0, &t) {
             Err(StateError::Shape { key, found, want }) => {
@@ -756,21 +746,21 @@ mod packing {
         }
         let mut partial: BTreeMap<String, Tensor> = t.iter().map(|(k, v)| (k.clone(), v.shallow_clone())).collect();
         partial.remove("actor_opt.step");
-        let mut same = build(&[cfg("algo: tqc\nseed: 0\ncritic: {n_critics: 2, n_quantiles: 5, hidden: [16, 16]}\ntruncation: {c_min: 1, c_max: 1}\n")], 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
+        let mut same = build(&Pack::single(cfg("algo: tqc\nseed: 0\ncritic: {n_critics: 2, n_quantiles: 5, hidden: [16, 16]}\ntruncation: {c_min: 1, c_max: 1}\n")), 5, 2, 1.0, &s, &a, Device::Cpu).unwrap();
         assert_eq!(same.load_state(0, &partial).err(), Some(StateError::Missing("actor_opt.step".into())));
     }
 
+    /// `build` takes the pack as checked: the conflicts it used to check itself are refused by
+    /// `Pack::new`, naming the key.
     #[test]
     fn unpackable_runs_are_refused_by_key() {
-        let cpu = (Kind::Float, Device::Cpu);
-        let (s, a) = (Tensor::randn([500, 5], cpu), Tensor::randn([500, 2], cpu));
-        let bad = [cfg("algo: darl\nseed: 0\n"), cfg("algo: darl\nseed: 1\ncritic: {n_critics: 2, n_quantiles: 5, hidden: [16, 16]}\ntruncation: {c_min: 1, c_max: 8}\n")];
-        let err = build(&bad, 5, 2, 1.0, &s, &a, Device::Cpu).err().unwrap().to_string();
+        let bad = vec![cfg("algo: darl\nseed: 0\n"), cfg("algo: darl\nseed: 1\ncritic: {n_critics: 2, n_quantiles: 5, hidden: [16, 16]}\ntruncation: {c_min: 1, c_max: 8}\n")];
+        let err = Pack::new(bad).unwrap_err().to_string();
         assert!(err.contains("critic.n_critics"), "{err}");
         let td3 =
             "algo: td3bc\ncritic: {n_critics: 2, n_quantiles: 1, hidden: [16, 16]}\ntruncation: {c_min: 0, c_max: 0}\n";
-        let mixed = [cfg("algo: darl\nseed: 0\n"), cfg(td3)];
-        let err = build(&mixed, 5, 2, 1.0, &s, &a, Device::Cpu).err().unwrap().to_string();
+        let mixed = vec![cfg("algo: darl\nseed: 0\n"), cfg(td3)];
+        let err = Pack::new(mixed).unwrap_err().to_string();
         assert!(err.contains("algo"), "{err}");
     }
 }

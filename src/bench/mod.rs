@@ -38,6 +38,8 @@ pub enum BenchError {
     #[error(transparent)]
     Agent(#[from] crate::agents::AgentError),
     #[error(transparent)]
+    Pack(#[from] crate::config::PackError),
+    #[error(transparent)]
     Uncertainty(#[from] crate::uncertainty::UncertaintyError),
     #[error(transparent)]
     Env(#[from] crate::env::EnvError),
@@ -192,7 +194,8 @@ pub fn update_case(
     let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
     let data = DeviceData::new(&t, &norm, sizes.device);
     let tf = Instant::now();
-    let mut agent = crate::agents::build(&cfgs, od, ad, 1.0, &data.obs, &data.actions, sizes.device)?;
+    let pack = crate::config::Pack::new(cfgs)?;
+    let mut agent = crate::agents::build(&pack, od, ad, 1.0, &data.obs, &data.actions, sizes.device)?;
     // CUDA runs asynchronously: a window ends when the device has finished its work.
     let sync = || {
         if let Device::Cuda(i) = sizes.device {
@@ -200,7 +203,7 @@ pub fn update_case(
         }
     };
     let fit_s = tf.elapsed().as_secs_f64();
-    let mut rngs: Vec<ChaCha8Rng> = (0..cfgs.len() as u64).map(ChaCha8Rng::seed_from_u64).collect();
+    let mut rngs: Vec<ChaCha8Rng> = (0..pack.len() as u64).map(ChaCha8Rng::seed_from_u64).collect();
     let width = cfg.noise_width(ad);
     let mut sample =
         || crate::data::Batch::concat(rngs.iter_mut().map(|r| data.sample(r, sizes.batch, width)).collect());
@@ -235,12 +238,12 @@ pub fn update_case(
     extra.insert("fit_s".into(), fit_s.into());
     extra.insert("peak_rss_mib".into(), peak_rss_mib().into());
     extra.insert("threads".into(), tch::get_num_threads().into());
-    extra.insert("gflop_per_step".into(), (update_flops(&cfg, od, ad, sizes.batch) * cfgs.len() as f64 / 1e9).into());
+    extra.insert("gflop_per_step".into(), (update_flops(&cfg, od, ad, sizes.batch) * pack.len() as f64 / 1e9).into());
     let rate = median(rates);
-    extra.insert("members".into(), cfgs.len().into());
+    extra.insert("members".into(), pack.len().into());
     extra.insert("precision".into(), format!("{:?}", cfg.train.precision).to_lowercase().into());
     extra.insert("device".into(), format!("{:?}", sizes.device).to_lowercase().into());
-    extra.insert("member_steps_per_s".into(), (rate * cfgs.len() as f64).into());
+    extra.insert("member_steps_per_s".into(), (rate * pack.len() as f64).into());
     Ok(BenchResult { case: name.into(), steps_per_s: Some(rate), extra, ..Default::default() })
 }
 
@@ -608,8 +611,9 @@ pub fn memory_case(m: usize, steps: u64, members: usize) -> Result<BenchResult> 
     let data = DeviceData::new(&t, &norm, Device::Cpu);
     drop(t);
     let cfgs: Vec<Config> = (0..members.max(1) as u64).map(|s| Config { seed: s, ..cfg.clone() }).collect();
-    let mut agent = crate::agents::build(&cfgs, 11, 3, 1.0, &data.obs, &data.actions, Device::Cpu)?;
-    let mut rngs: Vec<ChaCha8Rng> = (0..cfgs.len() as u64).map(ChaCha8Rng::seed_from_u64).collect();
+    let pack = crate::config::Pack::new(cfgs)?;
+    let mut agent = crate::agents::build(&pack, 11, 3, 1.0, &data.obs, &data.actions, Device::Cpu)?;
+    let mut rngs: Vec<ChaCha8Rng> = (0..pack.len() as u64).map(ChaCha8Rng::seed_from_u64).collect();
     for step in 1..=steps {
         let b = crate::data::Batch::concat(rngs.iter_mut().map(|r| data.sample(r, 256, 3)).collect());
         agent.update(&b, step, step % 100 == 0);
@@ -617,16 +621,16 @@ pub fn memory_case(m: usize, steps: u64, members: usize) -> Result<BenchResult> 
     let mut extra = serde_json::Map::new();
     extra.insert("dataset_size".into(), m.into());
     extra.insert("steps".into(), steps.into());
-    extra.insert("members".into(), cfgs.len().into());
+    extra.insert("members".into(), pack.len().into());
     extra.insert("peak_rss_mib".into(), peak_rss_mib().into());
-    extra.insert("peak_rss_mib_per_member".into(), (peak_rss_mib() / cfgs.len() as f64).into());
+    extra.insert("peak_rss_mib_per_member".into(), (peak_rss_mib() / pack.len() as f64).into());
     extra.insert(
         "note".into(),
         "the dataset is generated in memory (no HDF5 read); the real loader's copy is freed after DeviceData is built"
             .into(),
     );
     Ok(BenchResult {
-        case: if cfgs.len() == 1 { format!("train-memory-{m}") } else { format!("train-memory-{m}-x{}", cfgs.len()) },
+        case: if pack.len() == 1 { format!("train-memory-{m}") } else { format!("train-memory-{m}-x{}", pack.len()) },
         wall_s: Some(t0.elapsed().as_secs_f64()),
         extra,
         ..Default::default()

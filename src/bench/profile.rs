@@ -22,8 +22,15 @@ pub fn profile_case(name: &str, algo: Algo, sizes: &Sizes, steps: u64, warmup: u
     let (od, ad) = (t.obs.dim as i64, t.actions.dim as i64);
     let norm = StateNorm::fit(&t, true, cfg.train.state_norm_eps);
     let data = DeviceData::new(&t, &norm, sizes.device);
-    let mut agent =
-        crate::agents::build(std::slice::from_ref(&cfg), od, ad, 1.0, &data.obs, &data.actions, sizes.device)?;
+    let mut agent = crate::agents::build(
+        &crate::config::Pack::single(cfg.clone()),
+        od,
+        ad,
+        1.0,
+        &data.obs,
+        &data.actions,
+        sizes.device,
+    )?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let log_every = cfg.train.log_every.max(1);
     let mut run = |agent: &mut Box<dyn crate::agents::Agent>, from: u64, n: u64| {

@@ -27,7 +27,7 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
             );
         }
     }
-    if let Some(note) = crate::train::busy_threads_note(&plan.members[0].cfg, plan.device) {
+    if let Some(note) = crate::train::busy_threads_note(plan.pack.first(), plan.device) {
         eprintln!("darl: note: {note}");
     }
     for m in &plan.members {

@@ -4,9 +4,11 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+mod pack;
 mod presets;
 mod yaml;
 
+pub use pack::{Pack, PackError};
 use yaml::with_suggestion;
 pub use yaml::{differing_keys, set_yaml_key};
 
@@ -515,26 +517,6 @@ impl Default for CqlConfig {
 }
 
 impl Config {
-    /// Why this run and `other` cannot train as members of one packed process: the config
-    /// keys in which they differ, other than those packing allows to differ (seed, label,
-    /// η, C_min/C_max, the uncertainty settings, and the algorithm among darl / tqc / n-darl).
-    /// Empty = packable.
-    pub fn pack_conflicts(&self, other: &Config) -> Vec<String> {
-        let distributional = |a: Algo| matches!(a, Algo::Darl | Algo::Tqc | Algo::NDarl);
-        differing_keys(&self.to_yaml(), &other.to_yaml())
-            .into_iter()
-            .filter(|k| match k.as_str() {
-                "seed" | "label" | "truncation.eta" | "truncation.c_min" | "truncation.c_max" | "truncation.rule" => {
-                    false
-                }
-                // Each darl member fits and queries its own estimator; the others have none.
-                k if k.starts_with("uncertainty.") || k == "uncertainty" => false,
-                "algo" => !(distributional(self.algo) && distributional(other.algo)),
-                _ => true,
-            })
-            .collect()
-    }
-
     pub fn from_yaml(text: &str, path: &Path) -> Result<Config, ConfigError> {
         let mut cfg: Config = serde_yaml::from_str(text)
             .map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: with_suggestion(&e.to_string()) })?;

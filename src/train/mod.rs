@@ -24,7 +24,7 @@ use tch::{Device, Tensor};
 use crate::agents::ActorPolicy;
 use crate::agents::{self, Agent, UpdateStats};
 use crate::checkpoint;
-use crate::config::{Config, DeviceChoice};
+use crate::config::{Config, DeviceChoice, Pack};
 use crate::data::Batch;
 use crate::data::Dataset;
 use crate::data::{DeviceData, StateNorm};
@@ -53,9 +53,9 @@ pub fn pick_device(choice: DeviceChoice) -> Result<Device> {
     }
 }
 
-/// One run of a (possibly packed) training process: its config, directory and start.
+/// One run of a (possibly packed) training process: its directory and start (its config is
+/// the pack's member at the same index).
 pub struct MemberRun {
-    pub cfg: Config,
     pub run_dir: PathBuf,
     /// Where the run starts: see [`prepare`].
     pub plan: RunPlan,
@@ -64,6 +64,8 @@ pub struct MemberRun {
 /// Everything a training process needs: one member (a single run) or several of one shape
 /// (packed: trained as one model, each writing its own run directory).
 pub struct TrainInputs<'a> {
+    /// The members' configs, checked by [`plan`]; `members[i]` is `pack.configs()[i]`'s run.
+    pub pack: Pack,
     pub members: Vec<MemberRun>,
     pub dataset: &'a Dataset,
     pub env: &'a mut dyn VecEnv,
@@ -91,8 +93,6 @@ pub enum TrainError {
     NotWritable { run_dir: PathBuf, message: String },
     #[error("--device cuda: CUDA is not usable here (libtorch {torch} sees {devices} CUDA devices); use --device cpu or auto")]
     NoCuda { torch: &'static str, devices: i64 },
-    #[error("no run to train")]
-    NoRuns,
     #[error("{}: not enough disk space for the checkpoints: {members} member(s) of {member_mb:.1} MB each (up to {keep} checkpoints held at once): {need_mb:.1} MB more needed, {free_mb:.1} MB free; free space, or train fewer members", run_dir.display(), keep = checkpoint::KEEP + 1)]
     NoSpace { run_dir: PathBuf, members: usize, member_mb: f64, need_mb: f64, free_mb: f64 },
     #[error("{}: no transitions left after the time-limit rule", path.display())]
@@ -164,7 +164,7 @@ struct Shared {
 /// minibatch, one update of the packed agent, then log, evaluate and checkpoint when due.
 pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     let t0 = Instant::now();
-    let first = &inp.members.first().ok_or(TrainError::NoRuns)?.cfg;
+    let first = inp.pack.first();
     let spec = inp.env.spec().clone();
     inp.dataset.check_dims(spec.obs_dim, spec.act_dim)?;
     let tr = inp.dataset.transitions(first.train.time_limits, spec.max_episode_steps)?;
@@ -180,12 +180,11 @@ pub fn train(inp: TrainInputs<'_>) -> Result<Vec<EvalSummary>> {
     // Same seed, same initial networks and estimator (build seeds each member) — on resume they
     // are then overwritten by the checkpoint (updates draw no torch randomness: minibatches and
     // noise come from each member's `rng`).
-    let cfgs: Vec<Config> = inp.members.iter().map(|m| m.cfg.clone()).collect();
-    let mut agent = agents::build(&cfgs, od, ad, max_action, &data.obs, &data.actions, device)?;
+    let mut agent = agents::build(&inp.pack, od, ad, max_action, &data.obs, &data.actions, device)?;
     check_disk_space(&inp.members, agent.as_ref())?;
     let (mean, std) = norm.tensors(device);
     let sh = Shared { norm, max_action, spec, mean, std };
-    let (mut members, start) = open_members(&inp.members, &sh, agent.as_mut(), device)?;
+    let (mut members, start) = open_members(&inp.pack, &inp.members, &sh, agent.as_mut(), device)?;
     let (t, steps) = (&first.train, first.train.steps);
 
     let name = run_name(&members);
@@ -278,6 +277,7 @@ fn check_disk_space(runs: &[MemberRun], agent: &dyn Agent) -> Result<()> {
 /// Prepare / resume: each member's stream, evaluations and weights (from its checkpoint when
 /// it resumes), its `config.yaml`, and its `metrics.csv` cut back to the start step.
 fn open_members<'m>(
+    pack: &'m Pack,
     runs: &'m [MemberRun],
     sh: &Shared,
     agent: &mut dyn Agent,
@@ -292,12 +292,11 @@ fn open_members<'m>(
     }
     // Every member's tb/ must take a new stream before any member's files are rewritten: a
     // refusal after config.yaml was rewritten would make the next plain --resume refuse too.
-    for m in runs.iter().filter(|m| m.cfg.train.tensorboard) {
+    for (m, _) in runs.iter().zip(pack.configs()).filter(|(_, c)| c.train.tensorboard) {
         tensorboard::check_writable(&m.run_dir)?;
     }
     let mut members = Vec::new();
-    for (i, m) in runs.iter().enumerate() {
-        let cfg = &m.cfg;
+    for (i, (m, cfg)) in runs.iter().zip(pack.configs()).enumerate() {
         let run_dir = m.run_dir.as_path();
         let cfg_yaml = cfg.to_yaml();
         let cfg_sha = crate::hash::sha256_hex(cfg_yaml.as_bytes());
@@ -342,7 +341,7 @@ fn open_members<'m>(
         };
         members.push(Member { cfg, run_dir, rng, evals, metrics, cfg_yaml, cfg_sha, wall_before, tb });
     }
-    let steps = runs[0].cfg.train.steps;
+    let steps = pack.first().train.steps;
     if start > steps {
         return Err(TrainError::PastBudget { run_dir: runs[0].run_dir.clone(), start, steps });
     }
@@ -476,17 +475,19 @@ fn finish(members: &[Member], dataset: &Dataset, device: Device, wall: f64, step
 /// env (one block of `min(eval_envs, eval_episodes)` envs per member, stepped together) and
 /// trains them; `stop` is the signal flag of [`TrainInputs::stop`].
 pub fn load_and_train(
+    pack: Pack,
     members: Vec<MemberRun>,
     device: Device,
     stop: Option<Arc<AtomicBool>>,
 ) -> Result<Vec<EvalSummary>> {
-    let first = &members.first().ok_or(TrainError::NoRuns)?.cfg;
+    let first = pack.first();
     let task = crate::env::resolve_task(&first.task)?;
     let path = crate::data::resolve_path(first.dataset.as_deref().unwrap_or(&first.task))?;
     let dataset = crate::data::load(&path)?;
     let n_env = first.train.eval_envs.min(first.train.eval_episodes).max(1);
     let mut env = crate::env::make_vec(&task, n_env * members.len())?;
     train(TrainInputs {
+        pack,
         members,
         dataset: &dataset,
         env: env.as_mut(),

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use tch::Device;
 
 use super::{default_run_dir, lock_run, pick_device, prepare, MemberRun, RunLock, TrainError};
-use crate::config::{Config, ConfigError, DeviceChoice, Precision};
+use crate::config::{Config, ConfigError, DeviceChoice, Pack, PackError, Precision};
 use crate::runs::EvalSummary;
 
 /// Values the command line puts over the config's (`--set KEY=VALUE` first, then the flags).
@@ -89,6 +89,8 @@ pub enum PlanError {
     #[error("--set {arg}: {message}")]
     Set { arg: String, message: String },
     #[error(transparent)]
+    Pack(PackError),
+    #[error(transparent)]
     Config(#[from] ConfigError),
     #[error(transparent)]
     Train(#[from] TrainError),
@@ -135,6 +137,8 @@ pub fn parse_seeds(s: &str) -> Result<Vec<u64>, PlanError> {
 
 /// The member runs of one training process, their directories locked.
 pub struct TrainPlan {
+    /// The members' configs, the pack rule checked; `members[i]` runs `pack.configs()[i]`.
+    pub pack: Pack,
     pub members: Vec<MemberRun>,
     pub device: Device,
     /// Every run directory is the default one under the project's `results/runs`.
@@ -303,23 +307,23 @@ pub fn plan(req: &TrainRequest) -> Result<TrainPlan, PlanError> {
     {
         return Err(PlanError::SlowBf16);
     }
-    for (i, (cfg, dir, _)) in runs.iter().enumerate() {
-        let conflicts = first.pack_conflicts(cfg);
-        if !conflicts.is_empty() {
-            return Err(PlanError::PackConflict {
-                first: runs[0].1.clone(),
-                other: dir.clone(),
-                keys: conflicts.join(", "),
-            });
+    // The pack rule, checked here once: agents::build takes the pack as given.
+    let pack = Pack::new(runs.iter().map(|r| r.0.clone()).collect()).map_err(|e| match e {
+        PackError::Conflict { first, other, keys } => {
+            PlanError::PackConflict { first: runs[first].1.clone(), other: runs[other].1.clone(), keys }
         }
+        e => PlanError::Pack(e),
+    })?;
+    for (i, (_, dir, _)) in runs.iter().enumerate() {
         if runs[..i].iter().any(|r| r.1 == *dir) {
             return Err(PlanError::NamedTwice { dir: dir.clone() });
         }
     }
     let default_dirs = req.out.is_none() && req.resume.is_none() && req.members.is_empty();
-    let mut plan = TrainPlan { members: Vec::new(), device, default_dirs, locks: Vec::new(), created: Vec::new() };
+    let mut plan =
+        TrainPlan { pack, members: Vec::new(), device, default_dirs, locks: Vec::new(), created: Vec::new() };
     for (cfg, dir, resume) in runs {
-        if let Err(e) = plan.add(cfg, dir, resume, req) {
+        if let Err(e) = plan.add(&cfg, dir, resume, req) {
             plan.remove_empty_dirs();
             return Err(e);
         }
@@ -328,7 +332,7 @@ pub fn plan(req: &TrainRequest) -> Result<TrainPlan, PlanError> {
 }
 
 impl TrainPlan {
-    fn add(&mut self, cfg: Config, dir: PathBuf, resume: bool, req: &TrainRequest) -> Result<(), PlanError> {
+    fn add(&mut self, cfg: &Config, dir: PathBuf, resume: bool, req: &TrainRequest) -> Result<(), PlanError> {
         // The dir and each missing ancestor (a --seeds parent), innermost first.
         let mut d = Some(dir.as_path());
         while let Some(p) = d.filter(|p| !p.as_os_str().is_empty() && !p.exists()) {
@@ -337,13 +341,13 @@ impl TrainPlan {
             }
             d = p.parent();
         }
-        let plan = prepare(&cfg, &dir, resume, req.force).map_err(|e| match e {
+        let plan = prepare(cfg, &dir, resume, req.force).map_err(|e| match e {
             // `--seeds` forbids --resume: its way to continue is --continue.
             TrainError::Exists { run_dir, detail } if req.seeds.is_some() => PlanError::SeedsExist { run_dir, detail },
             e => e.into(),
         })?;
         self.locks.push(lock_run(&dir)?);
-        self.members.push(MemberRun { cfg, run_dir: dir, plan });
+        self.members.push(MemberRun { run_dir: dir, plan });
         Ok(())
     }
 
@@ -351,7 +355,7 @@ impl TrainPlan {
     /// fails before writing anything leaves no empty directory behind.
     pub fn train(mut self, stop: Option<Arc<AtomicBool>>) -> Result<Vec<EvalSummary>, TrainError> {
         let members = std::mem::take(&mut self.members);
-        let result = super::load_and_train(members, self.device, stop);
+        let result = super::load_and_train(self.pack.clone(), members, self.device, stop);
         if result.is_err() {
             self.remove_empty_dirs();
         }

@@ -238,6 +238,13 @@ fn packed_runs_equal_single_runs() {
         r.stderr
     );
     assert!(!std::path::Path::new(&format!("{bad}-a")).join("metrics.csv").exists());
+    // An algorithm that trains one run per process is refused by the same plan-time check,
+    // before any directory is made.
+    let bcs = scratch("packed").join("bc-seeds").display().to_string();
+    let r = train("bc", &bcs, &["--seeds", "0-1"]);
+    assert_eq!(r.code, 1);
+    assert!(r.stderr.contains("bc runs cannot be packed"), "{}", r.stderr);
+    assert!(!std::path::Path::new(&bcs).exists(), "{bcs} was created");
     let r = train("darl", &ps, &["--seeds", "1-x"]);
     assert_eq!(r.code, 1);
     assert!(r.stderr.contains("--seeds 1-x"), "{}", r.stderr);
