@@ -1,6 +1,6 @@
 //! The pack rule, checked once: which runs may train as members of one process
 //! ([`Pack::new`]). `train::plan` builds the [`Pack`]; `agents::build` takes it as given.
-use super::{differing_keys, Algo, Config};
+use super::{differing_keys, knob, Algo, Config, PackRule};
 
 /// Runs that train as one packed process (one member: a single run), in member order.
 /// Only [`Pack::new`] makes one, so every `Pack` has passed the pack rule: its members differ
@@ -73,21 +73,17 @@ impl Algo {
 
 impl Config {
     /// Why this run and `other` cannot train as members of one packed process: the config
-    /// keys in which they differ, other than those packing allows to differ (seed, label,
-    /// η, C_min/C_max, the uncertainty settings, and the algorithm among darl / tqc / n-darl).
-    /// Empty = packable.
+    /// keys in which they differ, other than those packing allows to differ: seed, label, the
+    /// knobs the table marks [`PackRule::MayDiffer`] (truncation, uncertainty), and the algorithm
+    /// among darl / tqc / n-darl. Empty = packable.
     pub fn pack_conflicts(&self, other: &Config) -> Vec<String> {
-        let distributional = |a: Algo| matches!(a, Algo::Darl | Algo::Tqc | Algo::NDarl);
         differing_keys(&self.to_yaml(), &other.to_yaml())
             .into_iter()
             .filter(|k| match k.as_str() {
-                "seed" | "label" | "truncation.eta" | "truncation.c_min" | "truncation.c_max" | "truncation.rule" => {
-                    false
-                }
-                // Each darl member fits and queries its own estimator; the others have none.
-                k if k.starts_with("uncertainty.") || k == "uncertainty" => false,
-                "algo" => !(distributional(self.algo) && distributional(other.algo)),
-                _ => true,
+                "seed" | "label" => false,
+                "algo" => !(self.algo.distributional() && other.algo.distributional()),
+                // A whole section present in one and absent in the other (iql:, cql:).
+                k => knob(k).is_none_or(|knob| knob.pack == PackRule::Same),
             })
             .collect()
     }
