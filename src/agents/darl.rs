@@ -262,13 +262,13 @@ mod equivalence {
         }
     }
 
-    /// An agent on (s, a), its estimator optionally also on a [`crate::uncertainty::DeviceKnn`].
+    /// An agent on (s, a), its estimator optionally also on a [`crate::uncertainty::DeviceKnn`]
+    /// (`uncertainty.device_knn`, the CUDA path's query, here on CPU).
     fn agent(cfg: &Config, s: &Tensor, a: &Tensor, device_index: bool) -> Darl {
-        let mut u = DistanceUncertainty::fit(s, a, &cfg.uncertainty, 0).unwrap();
-        if device_index {
-            let pts = u.features(s, a);
-            u = u.with_device_index(&pts, Device::Cpu).unwrap();
-        }
+        let mut unc = cfg.uncertainty.clone();
+        unc.device_knn = device_index;
+        let u = DistanceUncertainty::fit(s, a, &unc, 0).unwrap();
+        assert_eq!(u.device_index.is_some(), device_index);
         let nets = ActorCritic::new(cfg, 1, s.size()[1], a.size()[1], 1.0, cfg.critic.n_quantiles, Device::Cpu);
         Darl::new(
             std::slice::from_ref(cfg),

@@ -121,6 +121,10 @@ pub(crate) fn is_true(b: &bool) -> bool {
     *b
 }
 
+pub(crate) fn is_false(b: &bool) -> bool {
+    !*b
+}
+
 /// Config keys that change no number a run computes: [`differing_keys`] ignores them, so a
 /// resume or a table cell does not tell runs apart by them.
 pub const NEUTRAL_KEYS: [&str; 1] = ["train.tensorboard"];

@@ -3,7 +3,9 @@
 //! (the td3bc shape, tqc's fixed C, the linear rule's k = 1, C_max below the atom count) are
 //! `Config::validate`'s.
 use super::knobs::{section, Check::*};
-use super::{is_true, Calibration, DropRule, FeatureNetKind, LossNorm, Precision, QueryPoint, TimeLimits, FEATURE_DIM};
+use super::{
+    is_false, is_true, Calibration, DropRule, FeatureNetKind, LossNorm, Precision, QueryPoint, TimeLimits, FEATURE_DIM,
+};
 
 section! {
     /// `train:` — the training loop: budget, minibatch size, when to log, evaluate and checkpoint,
@@ -132,6 +134,9 @@ section! {
         /// Where U is measured: `policy` = U(s', π(s')) (Algorithm 1, line 6), `target` = U at
         /// the smoothed target action a' whose atoms are truncated.
         query: QueryPoint = QueryPoint::Policy, Any, MayDiffer;
+        /// Query R_k by the exact device k-NN (chunked matrix products) on CPU too, as CUDA
+        /// always does, instead of the KD-tree (slower on CPU: results/bench-knn-cpu-*.json).
+        device_knn: bool = false, Any, MayDiffer, skip = "is_false";
     }
 }
 

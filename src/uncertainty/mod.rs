@@ -128,6 +128,7 @@ impl DistanceUncertainty {
         let reference = CalibrationStats { calibration: cfg.calibration, r0, r_median, r_ood };
         let device_index = match device {
             Device::Cuda(_) => Some(DeviceKnn::new(&points, cfg.k, device)?),
+            _ if cfg.device_knn => Some(DeviceKnn::new(&points, cfg.k, device)?),
             _ => None,
         };
         Ok(DistanceUncertainty { net, index, log_r0: r0.ln(), gain, l_h, reference, device_index })
