@@ -6,17 +6,6 @@ use anyhow::{bail, Context, Result};
 use super::*;
 
 pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
-    for (flag, v) in [
-        ("--steps", a.steps),
-        ("--eval-every", a.eval_every),
-        ("--log-every", a.log_every),
-        ("--checkpoint-every", a.checkpoint_every),
-        ("--eval-episodes", a.eval_episodes.map(|v| v as u64)),
-    ] {
-        if v == Some(0) {
-            bail!("{flag} must be ≥ 1 (got 0 on the command line)");
-        }
-    }
     let plan = crate::train::plan(&train_request(&a)?)?;
     if plan.default_dirs {
         // The default lies under the project, not the current directory: say where.
@@ -45,7 +34,6 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<()> {
 
 /// The library's request from the flags (`--member C=D` and `--seeds` parsed here).
 fn train_request(a: &TrainArgs) -> Result<crate::train::TrainRequest> {
-    use crate::config::DeviceChoice;
     let mut members = Vec::new();
     for m in &a.member {
         let (c, d) = m.split_once('=').with_context(|| format!("--member {m}: expected CONFIG=RUN_DIR"))?;
@@ -57,22 +45,8 @@ fn train_request(a: &TrainArgs) -> Result<crate::train::TrainRequest> {
         }
         members.push((PathBuf::from(c), PathBuf::from(d)));
     }
-    let overrides = crate::train::TrainOverrides {
-        sets: a.set.clone(),
-        seed: a.seed,
-        dataset: a.dataset.clone(),
-        steps: a.steps,
-        eval_every: a.eval_every,
-        eval_episodes: a.eval_episodes,
-        log_every: a.log_every,
-        checkpoint_every: a.checkpoint_every,
-        no_tensorboard: a.no_tensorboard,
-        device: a.device.map(|d| match d {
-            DeviceArg::Cpu => DeviceChoice::Cpu,
-            DeviceArg::Cuda => DeviceChoice::Cuda,
-            DeviceArg::Auto => DeviceChoice::Auto,
-        }),
-    };
+    let mut sets = crate::config::Set::parse_all(&a.set)?;
+    sets.extend(flag_sets(a));
     Ok(crate::train::TrainRequest {
         config: a.config.clone(),
         resume: a.resume.clone(),
@@ -84,8 +58,46 @@ fn train_request(a: &TrainArgs) -> Result<crate::train::TrainRequest> {
         members,
         force: a.force,
         allow_slow_bf16: a.allow_slow_bf16 || std::env::var_os(crate::nets::ALLOW_SLOW_BF16_ENV).is_some(),
-        overrides,
+        sets,
     })
+}
+
+/// The train flags that stand for a config key, after the `--set` pairs (so a flag wins):
+/// `--steps N` is `train.steps = N`. Their ranges are the knobs' own (checked once, by
+/// `Config::load`), and an error names the flag as given.
+fn flag_sets(a: &TrainArgs) -> Vec<crate::config::Set> {
+    use crate::config::Set;
+    let numbers = [
+        ("--seed", "seed", a.seed),
+        ("--steps", "train.steps", a.steps),
+        ("--eval-every", "train.eval_every", a.eval_every),
+        ("--eval-episodes", "train.eval_episodes", a.eval_episodes.map(|v| v as u64)),
+        ("--log-every", "train.log_every", a.log_every),
+        ("--checkpoint-every", "train.checkpoint_every", a.checkpoint_every),
+    ];
+    let mut sets: Vec<Set> =
+        numbers.into_iter().filter_map(|(f, key, v)| v.map(|v| Set::new(key, v, format!("{f} {v}")))).collect();
+    if let Some(d) = &a.dataset {
+        // A file path is kept absolute, so that `--resume` works from any directory.
+        let p = Path::new(d);
+        let v = match p.is_file() {
+            true => std::fs::canonicalize(p).map(|p| p.display().to_string()).unwrap_or_else(|_| d.clone()),
+            false => d.clone(),
+        };
+        sets.push(Set::new("dataset", v, format!("--dataset {d}")));
+    }
+    if a.no_tensorboard {
+        sets.push(Set::new("train.tensorboard", false, "--no-tensorboard"));
+    }
+    if let Some(d) = a.device {
+        let name = match d {
+            DeviceArg::Cpu => "cpu",
+            DeviceArg::Cuda => "cuda",
+            DeviceArg::Auto => "auto",
+        };
+        sets.push(Set::new("device", name, format!("--device {name}")));
+    }
+    sets
 }
 
 /// One line per trained run (or their summaries as JSON).

@@ -132,9 +132,9 @@ pub(super) fn calibrate_cmd(a: &CalibrateArgs) -> Result<()> {
     }
     let crate::train::LoadedActor { mut cfg, state: st, actor, device, .. } = crate::train::LoadedActor::load(ck)?;
     if !sets.is_empty() {
-        // A bad value names its --set argument, not a line of the merged YAML.
-        let merged = crate::config::Config::apply_sets(&cfg.to_yaml(), sets, ck)?;
-        cfg = crate::config::Config::from_yaml(&merged, ck).map_err(|e| crate::train::set_error(e, sets))?;
+        // Through the one door: a bad value names its --set argument, not a line of the YAML.
+        let source = crate::config::Source::Yaml { text: cfg.to_yaml(), origin: ck.to_path_buf() };
+        cfg = crate::config::Config::load(&source, &crate::config::Set::parse_all(sets)?)?;
     }
     let task = crate::env::resolve_task(&cfg.task)?;
     let ds = data::load(&data::resolve_path(cfg.dataset.as_deref().unwrap_or(&cfg.task))?)?;

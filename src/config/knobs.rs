@@ -49,7 +49,7 @@ impl Check {
             Check::Any => "any value of its type".into(),
             Check::AtLeast(lo) => format!("≥ {lo}"),
             Check::Above(lo) => format!("> {lo}"),
-            Check::FiniteAtLeast(lo) => format!("finite and ≥ {lo}"),
+            Check::FiniteAtLeast(lo) => format!("≥ {lo} and finite"),
             Check::OpenClosed(lo, hi) => format!("in ({lo}, {hi}]"),
             Check::Open(lo, hi) => format!("in ({lo}, {hi})"),
             Check::ClosedOpen(lo, hi) => format!("in [{lo}, {hi})"),

@@ -5,12 +5,14 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 mod knobs;
+mod load;
 mod pack;
 mod presets;
 mod sections;
 mod yaml;
 
 pub use knobs::{knob, Check, Knob, PackRule};
+pub use load::{Set, Source};
 pub use pack::{Pack, PackError};
 pub use sections::{ActorConfig, CqlConfig, CriticConfig, IqlConfig, TrainConfig, TruncationConfig, UncertaintyConfig};
 use yaml::with_suggestion;
@@ -53,6 +55,9 @@ pub enum ConfigError {
     Invalid { path: PathBuf, key: String, message: String },
     #[error("{path}: cannot read: {message}")]
     Io { path: PathBuf, message: String },
+    /// An override (`--set`, a train flag, a sweep axis) whose value is wrong, named as given.
+    #[error("{given_as}: {message}")]
+    Set { given_as: String, message: String },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

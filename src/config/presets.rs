@@ -1,8 +1,8 @@
 //! The shipped defaults of each `--algo` name (what `darl train --algo A --task T` and a
-//! sweep group start from), the presets among them, and `--set KEY=VALUE` overrides.
-use std::path::{Path, PathBuf};
+//! sweep group start from) and the presets among them (overrides: `Config::load`).
+use std::path::PathBuf;
 
-use super::{set_yaml_key, Config, ConfigError, AUTHORS_ETA};
+use super::{Config, ConfigError, AUTHORS_ETA};
 
 impl Config {
     /// The algorithm behind a `--algo` name: the base of a preset (`darl-authors` → `darl`),
@@ -59,25 +59,5 @@ impl Config {
         };
         let quoted = serde_yaml::to_string(task).unwrap_or_default();
         Ok(format!("algo: {name}\ntask: {}\n{extra}", quoted.trim()))
-    }
-
-    /// `yaml` with `key=value` overrides applied (`truncation.eta=100`, `critic.hidden=[64,64]`);
-    /// values are parsed as YAML. The result is validated by [`Config::from_yaml`] like any file.
-    pub fn apply_sets(yaml: &str, sets: &[String], path: &Path) -> Result<String, ConfigError> {
-        if sets.is_empty() {
-            return Ok(yaml.to_string());
-        }
-        let parse = |message: String| ConfigError::Parse { path: path.to_path_buf(), message };
-        let mut v: serde_yaml::Value = serde_yaml::from_str(yaml).map_err(|e| parse(e.to_string()))?;
-        for kv in sets {
-            let (k, val) = kv
-                .split_once('=')
-                .filter(|(k, _)| !k.trim().is_empty())
-                .ok_or_else(|| parse(format!("--set {kv}: expected KEY=VALUE, e.g. truncation.eta=100")))?;
-            let val: serde_yaml::Value =
-                serde_yaml::from_str(val).map_err(|e| parse(format!("--set {kv}: the value is not YAML: {e}")))?;
-            set_yaml_key(&mut v, k.trim(), val);
-        }
-        serde_yaml::to_string(&v).map_err(|e| parse(e.to_string()))
     }
 }

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Config;
+use crate::config::{Config, Set, Source};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SweepError {
@@ -185,9 +185,6 @@ pub fn out_dir(spec: &SweepSpec, out: Option<&Path>) -> PathBuf {
     }
 }
 
-/// Sets a dotted key (`train.steps`) in a YAML mapping, creating sections as needed.
-use crate::config::set_yaml_key as set_key;
-
 fn scalar(v: &serde_yaml::Value) -> String {
     match v {
         serde_yaml::Value::String(s) => s.clone(),
@@ -236,8 +233,7 @@ pub fn expand(spec: &SweepSpec, path: &Path, out: &Path, ov: &SweepOverrides) ->
                         Config::defaults_yaml(algo, task).map_err(|e| spec_err(path, format!("groups[{gi}]: {e}")))?,
                     ),
                 };
-                let base: serde_yaml::Value =
-                    serde_yaml::from_str(&text).map_err(|e| spec_err(path, format!("{}: {e}", base_path.display())))?;
+                let base = Source::Yaml { text, origin: base_path };
                 for combo in &combos {
                     let axis_tag: String = combo
                         .iter()
@@ -248,28 +244,28 @@ pub fn expand(spec: &SweepSpec, path: &Path, out: &Path, ov: &SweepOverrides) ->
                         None => format!("{algo}{axis_tag}"),
                     };
                     for &seed in &g.seeds {
-                        let mut v = base.clone();
                         // A preset (darl-authors…) names its base algorithm's defaults plus its own
                         // label: the config's `algo` is the base's.
-                        set_key(&mut v, "algo", serde_yaml::Value::String(Config::preset_base(algo).to_string()));
-                        set_key(&mut v, "task", serde_yaml::Value::String(task.clone()));
-                        set_key(&mut v, "seed", serde_yaml::Value::Number(seed.into()));
+                        let mut sets = vec![
+                            Set::new("algo", Config::preset_base(algo), format!("groups[{gi}].algos: {algo}")),
+                            Set::new("task", task.as_str(), format!("groups[{gi}].tasks: {task}")),
+                            Set::new("seed", seed, format!("groups[{gi}].seeds: {seed}")),
+                        ];
                         for (k, val) in g.set.iter().chain(combo.iter().map(|(k, v)| (k, v))) {
                             let val = match val {
                                 serde_yaml::Value::String(s) => serde_yaml::Value::String(s.replace("{out}", &outs)),
                                 other => other.clone(),
                             };
-                            set_key(&mut v, k, val);
+                            sets.push(Set::new(k, val.clone(), format!("groups[{gi}] {k}: {}", scalar(&val))));
                         }
                         if let Some(s) = ov.steps {
-                            set_key(&mut v, "train.steps", serde_yaml::Value::Number(s.into()));
+                            sets.push(Set::new("train.steps", s, format!("--steps {s}")));
                         }
                         if label != algo.as_str() {
-                            set_key(&mut v, "label", serde_yaml::Value::String(label.clone()));
+                            sets.push(Set::new("label", label.as_str(), format!("groups[{gi}].label")));
                         }
                         let name = safe(&format!("{label}-{task}-s{seed}"));
-                        let yaml = serde_yaml::to_string(&v).unwrap_or_default();
-                        let config = Config::from_yaml(&yaml, &base_path)
+                        let config = Config::load(&base, &sets)
                             .map_err(|e| spec_err(path, format!("groups[{gi}] run {name}: {e}")))?;
                         if let Some(prev) = seen.insert(name.clone(), gi) {
                             return Err(spec_err(

@@ -32,7 +32,7 @@ use crate::env::VecEnv;
 use crate::eval::evaluate_blocks;
 use crate::runs::{metrics_header, metrics_line, CheckpointState, EvalRecord, EvalSummary};
 use crate::scores::{self, Family};
-pub use plan::{parse_seeds, plan, set_error, PlanError, TrainOverrides, TrainPlan, TrainRequest};
+pub use plan::{parse_seeds, plan, PlanError, TrainPlan, TrainRequest};
 pub use progress::PlainProgress;
 use progress::{eval_message, progress_bar, run_name};
 pub use run_dir::{

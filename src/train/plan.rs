@@ -10,25 +10,8 @@ use std::sync::Arc;
 use tch::Device;
 
 use super::{default_run_dir, lock_run, pick_device, prepare, MemberRun, RunLock, TrainError};
-use crate::config::{Config, ConfigError, DeviceChoice, Pack, PackError, Precision};
+use crate::config::{Config, ConfigError, Pack, PackError, Precision, Set, Source};
 use crate::runs::EvalSummary;
-
-/// Values the command line puts over the config's (`--set KEY=VALUE` first, then the flags).
-#[derive(Debug, Clone, Default)]
-pub struct TrainOverrides {
-    /// `KEY=VALUE` merged into the YAML, in order.
-    pub sets: Vec<String>,
-    pub seed: Option<u64>,
-    /// A dataset file (kept absolute, so that a resume works from any directory) or name.
-    pub dataset: Option<String>,
-    pub steps: Option<u64>,
-    pub eval_every: Option<u64>,
-    pub eval_episodes: Option<usize>,
-    pub log_every: Option<u64>,
-    pub checkpoint_every: Option<u64>,
-    pub no_tensorboard: bool,
-    pub device: Option<DeviceChoice>,
-}
 
 /// A training request as the user gave it. One of `config`, `resume`, `algo` + `task` or
 /// `members` names the runs.
@@ -53,7 +36,9 @@ pub struct TrainRequest {
     pub force: bool,
     /// Train in bf16 on a CPU that emulates it.
     pub allow_slow_bf16: bool,
-    pub overrides: TrainOverrides,
+    /// Overrides merged into every run's config, in order: the `--set` pairs, then the flags
+    /// that stand for a key (`--steps N` is `train.steps = N`).
+    pub sets: Vec<Set>,
 }
 
 /// Why a request cannot become runs.
@@ -85,9 +70,6 @@ pub enum PlanError {
     SlowBf16,
     #[error("{}: already holds a run ({detail}); pass --continue to continue the --seeds runs, or --force to start them over", run_dir.display())]
     SeedsExist { run_dir: PathBuf, detail: String },
-    /// A config error caused by a `--set KEY=VALUE`: it names that argument.
-    #[error("--set {arg}: {message}")]
-    Set { arg: String, message: String },
     #[error(transparent)]
     Pack(PackError),
     #[error(transparent)]
@@ -156,7 +138,7 @@ fn runs_of(req: &TrainRequest) -> Result<Vec<(Config, PathBuf, bool)>, PlanError
             return Err(PlanError::ResumeOut { resume: r.clone(), out: o.clone() });
         }
     }
-    if req.seeds.is_some() && (req.overrides.seed.is_some() || req.resume.is_some()) {
+    if req.seeds.is_some() && (req.sets.iter().any(|s| s.key == "seed") || req.resume.is_some()) {
         return Err(PlanError::SeedsWith);
     }
     // With --seeds, one directory per seed: under --out, or the default one.
@@ -217,80 +199,15 @@ fn runs_of(req: &TrainRequest) -> Result<Vec<(Config, PathBuf, bool)>, PlanError
     Ok(runs)
 }
 
-/// A config (file, or the preset's defaults when `path` is None) with the `--set` and flag
-/// overrides applied, validated.
+/// A config (file, or the preset's defaults when `path` is None) through the one door, with
+/// the request's overrides.
 fn config_of(path: Option<&Path>, req: &TrainRequest) -> Result<Config, PlanError> {
-    let o = &req.overrides;
-    let (text, label) = match path {
-        Some(p) => (
-            std::fs::read_to_string(p)
-                .map_err(|e| ConfigError::Io { path: p.to_path_buf(), message: e.to_string() })?,
-            p.to_path_buf(),
-        ),
-        None => {
-            let (Some(algo), Some(task)) = (&req.algo, &req.task) else { return Err(PlanError::NoPreset) };
-            (Config::defaults_yaml(algo, task)?, PathBuf::from(format!("--algo {algo} --task {task}")))
-        }
+    let source = match (path, &req.algo, &req.task) {
+        (Some(p), _, _) => Source::File(p.to_path_buf()),
+        (None, Some(algo), Some(task)) => Source::Preset { algo: algo.clone(), task: task.clone() },
+        _ => return Err(PlanError::NoPreset),
     };
-    let text = Config::apply_sets(&text, &o.sets, &label)?;
-    let path = label.as_path();
-    let mut cfg = Config::from_yaml(&text, path).map_err(|e| set_error(e, &o.sets))?;
-    if let Some(s) = o.seed {
-        cfg.seed = s;
-    }
-    if let Some(d) = &o.dataset {
-        // A file path is kept absolute, so that `--resume` works from any directory.
-        let p = Path::new(d);
-        cfg.dataset = Some(match p.is_file() {
-            true => std::fs::canonicalize(p).map(|p| p.display().to_string()).unwrap_or_else(|_| d.clone()),
-            false => d.clone(),
-        });
-    }
-    let t = &mut cfg.train;
-    for (field, v) in [
-        (&mut t.steps, o.steps),
-        (&mut t.eval_every, o.eval_every),
-        (&mut t.log_every, o.log_every),
-        (&mut t.checkpoint_every, o.checkpoint_every),
-    ] {
-        if let Some(v) = v {
-            *field = v;
-        }
-    }
-    if let Some(v) = o.eval_episodes {
-        t.eval_episodes = v;
-    }
-    if o.no_tensorboard {
-        t.tensorboard = false;
-    }
-    if let Some(d) = o.device {
-        cfg.device = d;
-    }
-    cfg.validate(path)?;
-    Ok(cfg)
-}
-
-/// A config error caused by a `--set KEY=VALUE` names that argument, not a line of the YAML
-/// the value was merged into (which holds a valid value). Used by every command that takes
-/// `--set` (train, calibrate).
-pub fn set_error(e: ConfigError, sets: &[String]) -> PlanError {
-    let key_of = |kv: &str| kv.split_once('=').map(|(k, _)| k.trim().to_string()).unwrap_or_default();
-    let (key, message) = match &e {
-        ConfigError::Parse { message, .. } => {
-            (message.split(':').next().unwrap_or_default().trim().to_string(), message.clone())
-        }
-        ConfigError::Invalid { key, message, .. } => (key.clone(), message.clone()),
-        _ => return e.into(),
-    };
-    match sets.iter().rev().find(|kv| !key.is_empty() && key_of(kv) == key) {
-        Some(kv) => {
-            // serde_yaml's position points into the merged text: drop it.
-            let message = message.split(" at line ").next().unwrap_or(&message).to_string();
-            let message = message.strip_prefix(&format!("{key}: ")).unwrap_or(&message).to_string();
-            PlanError::Set { arg: kv.clone(), message }
-        }
-        None => e.into(),
-    }
+    Ok(Config::load(&source, &req.sets)?)
 }
 
 /// Turns a request into its member runs: configs validated, device picked, pack conflicts and

@@ -109,7 +109,7 @@ fn zero_counts_and_empty_inputs_are_errors() {
         (vec!["sweep", &smoke, "--only", "nothing-*", "--dry-run"], "no run"),
         (
             vec!["train", "--config", &pm, "--steps", "0", "--out", &missing_run],
-            "--steps must be ≥ 1 (got 0 on the command line)",
+            "--steps 0: must be ≥ 1, got 0 (Gradient steps.)",
         ),
     ];
     for (args, phrase) in cases {
