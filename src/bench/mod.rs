@@ -259,8 +259,20 @@ pub fn update_flops(cfg: &Config, obs_dim: i64, act_dim: i64, batch: i64) -> f64
         dims.windows(2).map(|w| 2.0 * (batch * w[0] * w[1]) as f64).sum()
     };
     let actor = mlp(obs_dim, &cfg.actor.hidden, act_dim);
+    // A forward pass costs 1, a forward and backward 3 (the weight and input gradients).
+    let twin = 2.0 * mlp(obs_dim + act_dim, &cfg.critic.hidden, 1);
     match cfg.algo {
         Algo::Bc => 3.0 * actor,
+        // Target twin forward, V(s') forward, V(s) and the twin forward + backward, the actor's
+        // forward + backward (agents::iql).
+        Algo::Iql => 4.0 * twin + 4.0 * mlp(obs_dim, &cfg.critic.hidden, 1) + 3.0 * actor,
+        // The actor's step (its sample, the twin through the action, both ways), the target's
+        // sample and twin forward, n sampled actions per state for π(·|s) and π(·|s'), and the
+        // twin forward + backward on the data and on 3n sampled actions per state (agents::cql).
+        Algo::Cql => {
+            let n = cfg.cql().n_actions as f64;
+            (4.0 + 2.0 * n) * mlp(obs_dim, &cfg.actor.hidden, 2 * act_dim) + (7.0 + 9.0 * n) * twin
+        }
         algo => {
             let n_out = if algo == Algo::Td3bc { 1 } else { cfg.critic.n_quantiles };
             let critic = mlp(obs_dim + act_dim, &cfg.critic.hidden, n_out); // one member
@@ -665,6 +677,26 @@ mod tests {
         assert!(row.ends_with("| 2.00× | — | — | — |"), "{row}");
         // Without a compiled peer the table keeps its four columns.
         assert!(compare_markdown(&ours, &eager, &[]).lines().next().unwrap().matches('|').count() == 5);
+    }
+
+    #[test]
+    fn update_flops_of_iql_and_cql_by_hand() {
+        // Hopper sizes, batch 256, 3 × 256 hidden everywhere, n = 10 (by hand):
+        //   twin critic = 2 · 2·256·(14·256 + 2·256·256 + 256·1)        = 138,149,888
+        //   V           = 2·256·(11·256 + 2·256·256 + 256·1)             =  68,681,728
+        //   actor (IQL) = 2·256·(11·256 + 2·256·256 + 256·3)             =  68,943,872
+        //   actor (CQL, mean and log σ heads) = 2·256·(11·256 + 2·256·256 + 256·6) = 69,337,088
+        //   IQL = 4·twin + 4·V + 3·actor                                  = 1,034,158,080
+        //   CQL = (4 + 2·10)·actor + (7 + 9·10)·twin                      = 15,064,629,248
+        let cfg = |algo: &str| {
+            let yaml = format!(
+                "algo: {algo}\ntask: hopper-medium-v2\nactor: {{hidden: [256, 256, 256]}}\n\
+                 critic: {{n_critics: 2, n_quantiles: 1, hidden: [256, 256, 256]}}\n"
+            );
+            Config::from_yaml(&yaml, std::path::Path::new("t.yaml")).unwrap()
+        };
+        assert_eq!(update_flops(&cfg("iql"), 11, 3, 256), 1_034_158_080.0);
+        assert_eq!(update_flops(&cfg("cql"), 11, 3, 256), 15_064_629_248.0);
     }
 
     #[test]
