@@ -51,6 +51,21 @@ pub fn copy(from: &Path, to: &Path) -> Result<(), PathError> {
     })
 }
 
+/// Every file under `dir` (recursively) whose path satisfies `keep` (tests walk the repo).
+#[cfg(test)]
+pub(crate) fn files_under(dir: &Path, keep: &dyn Fn(&Path) -> bool) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(files_under(&p, keep));
+        } else if keep(&p) {
+            out.push(p);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -119,17 +119,6 @@ mod layers {
         out
     }
 
-    fn sources(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
-        for e in std::fs::read_dir(dir).unwrap().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                sources(&p, out);
-            } else if p.extension().is_some_and(|x| x == "rs") {
-                out.push(p);
-            }
-        }
-    }
-
     /// No module uses one listed after it in [`MODULE_ORDER`], and the list is exactly lib.rs's
     /// modules. (This failed on `provenance` using `checkpoint`'s hash helpers before `hash`
     /// became their one home.)
@@ -144,8 +133,7 @@ mod layers {
         listed.sort();
         assert_eq!(declared, listed, "MODULE_ORDER must list exactly lib.rs's modules");
         let rank = |m: &str| MODULE_ORDER.iter().position(|x| *x == m);
-        let mut files = Vec::new();
-        sources(&src, &mut files);
+        let files = crate::fsx::files_under(&src, &|p| p.extension().is_some_and(|x| x == "rs"));
         let mut bad = Vec::new();
         for f in &files {
             let rel = f.strip_prefix(&src).unwrap();

@@ -269,14 +269,13 @@ mod equivalence {
         unc.device_knn = device_index;
         let u = DistanceUncertainty::fit(s, a, &unc, 0).unwrap();
         assert_eq!(u.device_index.is_some(), device_index);
-        let nets = ActorCritic::new(cfg, 1, s.size()[1], a.size()[1], 1.0, cfg.critic.n_quantiles, Device::Cpu);
-        Darl::new(
-            std::slice::from_ref(cfg),
-            nets,
-            vec![Truncation::from_config(cfg)],
-            vec![Some(Rc::new(u))],
-            Device::Cpu,
-        )
+        single(cfg, s.size()[1], a.size()[1], Rc::new(u))
+    }
+
+    /// A one-member agent with fresh networks and the estimator `u`.
+    pub(super) fn single(cfg: &Config, od: i64, ad: i64, u: Rc<DistanceUncertainty>) -> Darl {
+        let nets = ActorCritic::new(cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
+        Darl::new(std::slice::from_ref(cfg), nets, vec![Truncation::from_config(cfg)], vec![Some(u)], Device::Cpu)
     }
 
     fn assert_same_state(x: &Darl, y: &Darl) {
@@ -360,14 +359,7 @@ mod pytorch {
         let (m, od, ad, b) = (2000i64, 5i64, 2i64, 64i64);
         let (s, a) = (Tensor::randn([m, od], cpu), Tensor::randn([m, ad], cpu) * 0.1);
         let u = Rc::new(DistanceUncertainty::fit(&s, &a, &cfg.uncertainty, 0).unwrap());
-        let nets = ActorCritic::new(&cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
-        let mut agent = Darl::new(
-            std::slice::from_ref(&cfg),
-            nets,
-            vec![Truncation::from_config(&cfg)],
-            vec![Some(u.clone())],
-            Device::Cpu,
-        );
+        let mut agent = super::equivalence::single(&cfg, od, ad, u.clone());
         let start = weights(&agent);
         let mut npz: Vec<(String, Tensor)> = start.iter().map(|(k, t)| (k.clone(), t.shallow_clone())).collect();
         npz.push(("c_min".into(), Tensor::from(2i64)));
@@ -423,14 +415,7 @@ mod pytorch {
         let loo = u.index.kth_distance_loo(&u.features(&s.narrow(0, 0, 500), &a.narrow(0, 0, 500)));
         let eta = 0.5 / percentile(&Tensor::from_slice(&loo), 0.5);
         let cfg = Config::from_yaml(&base(eta), std::path::Path::new("t.yaml")).unwrap();
-        let nets = ActorCritic::new(&cfg, 1, od, ad, 1.0, cfg.critic.n_quantiles, Device::Cpu);
-        let mut agent = Darl::new(
-            std::slice::from_ref(&cfg),
-            nets,
-            vec![Truncation::from_config(&cfg)],
-            vec![Some(u.clone())],
-            Device::Cpu,
-        );
+        let mut agent = super::equivalence::single(&cfg, od, ad, u.clone());
         let start = weights(&agent);
         let mut npz: Vec<(String, Tensor)> = start.iter().map(|(k, t)| (k.clone(), t.shallow_clone())).collect();
         npz.push(("c_min".into(), Tensor::from(c_min)));

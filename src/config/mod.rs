@@ -384,18 +384,8 @@ mod tests {
     /// re-serialises byte-identically (config hashes sit in checkpoints: old runs must resume).
     #[test]
     fn every_committed_run_config_round_trips_byte_identically() {
-        fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
-            for e in std::fs::read_dir(dir).unwrap().flatten() {
-                let p = e.path();
-                if p.is_dir() {
-                    walk(&p, out);
-                } else if p.file_name().is_some_and(|n| n == "config.yaml") {
-                    out.push(p);
-                }
-            }
-        }
-        let mut files = Vec::new();
-        walk(&Path::new(env!("CARGO_MANIFEST_DIR")).join("results"), &mut files);
+        let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("results");
+        let files = crate::fsx::files_under(&results, &|p| p.file_name().is_some_and(|n| n == "config.yaml"));
         assert!(files.len() >= 100, "only {} run configs found under results/", files.len());
         for f in &files {
             let text = std::fs::read_to_string(f).unwrap();
