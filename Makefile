@@ -76,6 +76,7 @@ bench: setup
 	$(BIN) bench --case packing --out results/bench-packing.md > /dev/null
 	$(MAKE) --no-print-directory bench-real
 	$(MAKE) --no-print-directory bench-offline
+	$(BIN) bench --case sac --threads 1 --out results/bench-sac.json > /dev/null
 	@cat results/bench.md results/bench-packing.md results/bench-real.md results/bench-offline.md
 
 # The IQL and CQL updates (issue 59) at one thread, against an eager and a compiled PyTorch peer

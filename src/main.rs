@@ -2,6 +2,7 @@
 use clap::Parser;
 
 fn main() {
+    darl::nets::keep_freed_memory();
     let cli = darl::cli::Cli::parse();
     if let Err(e) = darl::cli::run(cli) {
         // 130: stopped by a signal with a checkpoint written (resumable), as shells report SIGINT.

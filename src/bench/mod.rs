@@ -5,11 +5,13 @@
 mod markdown;
 mod packing;
 mod profile;
+mod sac;
 mod suite;
 
 pub use markdown::{bound_markdown, compare_markdown};
 pub use packing::{cpu_has_amx_bf16, packing_table};
 pub use profile::{profile_case, profile_markdown};
+pub use sac::sac_case;
 pub use suite::{
     cpu_flags, cpu_line, darl_vs_tqc_markdown, human, machine_facts, machine_header, one_case, real_suite, suite,
     today, CaseRequest,

@@ -30,6 +30,7 @@ pub fn one_case(r: &CaseRequest, invocation: &str) -> Result<(BenchResult, Optio
         "train-memory" => memory_case(s.dataset_size, 300, r.members)?,
         "loss-check" => loss_check_case()?,
         "gemm" => gemm_case()?,
+        "sac" => super::sac_case(s.obs_dim, s.act_dim, s.batch, r.seconds, r.repeats)?,
         "profile" | "profile-tqc" => {
             let (algo, label) = if r.case == "profile" {
                 (crate::config::Algo::Darl, "darl")

@@ -8,7 +8,8 @@ use crate::bench::{self, human, machine_header, BenchResult, Sizes};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
-    /// One case: darl, n-darl, tqc, td3bc, bc, iql, cql (an update), uncertainty, gemm, kd-build, env, eval,
+    /// One case: darl, n-darl, tqc, td3bc, bc, iql, cql (an update), sac (the dataset recipe's SAC
+    /// update), uncertainty, gemm, kd-build, env, eval,
     /// train-memory, packing (darl at S = 1, 2, 4, 8 members × fp32/bf16; --out writes the
     /// table). Without it: the whole suite at Hopper and HalfCheetah sizes.
     #[arg(long)]

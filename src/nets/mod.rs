@@ -228,6 +228,23 @@ impl Slot {
     }
 }
 
+/// Keeps freed memory in the process (glibc): blocks up to 256 MiB come from the heap rather
+/// than fresh mmaps, and the heap is not trimmed below 1 GiB. A step's activations and
+/// gradients are freed and reallocated every update; with glibc's defaults each large one is a
+/// new mapping whose pages fault in again. Measured on the AVX-512 EPYC, one thread, `darl bench
+/// --case sac` (2 × 256 nets, batch 256): page faults in a 6 s run 138k → 66k, system time
+/// 0.42 → 0.27 s, updates/s 81.5 → 88.8 (means of five alternating 10 s runs; the machine drifts
+/// ±10 % between runs); the darl, tqc and td3bc updates unchanged within that drift. It changes
+/// no number a run computes, only where its memory comes from.
+pub fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only adjusts glibc's allocator parameters; called once at start-up.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 256 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+    }
+}
+
 /// Whether this CPU runs bf16 matmuls natively (AMX-BF16 or AVX512-BF16 in /proc/cpuinfo).
 /// Without either, oneDNN emulates them: a DARL step measured ~19× slower than fp32 on a 2-core
 /// AMD EPYC (1.39 vs 26.2 steps/s, one thread, `darl bench --case darl --precision bf16`).
