@@ -340,11 +340,8 @@ impl Config {
                 return bad(sec, format!("{name} does not read `{sec}:` (only algo: {sec} does): remove it"));
             }
         }
-        if let Some(q) = self.iql.as_ref().filter(|q| !(q.log_std_min < q.log_std_max)) {
-            return bad(
-                "iql.log_std_min",
-                format!("must be < log_std_max, got {} and {}", q.log_std_min, q.log_std_max),
-            );
+        if let Some((lo, hi)) = self.iql.as_ref().map(|q| (q.log_std_min, q.log_std_max)).filter(|(l, h)| !(l < h)) {
+            return bad("iql.log_std_min", format!("must be < log_std_max, got {lo} and {hi}"));
         }
         // A drop rule only darl reads is refused for every other algorithm alike.
         if tr.rule == DropRule::LinearDistance && algo != Algo::Darl {
@@ -352,17 +349,17 @@ impl Config {
         }
         // The atom counts matter to darl and tqc (n-darl drops nothing).
         if matches!(algo, Algo::Darl | Algo::Tqc) {
-            let atoms = c.n_critics * c.n_quantiles;
-            if tr.c_min > tr.c_max {
-                return bad("truncation.c_min", format!("needs 0 ≤ c_min ≤ c_max, got {} and {}", tr.c_min, tr.c_max));
+            let (atoms, lo, hi) = (c.n_critics * c.n_quantiles, tr.c_min, tr.c_max);
+            if lo > hi {
+                return bad("truncation.c_min", format!("needs 0 ≤ c_min ≤ c_max, got {lo} and {hi}"));
             }
-            if tr.c_max >= atoms {
-                return bad("truncation.c_max", format!("must be < n_critics·n_quantiles = {atoms}, got {}", tr.c_max));
+            if hi >= atoms {
+                return bad("truncation.c_max", format!("must be < n_critics·n_quantiles = {atoms}, got {hi}"));
             }
-            if algo == Algo::Tqc && tr.c_min != tr.c_max {
+            if algo == Algo::Tqc && lo != hi {
                 return bad(
                     "truncation",
-                    format!("tqc drops a fixed number of atoms: set c_min = c_max (got {} and {})", tr.c_min, tr.c_max),
+                    format!("tqc drops a fixed number of atoms: set c_min = c_max (got {lo} and {hi})"),
                 );
             }
             if tr.rule == DropRule::LinearDistance && u.k != 1 {
