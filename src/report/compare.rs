@@ -226,7 +226,12 @@ mod tests {
             "t".to_string(),
             BTreeMap::from([("a".to_string(), noisy(31.52, 0.0, 0.07)), ("darl".to_string(), noisy(31.42, 0.0, 0.06))]),
         );
-        let t = Table { algos: vec!["a".into(), "darl".into()], rows, d4rl_rows: Default::default() };
+        let t = Table {
+            algos: vec!["a".into(), "darl".into()],
+            rows,
+            d4rl_rows: Default::default(),
+            data: Default::default(),
+        };
         let md = render(&t, "darl", false);
         assert!(md.contains("| t | ties (Δ -0.1, floor 0.5) |") && md.contains("floor: both stds"), "{md}");
         let csv = render(&t, "darl", true);
@@ -249,7 +254,12 @@ mod tests {
             BTreeMap::from([("td3bc".to_string(), cell(16.9, 1.1, 3)), ("darl".to_string(), cell(15.3, 1.3, 1))]),
         );
         rows.insert("c-task".to_string(), BTreeMap::from([("td3bc".to_string(), cell(1.0, 0.0, 3))]));
-        let t = Table { algos: vec!["td3bc".into(), "tqc".into(), "darl".into()], rows, d4rl_rows: Default::default() };
+        let t = Table {
+            algos: vec!["td3bc".into(), "tqc".into(), "darl".into()],
+            rows,
+            d4rl_rows: Default::default(),
+            data: Default::default(),
+        };
         let pairs = compare(&t, "darl");
         let got: Vec<(&str, &str, Verdict)> =
             pairs.iter().map(|p| (p.task.as_str(), p.other.as_str(), p.verdict)).collect();

@@ -72,6 +72,33 @@ pub struct Table {
     /// Tasks whose every run trained on the task's own D4RL file (`--paper` sets the published
     /// numbers beside these rows only; generated sets and other files are not D4RL's data).
     pub d4rl_rows: std::collections::BTreeSet<String>,
+    /// Per task, what its runs trained on ([`row_data`]): the dataset's content hash and the
+    /// matmul precision, e.g. `c9d697ec bf16`.
+    pub data: BTreeMap<String, String>,
+}
+
+/// What a row's runs trained on: the first 8 hex digits of the dataset's content hash (the
+/// arrays' sha256; `file 02bdac0c` — the file's bytes — for runs recorded before content
+/// hashes; `?` without provenance) and the matmul precision, each set of distinct values
+/// joined by `+` (a row on two contents or in two precisions shows both; a file hash beside a
+/// content hash cannot be matched to it, so both show).
+pub fn row_data(runs: &[&EvalSummary]) -> String {
+    let mut hashes = std::collections::BTreeSet::new();
+    let mut precisions = std::collections::BTreeSet::new();
+    for s in runs {
+        let p = s.provenance.as_ref();
+        let short = |h: &str| h[..8.min(h.len())].to_string();
+        hashes.insert(
+            match (p.and_then(|p| p.dataset_content_sha256.as_deref()), p.and_then(|p| p.dataset_sha256.as_deref())) {
+                (Some(c), _) => short(c),
+                (None, Some(f)) => format!("file {}", short(f)),
+                (None, None) => "?".into(),
+            },
+        );
+        precisions.insert(p.map_or("?".to_string(), |p| p.precision.clone()));
+    }
+    let join = |v: std::collections::BTreeSet<String>| v.into_iter().collect::<Vec<_>>().join("+");
+    format!("{} {}", join(hashes), join(precisions))
 }
 
 pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
@@ -92,6 +119,11 @@ pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
             d4rl_rows.remove(task);
         }
     }
+    let mut by_task: BTreeMap<&str, Vec<&EvalSummary>> = BTreeMap::new();
+    for (_, s) in runs {
+        by_task.entry(&s.task).or_default().push(s);
+    }
+    let data = by_task.into_iter().map(|(t, v)| (t.to_string(), row_data(&v))).collect();
     for ((task, algo), v) in groups {
         let normalized = v.iter().all(|s| s.last10_score.is_some());
         let pick = |s: &EvalSummary, last: bool| match (normalized, last) {
@@ -110,7 +142,7 @@ pub fn build_table(runs: &[(PathBuf, EvalSummary)]) -> Table {
             Cell { last_mean: lm, last_std: ls, best_mean: bm, best_std: bs, seeds: v.len(), normalized, eval_noise },
         );
     }
-    Table { algos, rows, d4rl_rows }
+    Table { algos, rows, d4rl_rows, data }
 }
 
 /// [`Cell::eval_noise`]: sqrt of the mean over seeds of the variance of each seed's last 10
@@ -230,10 +262,11 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
     let header: Vec<String> = std::iter::once("task".to_string())
         .chain(t.algos.iter().cloned())
         .chain(paper_cols.iter().map(|c| format!("{c} (paper)")))
+        .chain((format == TableFormat::Md).then(|| "data".to_string()))
         .collect();
     match format {
         TableFormat::Md => {
-            out.push_str("Cells: last-10-evaluation mean ± std / best evaluation mean ± std over seeds (n); normalised D4RL scores, or raw returns for tasks without references. Bold: best last-10 mean in the row, in rows whose every cell has n ≥ 3. \"(paper)\" columns are the published numbers of the DARL paper on the real D4RL data, shown only for rows whose runs all trained on that task's D4RL file.\n\n");
+            out.push_str("Cells: last-10-evaluation mean ± std / best evaluation mean ± std over seeds (n); normalised D4RL scores, or raw returns for tasks without references. Bold: best last-10 mean in the row, in rows whose every cell has n ≥ 3. \"(paper)\" columns are the published numbers of the DARL paper on the real D4RL data, shown only for rows whose runs all trained on that task's D4RL file. data: the first 8 hex digits of the sha256 of the dataset's arrays that the row's runs trained on (`file …`: of the file's bytes, for runs recorded before content hashes; `?`: runs recorded before provenance) and their matmul precision; values joined by + differ: two contents or precisions, or a content hash beside the file hash of runs that recorded only that (the same arrays or not: the record cannot say).\n\n");
             out.push_str(&format!("| {} |\n", header.join(" | ")));
             out.push_str(&format!("|{}\n", " --- |".repeat(header.len())));
         }
@@ -249,6 +282,7 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
                 }
             }
             h.extend(paper_cols.iter().map(|c| format!("paper_{c}")));
+            h.push("data".into());
             out.push_str(&format!("{}\n", h.join(",")));
         }
     }
@@ -273,6 +307,7 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
                     }
                 }
                 f.extend(paper_cols.iter().map(|c| pub_val(c).to_string()));
+                f.push(t.data.get(task).cloned().unwrap_or_default());
                 out.push_str(&format!("{}\n", f.join(",")));
             }
             _ => {
@@ -291,6 +326,9 @@ pub fn render(t: &Table, format: TableFormat, paper: bool) -> String {
                         pub_val(c).to_string()
                     }
                 }));
+                if !latex {
+                    f.push(t.data.get(task).cloned().unwrap_or_default());
+                }
                 if latex {
                     out.push_str(&format!("{} \\\\\n", f.join(" & ")));
                 } else {
@@ -539,6 +577,39 @@ mod tests {
         assert!(mixed_cells(&other).is_empty(), "each cell alone is consistent");
         let m = mixed_rows(&other);
         assert!(m.len() == 1 && m[0].contains("hopper-medium-replay-gen-v2") && m[0].contains("2 different"), "{m:?}");
+    }
+
+    /// Each row says what its runs trained on: one content hash and precision, both values
+    /// where a row mixes them, the file hash for runs recorded before content hashes.
+    #[test]
+    fn rows_name_their_dataset_content_and_precision() {
+        let with = |task: &str, algo: &str, content: Option<&str>, file: &str, bf16: bool| {
+            let (p, mut s) = run(task, algo, 0, 30.0, 31.0);
+            let prec = if bf16 { crate::config::Precision::Bf16 } else { crate::config::Precision::Fp32 };
+            let mut pv = crate::provenance::Provenance::here(tch::Device::Cpu, prec);
+            pv.dataset_content_sha256 = content.map(String::from);
+            pv.dataset_sha256 = Some(file.into());
+            s.provenance = Some(pv);
+            (p, s)
+        };
+        let rs = vec![
+            with("hopper-x", "darl", Some("c9d697ec8019e300"), "aaaa1111bbbb", true),
+            with("hopper-x", "td3bc", Some("c9d697ec8019e300"), "ffff0000", true),
+            with("walker-x", "darl", Some("0e466c67ae8b"), "1", true),
+            with("walker-x", "bc", Some("3274fcc4532e"), "2", false),
+            with("cheetah-x", "bc", None, "02bdac0c88c42b14", false),
+        ];
+        let t = build_table(&rs);
+        assert_eq!(t.data["hopper-x"], "c9d697ec bf16", "one file's arrays, the file hashes differ");
+        assert_eq!(t.data["walker-x"], "0e466c67+3274fcc4 bf16+fp32");
+        assert_eq!(t.data["cheetah-x"], "file 02bdac0c fp32");
+        let md = render(&t, TableFormat::Md, false);
+        assert!(md.contains("| task | bc | td3bc | darl | data |"), "{md}");
+        assert!(md.contains("| c9d697ec bf16 |\n"), "{md}");
+        let csv = render(&t, TableFormat::Csv, false);
+        assert!(csv.lines().next().unwrap().ends_with(",data"), "{csv}");
+        assert!(csv.contains(",file 02bdac0c fp32\n"), "{csv}");
+        assert!(!render(&t, TableFormat::Latex, false).contains("c9d697ec"), "LaTeX keeps the paper's columns");
     }
 
     #[test]

@@ -95,7 +95,14 @@ fn from_csv(text: &str) -> std::result::Result<String, Bad> {
         return bad("no task / <algo>_last_mean columns");
     }
     let col = |name: String| header.iter().position(|h| *h == name);
-    let mut out = format!("| task | {} |\n|{}\n", algos.join(" | "), " --- |".repeat(algos.len() + 1));
+    // The row's data (`darl table`'s last column: content hash and precision), where present.
+    let data = col("data".into());
+    let extra = if data.is_some() { " data |" } else { "" };
+    let mut out = format!(
+        "| task | {} |{extra}\n|{}\n",
+        algos.join(" | "),
+        " --- |".repeat(algos.len() + 1 + data.is_some() as usize)
+    );
     for line in lines.filter(|l| !l.trim().is_empty()) {
         let f: Vec<&str> = line.split(',').collect();
         let get = |a: &str, k: &str| -> Option<f64> { col(format!("{a}_{k}")).and_then(|i| f.get(i)?.parse().ok()) };
@@ -125,7 +132,8 @@ fn from_csv(text: &str) -> std::result::Result<String, Bad> {
                 }
             })
             .collect();
-        out += &format!("| {} | {} |\n", f[0], cells.join(" | "));
+        let d = data.map(|i| format!(" {} |", f.get(i).copied().unwrap_or(""))).unwrap_or_default();
+        out += &format!("| {} | {} |{d}\n", f[0], cells.join(" | "));
     }
     Ok(out)
 }
@@ -234,6 +242,17 @@ mod tests {
                 .unwrap();
         assert!(full.contains("| **21.1 ± 2.8 / 31.3 ± 0.3 (n=3)** | 19.1"), "{full}");
         assert!(full.contains("| w | 1.0 ± 0.1 / 2.0 ± 0.1 (n=3) | - |"), "{full}");
+    }
+
+    /// A table.csv's `data` column (content hash and precision) is the block's last column.
+    #[test]
+    fn csv_data_column_is_kept() {
+        let csv = "task,bc_last_mean,bc_last_std,bc_best_mean,bc_best_std,bc_seeds,data\nhopper-x,4.04,0.4,6.7,0.6,3,c9d697ec bf16\n";
+        let md = from_csv(csv).unwrap();
+        assert_eq!(
+            md,
+            "| task | bc | data |\n| --- | --- | --- |\n| hopper-x | 4.0 ± 0.4 / 6.7 ± 0.6 (n=3) | c9d697ec bf16 |\n"
+        );
     }
 
     #[test]
