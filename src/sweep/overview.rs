@@ -13,8 +13,13 @@ pub fn status_rows(spec: &SweepSpec, layout: &Layout, runs: &[RunSpec]) -> Resul
     let reuse: Vec<PathBuf> = spec.reuse.iter().map(|d| project_path(d)).collect();
     let reusable: HashMap<String, PathBuf> =
         reusable(layout, runs, &reuse)?.into_iter().map(|(r, src, _)| (r.name.clone(), src)).collect();
+    let other: HashMap<String, String> =
+        super::done_on_other_data(layout, runs).into_iter().map(|(n, c)| (n, c.text().to_string())).collect();
     let row = |r: &RunSpec| match (status(layout, r), queued.get(&r.name), reusable.get(&r.name)) {
-        (RunStatus::Done, _, _) => "done".to_string(),
+        (RunStatus::Done, _, _) => match other.get(&r.name) {
+            Some(why) => format!("done, {why}"),
+            None => "done".to_string(),
+        },
         (RunStatus::Running, Some(q), _) => format!("running (slurm {q})"),
         (_, Some(q), _) => format!("queued (slurm {q})"),
         (_, None, Some(src)) => format!("pending: reusable from {}", src.display()),
@@ -27,7 +32,7 @@ pub fn status_rows(spec: &SweepSpec, layout: &Layout, runs: &[RunSpec]) -> Resul
 /// whether they come from a `--steps` override or the sweep file's configs).
 pub fn status_text(rows: &[(String, String)], layout: &Layout, runs: &[RunSpec], steps_override: bool) -> String {
     let mut out: String = rows.iter().map(|(n, s)| format!("{n:<48} {s}\n")).collect();
-    let done = rows.iter().filter(|(_, s)| s == "done").count();
+    let done = rows.iter().filter(|(_, s)| s.starts_with("done")).count();
     out += &format!("{done} of {} runs done ({})\n", rows.len(), layout.out.display());
     let mut budgets: Vec<u64> = runs.iter().map(|r| r.config.train.steps).collect();
     budgets.sort();

@@ -61,6 +61,18 @@ pub fn begin(
     for d in reuse.iter().filter(|d| !d.join("runs").is_dir()) {
         lines.push(format!("reuse: {} has no runs yet; nothing taken from it", d.display()));
     }
+    let checks = super::done_on_other_data(layout, runs);
+    let unverified = checks.iter().filter(|(_, c)| matches!(c, super::DataCheck::Unverified(_))).count();
+    for (name, c) in &checks {
+        if let super::DataCheck::Differs(why) = c {
+            lines.push(format!("{name:<48} {why}"));
+        }
+    }
+    if unverified > 0 {
+        lines.push(format!(
+            "data: {unverified} finished runs trained on a file that now hashes otherwise, before runs recorded their arrays' hash (`darl sweep status` lists them)"
+        ));
+    }
     for (name, src) in reuse_finished(layout, runs, &reuse)? {
         lines.push(format!("{name:<48} reused: the same run finished in {}", src.display()));
     }
