@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Table 3 on the generated sets, B = 100,000 gradient steps (configs/sweeps/table3-gen.yaml).
-# Resumable: rerun it until `darl sweep status` says 117 of 117 done; the table grows as runs finish.
-# (81 darl / td3bc / bc runs, and issue 59's 36 iql / cql runs on the random and medium-replay
-# sets. The iql cells of the random rows were made with
+# Resumable: rerun it until `darl sweep status` says 171 of 171 done; the table grows as runs finish.
+# (135 darl / td3bc / bc runs on the 15 sets, and issue 59's 36 iql / cql runs on the random and
+# medium-replay sets. The iql cells of the random rows were made with
 #   darl sweep configs/sweeps/table3-gen.yaml --only 'iql-*-random-gen-v2-*' --pack 1 --threads 1 --jobs 1
 # about 11-15 min a run in bf16 on one thread; a cql run is about 2 h.)
 # Runs one at a time per core (--pack 1 --threads 1): on this 2-core CPU a packed run gains
@@ -18,10 +18,12 @@ cd "$(dirname "$0")/../.."
 B=target/release/darl
 SWEEP=configs/sweeps/table3-gen.yaml
 TASKS="hopper-random halfcheetah-random walker2d-random hopper-medium-replay halfcheetah-medium-replay
-       walker2d-medium-replay hopper-medium halfcheetah-medium walker2d-medium"
+       walker2d-medium-replay hopper-medium halfcheetah-medium walker2d-medium
+       hopper-expert halfcheetah-expert walker2d-expert
+       hopper-medium-expert halfcheetah-medium-expert walker2d-medium-expert"
 missing() { for t in $TASKS; do [ -f "data/$t-gen-v2.hdf5" ] || echo "$t"; done; }
 if [ -n "$(missing)" ]; then
-  $B collect --recipe configs/datasets.yaml --threads 1 &   # the nine sets (skips existing ones)
+  $B collect --recipe configs/datasets.yaml --threads 1 &   # the 15 sets (skips existing ones; SAC to expert is hours a task)
   COLLECT=$!
   while kill -0 $COLLECT 2>/dev/null; do
     only=()

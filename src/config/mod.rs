@@ -415,11 +415,13 @@ mod tests {
 
     /// Every shipped per-task config parses and validates, and each IQL / CQL one trains with
     /// exactly its preset's settings (`darl train --algo A --task T` = `--config configs/A/T.yaml`)
-    /// but for the budget and the dataset path.
+    /// but for the budget and the dataset path. The rule for the generated sets' configs
+    /// (docs/DEVIATIONS.md): each `T-gen-v2.yaml` equals its D4RL twin `T-v2.yaml` but for the
+    /// task and the dataset path, so a generated row trains with the settings of its D4RL row.
     #[test]
     fn shipped_configs_parse_and_the_new_algorithms_match_their_presets() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
-        let mut seen = 0;
+        let (mut seen, mut twins) = (0, 0);
         for algo in ["darl", "n-darl", "tqc", "td3bc", "bc", "iql", "cql"] {
             for e in std::fs::read_dir(root.join(algo)).unwrap().flatten() {
                 let path = e.path();
@@ -431,9 +433,19 @@ mod tests {
                     preset.dataset = c.dataset.clone();
                     assert_eq!(c, preset, "{}", path.display());
                 }
+                let name = path.file_name().unwrap().to_string_lossy().into_owned();
+                if let Some(t) = name.strip_suffix("-gen-v2.yaml") {
+                    let mut twin = Config::from_file(&root.join(algo).join(format!("{t}-v2.yaml")))
+                        .unwrap_or_else(|e| panic!("{name}'s D4RL twin: {e}"));
+                    twin.task = c.task.clone();
+                    twin.dataset = c.dataset.clone();
+                    assert_eq!(c, twin, "{} differs from its D4RL twin", path.display());
+                    twins += 1;
+                }
             }
         }
         assert!(seen >= 60 + 2 * 30, "{seen} configs");
+        assert_eq!(twins, 7 * 15, "every algorithm has the 15 generated MuJoCo sets");
     }
 
     /// An algorithm's own section is refused on the others, filled in full on its own, and
