@@ -373,11 +373,8 @@ pub fn collect(o: &CollectOptions) -> Result<PathBuf> {
             };
             let (m, e) = (sub(Level::Medium)?, sub(Level::Expert)?);
             let (dm, de) = (crate::data::load(&m)?, crate::data::load(&e)?);
-            let mut rows = Rows::new(spec.obs_dim, spec.act_dim);
-            for d in [&dm, &de] {
-                let r = dataset_rows(d);
-                rows.extend_from(&r, r.len());
-            }
+            let mut rows = dataset_rows(&dm);
+            rows.append_set(&dataset_rows(&de));
             rows.write(&out, &base_meta(o, Level::MediumExpert, 0), family)?;
         }
     }
@@ -559,6 +556,51 @@ mod tests {
         assert_eq!(s.len(), 3);
         assert_eq!(s.qpos.len(), 9);
         assert_eq!(s.next_obs[4..6], [3.0, -2.0]);
+    }
+
+    /// medium-expert's seam: the first set's cut last episode ends in a timeout, so D4RL's
+    /// time-limit handling (`TimeLimits::Drop`, obs[i + 1] as the next state) makes no
+    /// transition from the medium set's last state into the expert set's first; a first set
+    /// that ends on a terminal keeps it as it is; every other row is unchanged.
+    #[test]
+    fn medium_expert_seam_is_a_timeout() {
+        let dir = tempfile::tempdir().unwrap();
+        let medium = rows();
+        let mut expert = rows();
+        expert.obs.iter_mut().chain(expert.next_obs.iter_mut()).for_each(|x| *x += 100.0);
+        let mut cut = Rows::new(2, 1);
+        cut.extend_from(&medium, 4); // rows 0..3: the last (row 3) ends no episode
+        assert!(!cut.terminals[3] && !cut.timeouts[3]);
+        let mut me = Rows::new(2, 1);
+        me.extend_from(&cut, cut.len());
+        me.append_set(&expert);
+        assert_eq!(me.len(), 9);
+        assert!(me.timeouts[3] && !me.terminals[3], "the seam is a timeout");
+        assert_eq!(&me.timeouts[..3], &cut.timeouts[..3]);
+        assert_eq!(&me.timeouts[4..], &expert.timeouts[..]);
+        assert_eq!(&me.obs[8..], &expert.obs[..]);
+        let p = dir.path().join("me.hdf5");
+        me.write(&p, &[], Some(Family::Hopper)).unwrap();
+        let d = crate::data::load(&p).unwrap();
+        let t = d.transitions(crate::config::TimeLimits::Drop, 1000).unwrap();
+        // No transition starts at the medium part's last state (row 3), so none leads from it
+        // into expert row 0: rows 0–7 have a successor, the seam (row 3) is dropped.
+        let seam_obs = &me.obs[6..8];
+        assert!(t.obs.data.chunks(2).all(|o| o != seam_obs), "the seam row is dropped as a time limit");
+        assert_eq!(t.rewards.len(), 8 - 1);
+        // Without the flag the seam would be one: the same rows joined by extend_from.
+        let mut plain = Rows::new(2, 1);
+        plain.extend_from(&cut, cut.len());
+        plain.extend_from(&expert, expert.len());
+        let q = dir.path().join("plain.hdf5");
+        plain.write(&q, &[], Some(Family::Hopper)).unwrap();
+        let tp = crate::data::load(&q).unwrap().transitions(crate::config::TimeLimits::Drop, 1000).unwrap();
+        assert!(tp.obs.data.chunks(2).any(|o| o == seam_obs), "extend_from alone keeps the seam");
+        // A first set ending on a terminal is left as it is.
+        let mut ended = Rows::new(2, 1);
+        ended.extend_from(&medium, 3); // row 2 is a terminal
+        ended.append_set(&expert);
+        assert!(ended.terminals[2] && !ended.timeouts[2]);
     }
 
     #[test]

@@ -68,6 +68,20 @@ impl Rows {
         self.qvel.extend(qv.iter().map(|&x| x as f32));
         self.log_probs.push(logp);
     }
+    /// Appends every row of `other` after this set's, as D4RL lays medium-expert out (medium,
+    /// then expert). The last row here, when it ends no episode (a rollout set's last episode
+    /// is cut at `--size`), becomes a timeout: D4RL's `qlearning_dataset` pairs row i with
+    /// observation i + 1 unless row i is a timeout, so without the flag the seam would be a
+    /// transition from one set's last state into the other set's first.
+    pub fn append_set(&mut self, other: &Rows) {
+        if let Some(last) = self.len().checked_sub(1) {
+            if !self.terminals[last] {
+                self.timeouts[last] = true;
+            }
+        }
+        self.extend_from(other, other.len());
+    }
+
     /// Appends the first `n` rows of `other`.
     pub fn extend_from(&mut self, other: &Rows, n: usize) {
         let n = n.min(other.len());
