@@ -37,6 +37,9 @@ pub struct NoiseRow {
 #[derive(Debug, Serialize)]
 pub struct NoiseReport {
     pub dataset: String,
+    /// sha256 of the dataset's arrays (`Dataset::content_sha256`), as runs and
+    /// `results/datasets.json` record it: which set the figure was made on.
+    pub dataset_content_sha256: String,
     pub pairs_fitted: usize,
     pub pairs_scored: usize,
     pub rows: Vec<NoiseRow>,
@@ -131,6 +134,7 @@ pub fn run(ds: &Dataset, opt: &NoiseOptions, out: &Path) -> Result<NoiseReport> 
     plot(&png, &stem, &rows)?;
     Ok(NoiseReport {
         dataset: ds.path.display().to_string(),
+        dataset_content_sha256: ds.content_sha256(),
         pairs_fitted: d.len() as usize,
         pairs_scored: m as usize,
         rows,
