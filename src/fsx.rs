@@ -38,6 +38,22 @@ pub fn open(path: &Path) -> Result<std::fs::File, PathError> {
     std::fs::File::open(path).map_err(err(path, "open"))
 }
 
+/// An exclusive flock(2) on `path` (created if missing), or `None` when another open file
+/// holds it — another process, or another open of the same file in this one. Held while the
+/// returned file lives; the kernel drops it when the process dies.
+pub fn try_lock(path: &Path) -> Result<Option<std::fs::File>, PathError> {
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(path)
+        .map_err(err(path, "open for locking"))?;
+    use std::os::unix::io::AsRawFd;
+    // SAFETY: flock on a descriptor we own.
+    let held = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0;
+    Ok((!held).then_some(f))
+}
+
 pub fn read_to_string(path: &Path) -> Result<String, PathError> {
     std::fs::read_to_string(path).map_err(err(path, "read"))
 }

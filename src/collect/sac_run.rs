@@ -95,6 +95,10 @@ struct SacRunState {
     grad_steps: u64,
     rng_seed: [u8; 32],
     rng_word_pos: String,
+    /// The warm-up's uniform-action stream's word position (absent in runs checkpointed
+    /// before it was kept: they were all past the warm-up).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    uniform_word_pos: Option<String>,
     evals: Vec<EvalPoint>,
     sac: SacConfig,
 }
@@ -109,10 +113,19 @@ pub struct SacRun {
     episodes: u64,
     grad_steps: u64,
     rng: ChaCha8Rng,
+    /// The warm-up's uniform actions (seeded from the run's seed; kept across a resume).
+    uniform_rng: ChaCha8Rng,
     obs_dim: usize,
     act_dim: usize,
     scale: f32,
     device: Device,
+    /// `SAC_DIR/.lock`, held while the run is open: two processes never train one SAC run.
+    _lock: std::fs::File,
+}
+
+/// The stream the warm-up's uniform actions come from.
+fn uniform_stream(seed: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed ^ 0xA11)
 }
 
 fn rows_tensors(r: &Rows) -> Vec<(String, Tensor)> {
@@ -167,6 +180,14 @@ impl SacRun {
         seed: u64,
         device: Device,
     ) -> Result<Self> {
+        crate::fsx::create_dir_all(&dir)?;
+        let lock = crate::fsx::try_lock(&dir.join(".lock"))?.ok_or_else(|| {
+            CollectError::Refused(format!(
+                "SAC run {} is open in another process (its .lock is held): wait for that collect to \
+                 end, or stop it, before starting another on the same run",
+                dir.display()
+            ))
+        })?;
         tch::manual_seed(seed as i64);
         let mut sac = Sac::new(obs_dim as i64, act_dim as i64, cfg, device);
         let ck = dir.join("checkpoint");
@@ -200,15 +221,14 @@ impl SacRun {
                 .into_iter()
                 .collect();
             sac.load_state(&t).map_err(|e| io_err(&ck.join("model.pt"), e))?;
-            let mut buffer = rows_from(&t)?;
-            // The episode in flight when the run stopped is cut: mark the boundary explicitly.
-            if let (Some(te), Some(to)) = (buffer.terminals.last().copied(), buffer.timeouts.last_mut()) {
-                if !te {
-                    *to = true;
-                }
-            }
+            // The episode in flight when the run stopped stays open: `run` replays it.
+            let buffer = rows_from(&t)?;
             let mut rng = ChaCha8Rng::from_seed(st.rng_seed);
             rng.set_word_pos(st.rng_word_pos.parse().unwrap_or(0));
+            let mut uniform_rng = uniform_stream(seed);
+            if let Some(p) = st.uniform_word_pos.as_deref().and_then(|p| p.parse().ok()) {
+                uniform_rng.set_word_pos(p);
+            }
             eprintln!("darl collect: resuming SAC run {} at env step {}", dir.display(), st.step);
             return Ok(SacRun {
                 dir,
@@ -219,10 +239,12 @@ impl SacRun {
                 episodes: st.episodes,
                 grad_steps: st.grad_steps,
                 rng,
+                uniform_rng,
                 obs_dim,
                 act_dim,
                 scale,
                 device,
+                _lock: lock,
             });
         }
         Ok(SacRun {
@@ -234,10 +256,12 @@ impl SacRun {
             episodes: 0,
             grad_steps: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            uniform_rng: uniform_stream(seed),
             obs_dim,
             act_dim,
             scale,
             device,
+            _lock: lock,
         })
     }
 
@@ -262,6 +286,7 @@ impl SacRun {
             grad_steps: self.grad_steps,
             rng_seed: self.rng.get_seed(),
             rng_word_pos: self.rng.get_word_pos().to_string(),
+            uniform_word_pos: Some(self.uniform_rng.get_word_pos().to_string()),
             evals: self.evals.clone(),
             sac: self.sac.cfg.clone(),
         };
@@ -299,7 +324,7 @@ impl SacRun {
         let mut eval_env = make_vec(&o.task, o.eval_episodes.clamp(1, 10))?;
         let spec = env.spec().clone();
         let (od, ad) = (self.obs_dim, self.act_dim);
-        let mut obs = env.reset_one(0, o.seed.wrapping_mul(1_000_003) + self.episodes)?;
+        let mut obs = self.reopen_episode(env.as_mut(), o.seed)?;
         let pb = if o.progress { ProgressBar::new(budget) } else { ProgressBar::hidden() };
         pb.set_style(
             ProgressStyle::with_template("SAC {prefix} [{bar:25}] {pos}/{len} env steps, ETA {eta} {msg}")
@@ -309,11 +334,8 @@ impl SacRun {
         pb.set_position(self.step);
         let t0 = Instant::now();
         let (step0, grad0) = (self.step, self.grad_steps);
-        let mut uniform = Uniform {
-            low: spec.act_low.clone(),
-            high: spec.act_high.clone(),
-            rng: ChaCha8Rng::seed_from_u64(o.seed ^ 0xA11),
-        };
+        let mut uniform =
+            Uniform { low: spec.act_low.clone(), high: spec.act_high.clone(), rng: self.uniform_rng.clone() };
         let cfg = self.sac.cfg.clone();
         let mut tb = open_tensorboard(&self.dir, &self.evals, cfg.warmup_steps as u64)?;
         let mut last_losses = None;
@@ -322,7 +344,9 @@ impl SacRun {
         while self.step < budget {
             let st = env.states()?;
             let (mut a, lp) = if (self.step as usize) < cfg.warmup_steps {
-                uniform.act(&obs, 1)
+                let r = uniform.act(&obs, 1);
+                self.uniform_rng = uniform.rng.clone();
+                r
             } else {
                 let mut beh = SacBehaviour {
                     actor: &self.sac.actor,
@@ -442,6 +466,47 @@ impl SacRun {
         Ok(())
     }
 
+    /// The observation the run acts on next. A run stopped mid-episode (a budget, the medium
+    /// stop, a kill after a checkpoint) left that episode's rows in the buffer: the env is reset
+    /// with the episode's seed and stepped through the same actions, which puts the simulator
+    /// where the uninterrupted run had it, so a resumed run goes on exactly as if it had never
+    /// stopped. Every replayed row is checked against the buffer, bit for bit; where the replay
+    /// does not reproduce them, the episode is cut instead (a timeout on its last row, as
+    /// resumes did before) and a warning says so.
+    fn reopen_episode(&mut self, env: &mut dyn crate::env::VecEnv, seed: u64) -> Result<Vec<f32>> {
+        let episode_seed = seed.wrapping_mul(1_000_003) + self.episodes;
+        let first = env.reset_one(0, episode_seed)?;
+        let b = &self.buffer;
+        let n = b.len();
+        let start = (0..n).rev().find(|&i| b.terminals[i] || b.timeouts[i]).map_or(0, |i| i + 1);
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let mut obs = first;
+        for i in start..n {
+            let same_obs = obs.as_slice() == &b.obs[i * od..(i + 1) * od];
+            let s = if same_obs { Some(env.step(&b.actions[i * ad..(i + 1) * ad], &[true])?) } else { None };
+            let reproduced = s.as_ref().is_some_and(|s| {
+                s.obs.as_slice() == &b.next_obs[i * od..(i + 1) * od]
+                    && s.rewards[0] as f32 == b.rewards[i]
+                    && !s.terminated[0]
+                    && !s.truncated[0]
+            });
+            if !reproduced {
+                eprintln!(
+                    "darl collect: warning: replaying the episode in flight at env step {} did not reproduce \
+                     buffer row {i} (of rows {start}..{n}); the episode is cut at its last buffered row (a timeout) \
+                     and the run goes on from a new one, so it is no longer the uninterrupted run",
+                    self.step
+                );
+                if let Some(to) = self.buffer.timeouts.last_mut() {
+                    *to = true;
+                }
+                return Ok(env.reset_one(0, episode_seed)?);
+            }
+            obs = s.map(|s| s.obs).unwrap_or_default();
+        }
+        Ok(obs)
+    }
+
     fn sample_batch(&mut self, batch: i64) -> SacBatch {
         let (od, ad, n) = (self.obs_dim, self.act_dim, self.buffer.len());
         let b = batch as usize;
@@ -470,5 +535,31 @@ impl SacRun {
             eps_next: crate::data::tensor2(&eps[..b * ad], b, ad, d),
             eps: crate::data::tensor2(&eps[b * ad..], b, ad, d),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A SAC run directory is open in one place at a time: a second open (here, in the same
+    /// process, which flock treats like another process) is refused naming the lock, and the
+    /// run opens again once the first is dropped.
+    #[test]
+    fn a_sac_run_is_open_in_one_place_at_a_time() {
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = dir.path().join("pm-sac-s0");
+        let cfg = SacConfig::default();
+        let open = || SacRun::open(run_dir.clone(), 3, 2, 1.0, &cfg, 0, Device::Cpu);
+        let first = open().unwrap();
+        match open() {
+            Err(CollectError::Refused(m)) => {
+                assert!(m.contains("open in another process") && m.contains(".lock"), "{m}")
+            }
+            Err(e) => panic!("unexpected error: {e}"),
+            Ok(_) => panic!("a second open of one SAC run was allowed"),
+        }
+        drop(first);
+        assert!(open().is_ok());
     }
 }

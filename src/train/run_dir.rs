@@ -130,19 +130,11 @@ pub struct RunLock {
 }
 
 pub fn lock_run(run_dir: &Path) -> Result<RunLock, TrainError> {
-    let p = run_dir.join(".lock");
-    let f = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&p)
-        .map_err(|e| TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: e.to_string() })?;
-    use std::os::unix::io::AsRawFd;
-    // SAFETY: flock on a descriptor we own.
-    if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-        return Err(TrainError::Locked { run_dir: run_dir.to_path_buf() });
+    match crate::fsx::try_lock(&run_dir.join(".lock")) {
+        Ok(Some(f)) => Ok(RunLock { _file: f }),
+        Ok(None) => Err(TrainError::Locked { run_dir: run_dir.to_path_buf() }),
+        Err(e) => Err(TrainError::NotWritable { run_dir: run_dir.to_path_buf(), message: e.message }),
     }
-    Ok(RunLock { _file: f })
 }
 
 /// Whether another process holds `run_dir`'s lock.
@@ -265,6 +257,21 @@ pub fn default_run_dir(cfg: &Config) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// One process trains a run directory at a time: a second lock is refused (flock treats
+    /// a second open in this process like another process), `lock_held` sees the first, and
+    /// dropping it frees the directory.
+    #[test]
+    fn a_run_directory_is_locked_while_it_trains() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(!lock_held(dir.path()));
+        let first = lock_run(dir.path()).unwrap();
+        assert!(matches!(lock_run(dir.path()), Err(TrainError::Locked { .. })));
+        assert!(lock_held(dir.path()));
+        drop(first);
+        assert!(!lock_held(dir.path()));
+        assert!(lock_run(dir.path()).is_ok());
+    }
 
     fn state(step: u64, wall_s: Option<f64>, wall_from_step: u64) -> CheckpointState {
         CheckpointState {

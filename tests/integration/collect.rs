@@ -5,6 +5,8 @@ use std::process::Command;
 use super::common::*;
 
 const TASK: &str = "darl/PointMass-v0";
+/// The small SAC runs' evaluation and checkpoint cadence (env steps) and episodes.
+const SAC_EVERY_100: [&str; 6] = ["--eval-every", "100", "--eval-episodes", "2", "--checkpoint-every", "100"];
 
 #[test]
 fn random_hopper_dataset_passes_the_state_check_and_loads_like_d4rl() {
@@ -32,24 +34,8 @@ fn random_hopper_dataset_passes_the_state_check_and_loads_like_d4rl() {
 #[test]
 fn sac_run_resumes_where_it_stopped() {
     let data = scratch("collect-resume").display().to_string();
-    let common = [
-        "--task",
-        TASK,
-        "--level",
-        "expert",
-        "--size",
-        "500",
-        "--warmup",
-        "100",
-        "--eval-every",
-        "100",
-        "--eval-episodes",
-        "2",
-        "--checkpoint-every",
-        "100",
-        "--data-dir",
-        &data,
-    ];
+    let mut common = vec!["--task", TASK, "--level", "expert", "--size", "500", "--warmup", "100", "--data-dir", &data];
+    common.extend_from_slice(&SAC_EVERY_100);
     let mut a = vec!["collect", "--steps", "300"];
     a.extend_from_slice(&common);
     let r = darl(&a);
@@ -88,6 +74,47 @@ fn sac_run_resumes_where_it_stopped() {
     let st =
         std::fs::read_to_string(format!("{data}/policies/darl_pointmass-v0-sac-s0/checkpoint/state.json")).unwrap();
     assert!(!st.contains("0.01"), "state.json must keep the settings the run has: {st}");
+}
+
+/// A SAC run stopped mid-episode, once inside the warm-up and twice after it, and resumed each
+/// time, ends where the uninterrupted run ends: the same evaluations, weights, optimiser state
+/// and replay buffer, byte for byte. (Before the in-flight episode was replayed on resume, the
+/// resumed run cut that episode and drew a new one, and went its own way from there.)
+#[test]
+fn resumed_sac_run_equals_the_uninterrupted_one() {
+    let run = |name: &str, legs: &[&str]| {
+        let data = scratch(name).display().to_string();
+        for steps in legs {
+            // medium-replay: the buffer itself, without the expert level's 50-episode checks.
+            let mut a = vec!["collect", "--task", TASK, "--level", "medium-replay", "--warmup", "50", "--threads", "1"];
+            a.extend_from_slice(&SAC_EVERY_100);
+            a.extend_from_slice(&["--steps", steps, "--force", "--data-dir", &data]);
+            let r = darl(&a);
+            assert_eq!(r.code, 0, "{}", r.stderr);
+            assert!(r.stderr.contains(&format!("stopped at env step {steps}")), "{}", r.stderr);
+            assert!(!r.stderr.contains("did not reproduce"), "{}", r.stderr);
+        }
+        let sac = format!("{data}/policies/darl_pointmass-v0-sac-s0");
+        let read = |f: &str| std::fs::read(format!("{sac}/{f}")).unwrap_or_else(|e| panic!("{sac}/{f}: {e}"));
+        (read("curve.csv"), read("checkpoint/model.pt"), read("checkpoint/state.json"))
+    };
+    // 30 is inside the warm-up, 190 and 260 inside episodes (50 steps each, barring early ends).
+    let whole = run("collect-resume-whole", &["300"]);
+    let legs = run("collect-resume-legs", &["30", "190", "260", "300"]);
+    assert!(legs.1 == whole.1, "the checkpoint's weights / optimiser state / buffer differ after the resumes");
+    // Each stop evaluates its last step too (30, 190, 260): the curves agree on every other row,
+    // to the last digit (the evaluations kept in state.json round-trip exactly).
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    let extra = |l: &&str| !["30,", "190,", "260,"].iter().any(|p| l.starts_with(p));
+    let (w, l) = (text(&whole.0), text(&legs.0));
+    assert_eq!(l.lines().filter(extra).collect::<Vec<_>>(), w.lines().collect::<Vec<_>>(), "curve.csv differs");
+    assert_eq!(l.lines().count(), w.lines().count() + 3, "{l}");
+    let state = |b: &[u8]| {
+        let mut v: serde_json::Value = serde_json::from_slice(b).unwrap();
+        v.as_object_mut().unwrap().remove("evals");
+        v
+    };
+    assert_eq!(state(&legs.2), state(&whole.2), "state.json (step, episodes, streams) differs");
 }
 
 /// An existing dataset file is reused only when its metadata matches what is asked for.
