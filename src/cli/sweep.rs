@@ -38,7 +38,7 @@ pub struct SweepArgs {
     #[arg(long)]
     pub dry_run: bool,
     /// Only these runs (repeatable), in the grid's order: a run name, or a pattern with `*`
-    /// wildcards (`'darl-*-s0'`).
+    /// wildcards and `{a,b}` alternatives (`'darl-*-s0'`, `'{td3bc,bc}-hopper-*'`).
     #[arg(long)]
     pub only: Vec<String>,
     /// Let the runs train in bf16 on a CPU that emulates it (~19x slower than fp32; as

@@ -3,10 +3,12 @@
 //! directory. Launchers: `local` (N parallel `darl train` processes) and `slurm` (an sbatch array).
 mod data_check;
 pub mod local;
+mod only;
 mod overview;
 pub mod slurm;
 mod start;
 pub use data_check::{done_on_other_data, DataCheck};
+pub use only::name_matches;
 pub use overview::{status_rows, status_text};
 pub use start::{begin, dry_run_lines, load, precision_lines, prepare, refuses_bf16};
 
@@ -51,27 +53,6 @@ fn spec_err(path: &Path, message: impl Into<String>) -> SweepError {
 
 fn io_err(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
     move |e| SweepError::Io { path: path.to_path_buf(), message: e.to_string() }
-}
-
-/// Whether a run name matches a `--only` pattern: the exact name, or `*` wildcards (any run of
-/// characters, possibly empty).
-pub fn name_matches(pattern: &str, name: &str) -> bool {
-    let parts: Vec<&str> = pattern.split('*').collect();
-    if parts.len() == 1 {
-        return pattern == name;
-    }
-    let (first, last) = (parts[0], parts[parts.len() - 1]);
-    if !name.starts_with(first) || name.len() < first.len() + last.len() || !name.ends_with(last) {
-        return false;
-    }
-    let mut rest = &name[first.len()..name.len() - last.len()];
-    for mid in &parts[1..parts.len() - 1] {
-        match rest.find(mid) {
-            Some(i) => rest = &rest[i + mid.len()..],
-            None => return false,
-        }
-    }
-    true
 }
 
 /// A sweep file (`configs/sweeps/*.yaml`).
@@ -514,19 +495,6 @@ pub fn reusable<'a>(
 
 #[cfg(test)]
 mod tests {
-    use super::name_matches;
-
-    #[test]
-    fn only_patterns_match_names_or_wildcards() {
-        let n = "n-darl-hopper-medium-replay-gen-v2-s0";
-        assert!(name_matches(n, n));
-        assert!(!name_matches("darl-hopper-medium-replay-gen-v2-s0", n), "exact names are exact");
-        assert!(name_matches("n-darl-*-s0", n));
-        assert!(name_matches("*-s0", n) && name_matches("*", n) && name_matches("*hopper*replay*", n));
-        assert!(!name_matches("darl-*", n) && !name_matches("*-s1", n) && !name_matches("*replay*hopper*", n));
-        assert!(!name_matches("n-darl-hopper*hopper-medium-replay-gen-v2-s0", n), "pieces may not overlap");
-    }
-
     use super::*;
 
     /// A sweep whose name is not one path component, a group with an empty axis and a group
