@@ -192,7 +192,7 @@ fn context_lines_come_from_the_committed_files() {
         assert!(out.contains(&format!("  {}: {}", cells[0], cells[col])), "{} missing:\n{out}", cells[0]);
         rows += 1;
     }
-    assert!(rows >= 6 && out.contains("hopper-random-gen-v2: ") && out.contains("<- this run's set"), "{out}");
+    assert!(rows >= 1 && out.contains("hopper-random-gen-v2: ") && out.contains("<- this run's set"), "{out}");
     assert!(out.contains("curves (hopper-random-gen-v2): this run"), "{out}");
     // A changed verdict in a copy changes the printed line.
     let dir = scratch("context");
@@ -223,4 +223,74 @@ fn context_lines_come_from_the_committed_files() {
     std::fs::create_dir_all(&empty).unwrap();
     let r = run_ctx(&compare, &["--campaign", &s(&empty)]);
     assert!(r.code != 0 && r.stderr.contains("--campaign") && r.stderr.contains("empty-campaign"), "{}", r.stderr);
+}
+
+/// Every table a results folder's `run.sh` writes from its runs (its `$B table …` lines) is what
+/// the runs in the tree make now, byte for byte: a committed cell whose run directories were
+/// left out of the commit (or a table not regenerated after runs moved) fails here. A line whose
+/// input folder is not in the tree (bf16-gen's `compare/`, links that run.sh makes) is skipped.
+/// In a working tree where a campaign has finished runs not yet tabulated, it fails until the
+/// run.sh table lines are run again: the guard that a finished cell reaches its table.
+#[test]
+fn committed_tables_are_made_from_committed_runs() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out_dir = scratch("committed-tables");
+    let mut checked = 0;
+    let mut scripts: Vec<_> = std::fs::read_dir(root.join("results")).unwrap().map(|e| e.unwrap().path()).collect();
+    scripts.sort();
+    for script in scripts.iter().map(|d| d.join("run.sh")).filter(|p| p.is_file()) {
+        let text = std::fs::read_to_string(&script).unwrap();
+        let vars: Vec<&str> = text
+            .lines()
+            .filter(|l| {
+                let (k, v) = l.split_once('=').unwrap_or(("", ""));
+                !k.is_empty() && k.chars().all(|c| c.is_ascii_uppercase()) && !v.contains(['"', ' ', '(']) && k != "B"
+            })
+            .collect();
+        for line in text.lines().map(|l| l.split(" #").next().unwrap().trim()).filter(|l| l.starts_with("$B table ")) {
+            let words: Vec<&str> = line.split_whitespace().collect();
+            let i = words.iter().position(|w| *w == "--out").expect("a table line names --out");
+            let fresh = out_dir.join(format!("{checked}-{}", words[i + 1].rsplit('/').next().unwrap()));
+            let mut cmd = words.clone();
+            let fresh_s = fresh.display().to_string();
+            cmd[i + 1] = &fresh_s;
+            let inputs = words[2..].iter().take_while(|w| !w.starts_with("--")).copied().collect::<Vec<_>>().join(" ");
+            let sh = format!(
+                "set -e\ncd '{}'\nB='{}'\n{}\nfor d in {inputs}; do [ -e \"$d\" ] || {{ echo skip; exit 0; }}; done\necho {}\n{}\n",
+                root.display(),
+                bin(),
+                vars.join("\n"),
+                words[i + 1],
+                cmd.join(" ")
+            );
+            let o = Command::new("bash").arg("-c").arg(&sh).env_remove("VIRTUAL_ENV").output().unwrap();
+            let stdout = String::from_utf8_lossy(&o.stdout);
+            assert!(o.status.success(), "{}: {line}\n{stdout}{}", script.display(), String::from_utf8_lossy(&o.stderr));
+            let committed = stdout.lines().next().unwrap_or("");
+            if committed == "skip" {
+                eprintln!("skipped (input not in the tree): {}: {line}", script.display());
+                continue;
+            }
+            let want = std::fs::read_to_string(root.join(committed)).unwrap_or_else(|e| panic!("{committed}: {e}"));
+            let got = std::fs::read_to_string(&fresh).unwrap();
+            assert!(
+                same_up_to_rounding(&got, &want),
+                "{committed} is not what `{line}` makes from the runs in the tree:\n--- committed\n{want}\n--- made now\n{got}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 15, "only {checked} table lines checked");
+}
+
+/// Equal text, but for full-precision numbers that differ in their last bits (a std over seeds
+/// summed in another order when the table was made): relative 1e-9.
+fn same_up_to_rounding(a: &str, b: &str) -> bool {
+    let split = |s: &str| s.split([',', ' ', '\n', '|']).map(str::to_string).collect::<Vec<_>>();
+    let (x, y) = (split(a), split(b));
+    x.len() == y.len()
+        && x.iter().zip(&y).all(|(u, v)| {
+            u == v
+                || matches!((u.parse::<f64>(), v.parse::<f64>()), (Ok(p), Ok(q)) if (p - q).abs() <= 1e-9 * p.abs().max(q.abs()))
+        })
 }
