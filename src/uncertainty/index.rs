@@ -7,18 +7,28 @@ use std::collections::HashMap;
 use std::num::NonZeroUsize;
 
 use kiddo::batch::Executor;
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use kiddo::{Eytzinger, KdTree, SquaredEuclidean, VecOfArenas};
 
 /// l_H: the feature dimension the KD-tree is compiled for (a config constant).
 use crate::config::FEATURE_DIM;
 
 pub type Point = [f32; FEATURE_DIM];
 
+/// Points per leaf of the tree: 64 rather than kiddo's default 32, which with the one-pass
+/// clamp measured faster on 1M 8-d points (fewer, longer SIMD leaf scans for the same ball).
+/// The tree's shape changes no value: queries are exact, and their squared distances are
+/// computed point by point in either layout.
+const BUCKET: usize = 64;
+
+/// kiddo's immutable tree (`ImmutableKdTree`'s Eytzinger stems and arena leaves) with leaves
+/// of [`BUCKET`] points instead of its default 32.
+type Tree = KdTree<f32, u32, Eytzinger, VecOfArenas<f32, u32, FEATURE_DIM, BUCKET>, FEATURE_DIM, BUCKET>;
+
 /// An exact k-nearest-neighbour index over feature points (kiddo's `ImmutableKdTree`, squared
 /// Euclidean distances), with the clamped queries that let an unlogged training step stop once
 /// a target's drop count is settled. Tested against brute force.
 pub struct KnnIndex {
-    tree: ImmutableKdTree<f32, FEATURE_DIM>,
+    tree: Tree,
     /// Multiplicity of each distinct point (indexed by the tree's item).
     counts: Vec<u32>,
     pub m: usize,
@@ -44,8 +54,7 @@ impl KnnIndex {
                 }
             }
         }
-        let tree =
-            ImmutableKdTree::new_from_slice(&unique).map_err(|e| super::UncertaintyError::Tree(format!("{e:?}")))?;
+        let tree = Tree::new_from_slice(&unique).map_err(|e| super::UncertaintyError::Tree(format!("{e:?}")))?;
         Ok(KnnIndex { tree, counts, m: points.len(), k })
     }
 
@@ -107,6 +116,11 @@ impl KnnIndex {
         }
         let (ceil, radius_sq) = if use_ceil { (ceil_sq.sqrt(), ceil_sq) } else { (f32::INFINITY, f32::INFINITY) };
         let one = |q: &Point| -> f32 {
+            if use_ceil {
+                return self
+                    .clamped_one_pass(q, use_floor.then_some(floor_sq), ceil_sq)
+                    .map_or(ceil, |r| r.clamp(floor, ceil));
+            }
             if use_floor && self.count_within(q, floor_sq) >= self.k {
                 return floor;
             }
@@ -118,6 +132,41 @@ impl KnnIndex {
         } else {
             queries.iter().map(one).collect()
         }
+    }
+
+    /// One radius search at the ceiling for what [`Self::kth_distance_clamped`] needs: R_k
+    /// (counting multiplicities) if it is at most √`ceil_sq`, else None; and as soon as k points
+    /// lie within the floor (`floor_sq`, when given), 0 (the caller's clamp lifts it to the
+    /// floor). The same values, bit for bit, as a floor count followed by a k-NN search pruned
+    /// at the ceiling (`one_pass_clamp_equals_the_two_pass_search_bit_for_bit`), in one
+    /// traversal instead of two: a query above the floor no longer walks the floor ball and then
+    /// the ceiling ball. With [`BUCKET`] = 64 it cut the training path's query by about a
+    /// quarter (`darl bench --case uncertainty`, one thread, AVX2 EPYC: hopper random-gen
+    /// 7.2–11.7 → 5.6–6.0 ms, 1M synthetic rows 12.8–18.5 → 9.4–9.6 ms per 256 targets;
+    /// issue 57's note).
+    fn clamped_one_pass(&self, q: &Point, floor_sq: Option<f32>, ceil_sq: f32) -> Option<f32> {
+        let k = self.k;
+        // The k smallest squared distances seen, with multiplicity, ascending.
+        let mut top: Vec<f32> = Vec::with_capacity(k + 1);
+        let (mut within_floor, mut within_ceil) = (0usize, 0usize);
+        for nb in self.tree.query(q).within::<SquaredEuclidean<f32>>(ceil_sq).unsorted().iter() {
+            let (d, c) = (nb.distance, self.counts[nb.item as usize] as usize);
+            within_ceil += c;
+            if floor_sq.is_some_and(|f| d <= f) {
+                within_floor += c;
+                if within_floor >= k {
+                    return Some(0.0);
+                }
+            }
+            if top.len() < k || d < top[k - 1] {
+                let at = top.partition_point(|&t| t <= d);
+                for _ in 0..c.min(k) {
+                    top.insert(at, d);
+                }
+                top.truncate(k);
+            }
+        }
+        (within_ceil >= k).then(|| top[k - 1].max(0.0).sqrt())
     }
 
     /// R_k (counting multiplicities) if it is at most √`r_sq`, else None: a k-NN search pruned
@@ -278,6 +327,42 @@ mod tests {
                 }
                 assert!(mid >= 30, "[{lo}, {hi}]: {low} / {mid} / {high}");
                 assert!((lo == 0.0 || low >= 30) && (hi.is_infinite() || high >= 30), "{low} / {mid} / {high}");
+            }
+        }
+    }
+
+    /// The clamp as two searches (what `kth_distance_clamped` did before its one-pass form): a
+    /// floor count, then a k-NN search pruned at the ceiling.
+    fn two_pass_clamped(idx: &KnnIndex, q: &Point, floor_sq: f32, ceil_sq: f32) -> f32 {
+        let (floor, ceil) = (floor_sq.sqrt(), ceil_sq.sqrt());
+        if floor_sq > 0.0 && idx.count_within(q, floor_sq) >= idx.k {
+            return floor;
+        }
+        idx.kth_within(q, ceil_sq).map_or(ceil, |r| r.clamp(floor, ceil))
+    }
+
+    /// The one-pass clamp gives the two-pass one's values bit for bit, with duplicates, with and
+    /// without a floor, on queries below, inside and above the band.
+    #[test]
+    fn one_pass_clamp_equals_the_two_pass_search_bit_for_bit() {
+        let (pts, qs) = near_and_far(13);
+        let mut dup = pts.clone();
+        dup.extend(pts.iter().step_by(4).flat_map(|p| [*p, *p, *p]));
+        for (pts, k) in [(&pts, 1usize), (&pts, 5), (&dup, 5), (&dup, 8)] {
+            let idx = KnnIndex::build(pts, k).unwrap();
+            let mut exact: Vec<f32> = qs.iter().map(|q| brute_kth(pts, q, k)).collect();
+            exact.sort_by(|a, b| a.total_cmp(b));
+            let quantile = |f: f64| exact[((exact.len() - 1) as f64 * f) as usize];
+            for (lo, hi) in [(0.0, quantile(0.5)), (quantile(0.2), quantile(0.3)), (quantile(0.45), quantile(0.9))] {
+                let got = idx.kth_distance_clamped(&qs, lo * lo, hi * hi);
+                let (mut low, mut high) = (0, 0);
+                for (q, g) in qs.iter().zip(&got) {
+                    let want = two_pass_clamped(&idx, q, lo * lo, hi * hi);
+                    assert_eq!(g.to_bits(), want.to_bits(), "k={k} [{lo}, {hi}]: {g} vs {want}");
+                    low += (*g == lo) as usize;
+                    high += (*g == hi) as usize;
+                }
+                assert!((lo == 0.0 || low >= 30) && high >= 30, "[{lo}, {hi}]: {low} low, {high} high");
             }
         }
     }
