@@ -115,10 +115,11 @@ impl KnnIndex {
             return vec![floor; queries.len()];
         }
         let (ceil, radius_sq) = if use_ceil { (ceil_sq.sqrt(), ceil_sq) } else { (f32::INFINITY, f32::INFINITY) };
-        let one = |q: &Point| -> f32 {
+        // `top`: the one-pass search's k smallest distances, one buffer per thread, not per query.
+        let one = |top: &mut Vec<f32>, q: &Point| -> f32 {
             if use_ceil {
                 return self
-                    .clamped_one_pass(q, use_floor.then_some(floor_sq), ceil_sq)
+                    .clamped_one_pass(q, use_floor.then_some(floor_sq), ceil_sq, top)
                     .map_or(ceil, |r| r.clamp(floor, ceil));
             }
             if use_floor && self.count_within(q, floor_sq) >= self.k {
@@ -126,11 +127,13 @@ impl KnnIndex {
             }
             self.kth_within(q, radius_sq).map_or(ceil, |r| r.clamp(floor, ceil))
         };
+        let buffer = || Vec::with_capacity(self.k + 1);
         if queries.len() >= 64 && rayon::current_num_threads() > 1 {
             use rayon::prelude::*;
-            queries.par_iter().with_min_len(16).map(one).collect()
+            queries.par_iter().with_min_len(16).map_init(buffer, one).collect()
         } else {
-            queries.iter().map(one).collect()
+            let mut top = buffer();
+            queries.iter().map(|q| one(&mut top, q)).collect()
         }
     }
 
@@ -144,10 +147,12 @@ impl KnnIndex {
     /// quarter (`darl bench --case uncertainty`, one thread, AVX2 EPYC: hopper random-gen
     /// 7.2–11.7 → 5.6–6.0 ms, 1M synthetic rows 12.8–18.5 → 9.4–9.6 ms per 256 targets;
     /// issue 57's note).
-    fn clamped_one_pass(&self, q: &Point, floor_sq: Option<f32>, ceil_sq: f32) -> Option<f32> {
+    ///
+    /// `top` is scratch space (cleared here): it holds the k smallest squared distances seen,
+    /// with multiplicity, ascending.
+    fn clamped_one_pass(&self, q: &Point, floor_sq: Option<f32>, ceil_sq: f32, top: &mut Vec<f32>) -> Option<f32> {
         let k = self.k;
-        // The k smallest squared distances seen, with multiplicity, ascending.
-        let mut top: Vec<f32> = Vec::with_capacity(k + 1);
+        top.clear();
         let (mut within_floor, mut within_ceil) = (0usize, 0usize);
         for nb in self.tree.query(q).within::<SquaredEuclidean<f32>>(ceil_sq).unsorted().iter() {
             let (d, c) = (nb.distance, self.counts[nb.item as usize] as usize);
